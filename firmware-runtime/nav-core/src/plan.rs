@@ -1,0 +1,273 @@
+//! Global-planning action space (paper, 3.2.3: 12 headings 30 degrees apart, step 7 px) and
+//! the two classical planners on the same lattice: A* (the optimal step count, to judge the
+//! learned planner's "average steps") and RRT (the paper's Table 6 baseline).
+
+use crate::raster::GridMap;
+use crate::reward::{plan_reward, PlanOutcome};
+
+/// Number of headings.
+pub const HEADINGS: usize = 12;
+/// Step length, px (Table 5).
+pub const STEP_PX: f32 = 7.0;
+/// A position within this distance of the goal has reached it, px.
+pub const GOAL_RADIUS_PX: f32 = 5.0;
+
+/// Displacement (d_row, d_col) in px of heading `k`: heading 0 points north (up, -row), then
+/// clockwise in 30-degree steps (3 = east, 6 = south, 9 = west), like NED yaw.
+pub fn heading_delta(k: usize) -> (f32, f32) {
+    let theta = (k % HEADINGS) as f32 * std::f32::consts::PI / 6.0;
+    (-STEP_PX * theta.cos(), STEP_PX * theta.sin())
+}
+
+fn dist(a: (f32, f32), b: (f32, f32)) -> f32 {
+    ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt()
+}
+
+/// The result of one planning step from `pos` with heading `k`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanStep {
+    /// Position after the step (unchanged on collision), px.
+    pub next: (f32, f32),
+    /// How the step ended.
+    pub outcome: PlanOutcome,
+    /// Eq. 7 reward.
+    pub reward: f32,
+}
+
+/// Applies heading `k` at `pos` on `map` towards `goal`: the one transition function that the
+/// Gymnasium env, A*, RRT and the runtime's planner share.
+pub fn plan_step(map: &GridMap, pos: (f32, f32), goal: (f32, f32), k: usize) -> PlanStep {
+    let (dr, dc) = heading_delta(k);
+    let next = (pos.0 + dr, pos.1 + dc);
+    let d_curr = dist(pos, goal);
+    if !map.segment_free(pos, next) {
+        return PlanStep { next: pos, outcome: PlanOutcome::Collided, reward: plan_reward(PlanOutcome::Collided, d_curr, d_curr, STEP_PX) };
+    }
+    let d_next = dist(next, goal);
+    let outcome = if d_next <= GOAL_RADIUS_PX { PlanOutcome::Reached } else { PlanOutcome::Moved };
+    PlanStep { next, outcome, reward: plan_reward(outcome, d_curr, d_next, STEP_PX) }
+}
+
+/// A lattice path: the headings taken and the positions visited (start first), px.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LatticePath {
+    /// Heading index of each step.
+    pub actions: Vec<usize>,
+    /// Positions, start first, goal-reaching position last, px.
+    pub positions: Vec<(f32, f32)>,
+}
+
+impl LatticePath {
+    /// Number of steps.
+    pub fn steps(&self) -> usize {
+        self.actions.len()
+    }
+}
+
+/// Why a classical planner found no path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PlanError {
+    /// Start is outside the map or on an occupied cell.
+    #[error("start position is outside the map or inside a known obstacle")]
+    StartBlocked,
+    /// Goal is outside the map or on an occupied cell.
+    #[error("goal position is outside the map or inside a known obstacle")]
+    GoalBlocked,
+    /// Search exhausted without reaching the goal.
+    #[error("no path to the goal on the 12-heading lattice (goal unreachable or search budget spent)")]
+    Unreachable,
+}
+
+fn check_ends(map: &GridMap, start: (f32, f32), goal: (f32, f32)) -> Result<(), PlanError> {
+    if !map.free_at(start.0, start.1) {
+        return Err(PlanError::StartBlocked);
+    }
+    if !map.free_at(goal.0, goal.1) {
+        return Err(PlanError::GoalBlocked);
+    }
+    Ok(())
+}
+
+/// A* over the 12-heading lattice. States that fall in the same 1-px cell are merged (the
+/// lattice itself is dense), so the step count is optimal up to that merge. The heuristic
+/// `ceil((d - GOAL_RADIUS_PX) / STEP_PX)` never overestimates.
+pub fn astar(map: &GridMap, start: (f32, f32), goal: (f32, f32)) -> Result<LatticePath, PlanError> {
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+    check_ends(map, start, goal)?;
+    if dist(start, goal) <= GOAL_RADIUS_PX {
+        return Ok(LatticePath { actions: vec![], positions: vec![start] });
+    }
+    let h = |p: (f32, f32)| ((dist(p, goal) - GOAL_RADIUS_PX) / STEP_PX).ceil().max(0.0) as u32;
+    let cell = |p: (f32, f32)| (p.0.floor() as i32, p.1.floor() as i32);
+    // nodes: position, parent index, action, g
+    let mut nodes: Vec<((f32, f32), usize, usize, u32)> = vec![(start, usize::MAX, 0, 0)];
+    let mut seen = std::collections::HashSet::new();
+    seen.insert(cell(start));
+    let mut open = BinaryHeap::new();
+    open.push(Reverse((h(start), 0u32, 0usize)));
+    while let Some(Reverse((_, g, i))) = open.pop() {
+        let pos = nodes[i].0;
+        for k in 0..HEADINGS {
+            let s = plan_step(map, pos, goal, k);
+            match s.outcome {
+                PlanOutcome::Collided => continue,
+                PlanOutcome::Reached => {
+                    nodes.push((s.next, i, k, g + 1));
+                    return Ok(backtrack(&nodes, nodes.len() - 1));
+                }
+                PlanOutcome::Moved => {
+                    if seen.insert(cell(s.next)) {
+                        nodes.push((s.next, i, k, g + 1));
+                        open.push(Reverse((g + 1 + h(s.next), g + 1, nodes.len() - 1)));
+                    }
+                }
+            }
+        }
+    }
+    Err(PlanError::Unreachable)
+}
+
+fn backtrack(nodes: &[((f32, f32), usize, usize, u32)], mut i: usize) -> LatticePath {
+    let mut actions = Vec::new();
+    let mut positions = Vec::new();
+    loop {
+        positions.push(nodes[i].0);
+        if nodes[i].1 == usize::MAX {
+            break;
+        }
+        actions.push(nodes[i].2);
+        i = nodes[i].1;
+    }
+    actions.reverse();
+    positions.reverse();
+    LatticePath { actions, positions }
+}
+
+/// A small deterministic generator so RRT is reproducible from a seed without a dependency.
+#[derive(Debug, Clone)]
+pub struct SplitMix64(pub u64);
+
+impl SplitMix64 {
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [0, 1).
+    pub fn next_f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+}
+
+/// RRT settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RrtConfig {
+    /// Samples drawn before giving up.
+    pub max_iterations: usize,
+    /// Probability of sampling the goal instead of a uniform point.
+    pub goal_bias: f32,
+    /// Seed of the sampler.
+    pub seed: u64,
+}
+
+impl Default for RrtConfig {
+    fn default() -> Self {
+        RrtConfig { max_iterations: 5000, goal_bias: 0.1, seed: 0 }
+    }
+}
+
+/// RRT on the same action space: the nearest tree node is extended by the one of the 12
+/// headings closest to the sampled direction; a new node closer than 1 px to an existing
+/// one is dropped. Returns the tree path to the first node inside the goal radius.
+pub fn rrt(map: &GridMap, start: (f32, f32), goal: (f32, f32), cfg: &RrtConfig) -> Result<LatticePath, PlanError> {
+    use crate::raster::{MAP_H, MAP_W};
+    check_ends(map, start, goal)?;
+    if dist(start, goal) <= GOAL_RADIUS_PX {
+        return Ok(LatticePath { actions: vec![], positions: vec![start] });
+    }
+    let mut rng = SplitMix64(cfg.seed ^ 0xA5A5_5A5A_1234_5678);
+    let mut nodes: Vec<((f32, f32), usize, usize, u32)> = vec![(start, usize::MAX, 0, 0)];
+    for _ in 0..cfg.max_iterations {
+        let sample = if rng.next_f32() < cfg.goal_bias {
+            goal
+        } else {
+            (rng.next_f32() * MAP_H as f32, rng.next_f32() * MAP_W as f32)
+        };
+        let (ni, _) = nodes
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (i, dist(n.0, sample)))
+            .fold((0, f32::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+        let from = nodes[ni].0;
+        let ang = (sample.1 - from.1).atan2(-(sample.0 - from.0));
+        let k = ((ang / (std::f32::consts::PI / 6.0)).round() as i32).rem_euclid(HEADINGS as i32) as usize;
+        let s = plan_step(map, from, goal, k);
+        if s.outcome == PlanOutcome::Collided {
+            continue;
+        }
+        if nodes.iter().any(|n| dist(n.0, s.next) < 1.0) {
+            continue;
+        }
+        let g = nodes[ni].3 + 1;
+        nodes.push((s.next, ni, k, g));
+        if s.outcome == PlanOutcome::Reached {
+            return Ok(backtrack(&nodes, nodes.len() - 1));
+        }
+    }
+    Err(PlanError::Unreachable)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heading_zero_is_north_and_three_is_east() {
+        let (r, c) = heading_delta(0);
+        assert!((r + 7.0).abs() < 1e-5 && c.abs() < 1e-5);
+        let (r, c) = heading_delta(3);
+        assert!(r.abs() < 1e-5 && (c - 7.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn astar_on_empty_map_takes_the_straight_line_step_count() {
+        let map = GridMap::new();
+        let p = astar(&map, (60.0, 10.0), (60.0, 150.0)).unwrap();
+        // 140 px at 7 px a step, reached within 5 px: ceil((140 - 5) / 7) = 20
+        assert_eq!(p.steps(), 20);
+    }
+
+    #[test]
+    fn astar_goes_around_a_wall_and_reports_an_enclosed_goal_unreachable() {
+        let mut map = GridMap::new();
+        map.fill_rect_px(20, 78, 120, 84);
+        let p = astar(&map, (100.0, 40.0), (100.0, 120.0)).unwrap();
+        assert!(p.steps() > 12);
+        for w in p.positions.windows(2) {
+            assert!(map.segment_free(w[0], w[1]));
+        }
+        let mut boxed = GridMap::new();
+        boxed.fill_rect_px(40, 60, 44, 100);
+        boxed.fill_rect_px(76, 60, 80, 100);
+        boxed.fill_rect_px(40, 60, 80, 64);
+        boxed.fill_rect_px(40, 96, 80, 100);
+        assert_eq!(astar(&boxed, (10.0, 10.0), (60.0, 80.0)), Err(PlanError::Unreachable));
+        assert_eq!(astar(&boxed, (42.0, 80.0), (60.0, 80.0)), Err(PlanError::StartBlocked));
+    }
+
+    #[test]
+    fn rrt_finds_a_collision_free_path_no_shorter_than_astar() {
+        let mut map = GridMap::new();
+        map.fill_rect_px(20, 78, 120, 84);
+        let a = astar(&map, (100.0, 40.0), (100.0, 120.0)).unwrap();
+        let r = rrt(&map, (100.0, 40.0), (100.0, 120.0), &RrtConfig::default()).unwrap();
+        assert!(r.steps() >= a.steps());
+        for w in r.positions.windows(2) {
+            assert!(map.segment_free(w[0], w[1]));
+        }
+    }
+}
