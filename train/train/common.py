@@ -1,0 +1,77 @@
+"""Shared plumbing for the entry points: seeding, run folders, checkpoints, timing."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+CHECKPOINT_FORMAT = 1
+
+
+def seed_everything(seed: int, threads: int | None = None) -> torch.Generator:
+    """Seed Python, NumPy and torch; returns a torch generator seeded the same way."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    if threads is not None and threads > 0:
+        torch.set_num_threads(threads)
+    g = torch.Generator()
+    g.manual_seed(seed)
+    return g
+
+
+def run_dir(root: Path, name: str) -> Path:
+    """The folder of one run, ``root/name``, created if missing."""
+    path = Path(root) / name
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    """Write a checkpoint atomically (temp file + rename) so an interrupted save never corrupts it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save({"format": CHECKPOINT_FORMAT, **payload}, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Load a checkpoint written by :func:`save_checkpoint`; a folder means ``folder/checkpoint.pt``."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no checkpoint here (train one with `python -m train encoder|avoid|plan`)")
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a train checkpoint of format {CHECKPOINT_FORMAT}")
+    return ckpt
+
+
+def write_json(path: Path, obj: Any) -> None:
+    Path(path).write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+class RateMeter:
+    """Counts events and reports events per second since the last ``rate()`` call."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.t0 = time.perf_counter()
+
+    def add(self, n: int = 1) -> None:
+        self.count += n
+
+    def rate(self) -> float:
+        now = time.perf_counter()
+        r = self.count / max(now - self.t0, 1e-9)
+        self.count, self.t0 = 0, now
+        return r

@@ -1,0 +1,480 @@
+"""``python -m train export``: write the three shipped ONNX models, their cards and reference
+vectors.
+
+For each model ``<name>`` in ``--out``::
+
+    <name>.onnx          opset 17, static shapes, batch 1
+    <name>.card.json     what the runtime needs to drive and check the model
+    <name>.ref/          input_<tensor>.npy and output_<tensor>.npy (float32), computed by torch
+
+Large initialisers are stored as float16 and restored to float32 by Cast nodes at the top of the
+graph. The torch model's weights are rounded to float16 precision *before* the reference outputs
+are computed, so the reference vectors describe exactly the weights in the file and the
+torch/onnxruntime parity stays at float32 rounding level (the card records the measured error).
+
+The recurrent policies take the whole window (5 steps, oldest first) and start from a zero LSTM
+state inside the graph; the final LSTM state is a graph output (``h_n``, ``c_n``), so no runtime
+carries state from one decision to the next.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from train import config as cfglib
+from train import networks, spec
+from train.common import load_checkpoint, seed_everything, write_json
+
+OPSET = 17
+MODEL_NAMES = ("encoder", "avoid_policy", "planner")
+SIZE_BUDGET_BYTES = 80 * 1024 * 1024
+"""All shipped models together must stay below this (the flight computer's model partition)."""
+
+
+@dataclass
+class ExportConfig:
+    """Export the encoder, the avoidance policy and the planner to ONNX with cards and references."""
+
+    out: Path = Path("artifacts/models")
+    """folder to write <name>.onnx, <name>.card.json and <name>.ref/ into"""
+    init: Literal["random", "checkpoint"] = "random"
+    """random: untrained, seeded models (for runtime tests); checkpoint: trained weights"""
+    seed: int = 0
+    """seed for random initialisation and for the reference inputs"""
+    checkpoint: str | None = None
+    """comma-separated checkpoint files or run folders; each one's kind (encoder, avoid_policy,
+    planner) says which model it provides (--init checkpoint)"""
+    models: str = "encoder,avoid_policy,planner"
+    """comma-separated subset of encoder, avoid_policy, planner to export"""
+    avoid_algo: Literal["dqn", "d3qn", "drqn", "d3rqn"] = "d3rqn"
+    """architecture of a randomly initialised avoidance policy (checkpoints carry their own)"""
+    plan_algo: Literal["dqn", "d3qn", "d3rqn"] = "d3rqn"
+    """architecture of a randomly initialised planner (checkpoints carry their own)"""
+    fp16_weights: bool = True
+    """store float32 initialisers with at least --fp16-min-elements elements as float16 + Cast"""
+    fp16_min_elements: int = 1024
+    """smallest initialiser stored as float16"""
+    tolerance: float = 1e-4
+    """largest torch/onnxruntime difference on the reference vectors that the export accepts"""
+
+
+# ----------------------------------------------------------------------------- graph wrappers
+
+
+class _EncoderGraph(nn.Module):
+    def __init__(self, encoder: networks.Encoder) -> None:
+        super().__init__()
+        self.encoder = encoder
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return self.encoder(image)
+
+
+class _PolicyGraph(nn.Module):
+    """Q at the last step, plus the final LSTM state for recurrent nets."""
+
+    def __init__(self, net: networks.QNet) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor):
+        state = None
+        if self.net.recurrent:
+            # Explicit zeros become graph constants: no Shape/Expand for the runtime to evaluate.
+            # The exported batch is always 1 (static shapes).
+            zeros = torch.zeros(1, 1, self.net.hidden_size)
+            state = (zeros, zeros)
+        q, state = self.net.q_steps(x, state)
+        if state is None:
+            return q[:, -1]
+        return q[:, -1], state[0], state[1]
+
+
+@dataclass
+class ModelSpec:
+    """One exportable model: the torch graph, its tensor names and reference input."""
+
+    name: str
+    kind: str
+    graph: nn.Module
+    core: nn.Module
+    architecture: str
+    inputs: list[tuple[str, tuple[int, ...]]]
+    outputs: list[str]
+    training: dict[str, Any]
+    evaluation: dict[str, Any]
+    extra_card: dict[str, Any]
+
+
+# ----------------------------------------------------------------------------- reference inputs
+
+
+def reference_image(rng: np.random.Generator) -> np.ndarray:
+    """A camera-like image in [0, 1]: sky/ground gradient, a few dark trunks and noise."""
+    h, w = spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH
+    rows = np.linspace(0.0, 1.0, h, dtype=np.float32)[:, None]
+    img = np.empty((3, h, w), np.float32)
+    img[0] = 0.55 + 0.2 * rows
+    img[1] = 0.65 - 0.1 * rows
+    img[2] = 0.9 - 0.5 * rows
+    for _ in range(4):
+        c0 = int(rng.integers(0, w - 30))
+        width = int(rng.integers(8, 30))
+        img[:, :, c0 : c0 + width] *= rng.uniform(0.2, 0.5)
+    img += rng.normal(0.0, 0.03, img.shape).astype(np.float32)
+    return np.clip(img, 0.0, 1.0)[None]
+
+
+def reference_features(rng: np.random.Generator) -> np.ndarray:
+    """Five feature vectors in (0, 1), oldest first, like sigmoid encoder outputs."""
+    return rng.uniform(0.05, 0.95, (1, spec.WINDOW, spec.FEATURES)).astype(np.float32)
+
+
+def reference_maps(rng: np.random.Generator) -> np.ndarray:
+    """Five planner observations: 4 rectangular obstacles, a goal and a moving position."""
+    t, hgt, wid = spec.WINDOW, spec.MAP_HEIGHT, spec.MAP_WIDTH
+    maps = np.zeros((1, t, spec.MAP_CHANNELS, hgt, wid), np.float32)
+    for _ in range(4):
+        r0, c0 = int(rng.integers(0, hgt - 20)), int(rng.integers(0, wid - 20))
+        maps[0, :, 0, r0 : r0 + int(rng.integers(8, 30)), c0 : c0 + int(rng.integers(8, 30))] = 1.0
+    gr, gc = int(rng.integers(5, hgt - 5)), int(rng.integers(5, wid - 5))
+    maps[0, :, 1, gr - 2 : gr + 3, gc - 2 : gc + 3] = 1.0
+    r, c = int(rng.integers(10, hgt - 40)), int(rng.integers(10, wid - 40))
+    for k in range(t):
+        maps[0, k, 2, r + 5 * k - 2 : r + 5 * k + 3, c + 5 * k - 2 : c + 5 * k + 3] = 1.0
+    return maps
+
+
+# ----------------------------------------------------------------------------- ONNX plumbing
+
+
+def round_to_fp16(module: nn.Module) -> None:
+    """Round every floating parameter and buffer to the nearest float16 value (kept as float32)."""
+    with torch.no_grad():
+        for t in list(module.parameters()) + list(module.buffers()):
+            if t.is_floating_point():
+                t.copy_(t.to(torch.float16).to(t.dtype))
+
+
+def compact_initialisers(model, min_elements: int) -> int:
+    """Store float32 initialisers that are exactly float16-representable as float16 + Cast.
+
+    Returns the number of initialisers converted. Values are unchanged, so the graph computes
+    exactly what it computed before.
+    """
+    from onnx import TensorProto, helper, numpy_helper
+
+    graph = model.graph
+    casts = []
+    converted = 0
+    for init in graph.initializer:
+        if init.data_type != TensorProto.FLOAT:
+            continue
+        arr = numpy_helper.to_array(init)
+        if arr.size < min_elements:
+            continue
+        half = arr.astype(np.float16)
+        if not np.array_equal(half.astype(np.float32), arr):
+            continue
+        name = init.name
+        stored = name + "__fp16"
+        init.CopyFrom(numpy_helper.from_array(half, stored))
+        casts.append(helper.make_node("Cast", [stored], [name], to=TensorProto.FLOAT, name=name + "__to_fp32"))
+        converted += 1
+    nodes = casts + list(graph.node)
+    del graph.node[:]
+    graph.node.extend(nodes)
+    return converted
+
+
+def to_onnx(graph: nn.Module, inputs: list[tuple[str, tuple[int, ...]]], outputs: list[str], cfg: ExportConfig):
+    import onnx
+
+    dummy = tuple(torch.zeros(shape) for _, shape in inputs)
+    buf = io.BytesIO()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            graph,
+            dummy,
+            buf,
+            dynamo=False,
+            opset_version=OPSET,
+            input_names=[n for n, _ in inputs],
+            output_names=outputs,
+            do_constant_folding=True,
+        )
+    model = onnx.load_from_string(buf.getvalue())
+    converted = compact_initialisers(model, cfg.fp16_min_elements) if cfg.fp16_weights else 0
+    onnx.checker.check_model(model)
+    return model, converted
+
+
+def value_info(model) -> tuple[list[dict], list[dict]]:
+    from onnx import helper
+
+    def one(v):
+        dims = [d.dim_value for d in v.type.tensor_type.shape.dim]
+        return {"name": v.name, "shape": dims, "dtype": helper.tensor_dtype_to_np_dtype(v.type.tensor_type.elem_type).name}
+
+    return [one(v) for v in model.graph.input], [one(v) for v in model.graph.output]
+
+
+def run_onnxruntime(path: Path, feeds: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    names = [o.name for o in sess.get_outputs()]
+    return dict(zip(names, sess.run(names, feeds)))
+
+
+# ----------------------------------------------------------------------------- building models
+
+
+def _training_info(ckpt: dict[str, Any] | None, seed: int) -> dict[str, Any]:
+    if ckpt is None:
+        return {"init": "random", "config": None, "seeds": [seed], "steps": 0}
+    return {
+        "init": "checkpoint",
+        "config": ckpt.get("config"),
+        "seeds": [ckpt.get("seed")],
+        "steps": ckpt.get("step"),
+        "run": ckpt.get("run_name"),
+    }
+
+
+def build_encoder(ckpt: dict[str, Any] | None, seed: int) -> ModelSpec:
+    torch.manual_seed(seed)
+    enc = networks.Encoder()
+    if ckpt is not None:
+        enc.load_state_dict(ckpt["model"])
+    return ModelSpec(
+        name="encoder",
+        kind="encoder",
+        graph=_EncoderGraph(enc),
+        core=enc,
+        architecture="Table 2: 10 conv (ReLU) 3-32-32-64-64-128-128-256-256-128-128, FC 10240->256 + Sigmoid",
+        inputs=[("image", (1, 3, spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH))],
+        outputs=["features"],
+        training=_training_info(ckpt, seed),
+        evaluation=dict(ckpt.get("evaluation", {})) if ckpt else {},
+        extra_card={
+            "normalisation": {"scale": 1.0 / 255.0, "mean": [0.0, 0.0, 0.0], "std": [1.0, 1.0, 1.0], "layout": "NCHW", "channel_order": "RGB"},
+            "feature_range": [0.0, 1.0],
+        },
+    )
+
+
+_AVOID_ARCH = {
+    "dqn": "DQN: FC 256-1024-1024-1024 (ReLU), FC 1024->5",
+    "d3qn": "D3QN: FC 256-1024-1024-1024 (ReLU), dueling heads A 1024->5, V 1024->1",
+    "drqn": "DRQN: FC 256-1024-1024 (ReLU), LSTM 1024->1024, FC 1024->5",
+    "d3rqn": "Table 3 D3RQN: FC 256-1024-1024-1024 (ReLU), LSTM 1024->1024, dueling heads A 1024->5, V 1024->1; Q = V + A - mean(A)",
+}
+_PLAN_ARCH = {
+    "dqn": "DQN: conv 3-6 k8s4, 6-12 k4s2, 12-24 k3s2 (ReLU), FC 1152->1152 (ReLU), FC 1152->12",
+    "d3qn": "D3QN: conv 3-6 k8s4, 6-12 k4s2, 12-24 k3s2 (ReLU), FC 1152->1152 (ReLU), dueling heads A 1152->12, V 1152->1",
+    "d3rqn": "Table 1 D3RQN: conv 3-6 k8s4, 6-12 k4s2, 12-24 k3s2 (ReLU), LSTM 1152->1152, dueling heads A 1152->12, V 1152->1; Q = V + A - mean(A)",
+}
+
+
+def _policy_outputs(net: networks.QNet) -> list[str]:
+    return ["q", "h_n", "c_n"] if net.recurrent else ["q"]
+
+
+def build_avoid(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpec:
+    algo = ckpt.get("algo", algo) if ckpt else algo
+    torch.manual_seed(seed + 1)
+    net = networks.make_avoid_net(algo)
+    if ckpt is not None:
+        net.load_state_dict(ckpt["model"])
+    return ModelSpec(
+        name="avoid_policy",
+        kind="avoid_policy",
+        graph=_PolicyGraph(net),
+        core=net,
+        architecture=_AVOID_ARCH[algo],
+        inputs=[("features", (1, spec.WINDOW, spec.FEATURES))],
+        outputs=_policy_outputs(net),
+        training={"algo": algo, **_training_info(ckpt, seed)},
+        evaluation=dict(ckpt.get("evaluation", {})) if ckpt else {},
+        extra_card={
+            "algo": algo,
+            "recurrent": net.recurrent,
+            "action_table": [dict(index=i, **a) for i, a in enumerate(spec.AVOID_ACTIONS)],
+            "action_frame": "forward_mps along body x (FRD); yaw_rate_rps about body z (FRD, z down), positive turns right",
+            "decision_interval_s": spec.DECISION_INTERVAL_S,
+            "window": spec.WINDOW,
+            "window_order": "oldest first",
+            "initial_state": "zero, inside the graph; h_n/c_n are outputs only",
+        },
+    )
+
+
+def build_planner(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpec:
+    algo = ckpt.get("algo", algo) if ckpt else algo
+    torch.manual_seed(seed + 2)
+    net = networks.make_planner_net(algo)
+    if ckpt is not None:
+        net.load_state_dict(ckpt["model"])
+    return ModelSpec(
+        name="planner",
+        kind="planner",
+        graph=_PolicyGraph(net),
+        core=net,
+        architecture=_PLAN_ARCH[algo],
+        inputs=[("maps", (1, spec.WINDOW, spec.MAP_CHANNELS, spec.MAP_HEIGHT, spec.MAP_WIDTH))],
+        outputs=_policy_outputs(net),
+        training={"algo": algo, **_training_info(ckpt, seed)},
+        evaluation=dict(ckpt.get("evaluation", {})) if ckpt else {},
+        extra_card={
+            "algo": algo,
+            "recurrent": net.recurrent,
+            "action_table": [dict(index=i, **h) for i, h in enumerate(spec.plan_headings())],
+            "action_frame": "heading 0 = north (-row), clockwise in 30-degree steps (3 = east), step 7 px",
+            "map_channels": ["obstacles", "goal", "position"],
+            "decision_interval_s": spec.DECISION_INTERVAL_S,
+            "window": spec.WINDOW,
+            "window_order": "oldest first",
+            "initial_state": "zero, inside the graph; h_n/c_n are outputs only",
+        },
+    )
+
+
+_REFERENCE_INPUTS = {"image": reference_image, "features": reference_features, "maps": reference_maps}
+
+
+def export_one(model_spec: ModelSpec, cfg: ExportConfig, out: Path) -> dict[str, Any]:
+    """Export one model; returns its card (also written to disk)."""
+    import onnx
+
+    graph = model_spec.graph.eval()
+    if cfg.fp16_weights:
+        round_to_fp16(graph)
+    model, converted = to_onnx(graph, model_spec.inputs, model_spec.outputs, cfg)
+    path = out / f"{model_spec.name}.onnx"
+    onnx.save(model, path)
+
+    rng = np.random.default_rng(cfg.seed)
+    feeds = {name: _REFERENCE_INPUTS[name](rng) for name, _ in model_spec.inputs}
+    with torch.no_grad():
+        result = graph(*(torch.from_numpy(feeds[n]) for n, _ in model_spec.inputs))
+    result = result if isinstance(result, tuple) else (result,)
+    torch_out = {n: t.numpy().astype(np.float32) for n, t in zip(model_spec.outputs, result)}
+
+    ref = out / f"{model_spec.name}.ref"
+    ref.mkdir(parents=True, exist_ok=True)
+    for n, a in feeds.items():
+        np.save(ref / f"input_{n}.npy", a.astype(np.float32))
+    for n, a in torch_out.items():
+        np.save(ref / f"output_{n}.npy", a)
+
+    ort_out = run_onnxruntime(path, feeds)
+    err = max(float(np.max(np.abs(ort_out[n] - torch_out[n]))) for n in model_spec.outputs)
+    if not err <= cfg.tolerance:
+        raise RuntimeError(f"{path}: onnxruntime differs from torch by {err:.3g} > {cfg.tolerance:g}")
+
+    inputs, outputs = value_info(model)
+    card = {
+        "name": model_spec.name,
+        "kind": model_spec.kind,
+        "architecture": model_spec.architecture,
+        "parameters": networks.count_parameters(model_spec.core),
+        "inputs": inputs,
+        "outputs": outputs,
+        **model_spec.extra_card,
+        "training": model_spec.training,
+        "evaluation": model_spec.evaluation,
+        "onnx": {
+            "file": path.name,
+            "opset": OPSET,
+            "bytes": path.stat().st_size,
+            "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "weights_storage": f"{converted} initialisers float16 + Cast to float32" if converted else "float32",
+        },
+        "reference": {
+            "folder": ref.name,
+            "inputs": [f"input_{n}.npy" for n in feeds],
+            "outputs": [f"output_{n}.npy" for n in torch_out],
+            "producer": f"torch {torch.__version__}",
+            "onnxruntime_max_abs_diff": err,
+        },
+    }
+    card.setdefault("decision_interval_s", spec.DECISION_INTERVAL_S)
+    card.setdefault("window", spec.WINDOW)
+    write_json(out / f"{model_spec.name}.card.json", card)
+    return card
+
+
+def _checkpoints_by_kind(arg: str | None) -> dict[str, dict[str, Any]]:
+    found: dict[str, dict[str, Any]] = {}
+    for item in filter(None, (s.strip() for s in (arg or "").split(","))):
+        ckpt = load_checkpoint(Path(item))
+        kind = ckpt.get("kind")
+        if kind not in MODEL_NAMES:
+            raise ValueError(f"{item}: checkpoint kind {kind!r} is not one of {', '.join(MODEL_NAMES)}")
+        if kind in found:
+            raise ValueError(f"{item}: a second {kind} checkpoint; pass one per model")
+        found[kind] = ckpt
+    return found
+
+
+def export_all(cfg: ExportConfig) -> dict[str, dict[str, Any]]:
+    wanted = [m.strip() for m in cfg.models.split(",") if m.strip()]
+    unknown = sorted(set(wanted) - set(MODEL_NAMES))
+    if unknown:
+        raise ValueError(f"--models: unknown {', '.join(unknown)}; choose from {', '.join(MODEL_NAMES)}")
+    ckpts = _checkpoints_by_kind(cfg.checkpoint)
+    if cfg.init == "checkpoint":
+        missing = [m for m in wanted if m not in ckpts]
+        if missing:
+            raise ValueError(
+                f"--init checkpoint: no checkpoint for {', '.join(missing)}; pass --checkpoint runs/<run>/checkpoint.pt "
+                f"(comma-separated, one per model) or narrow --models"
+            )
+    elif ckpts:
+        raise ValueError("--checkpoint given with --init random; use --init checkpoint")
+    seed_everything(cfg.seed)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    builders = {
+        "encoder": lambda c: build_encoder(c, cfg.seed),
+        "avoid_policy": lambda c: build_avoid(c, cfg.seed, cfg.avoid_algo),
+        "planner": lambda c: build_planner(c, cfg.seed, cfg.plan_algo),
+    }
+    cards = {}
+    for name in wanted:
+        cards[name] = export_one(builders[name](ckpts.get(name)), cfg, out)
+    total = sum((out / f"{n}.onnx").stat().st_size for n in MODEL_NAMES if (out / f"{n}.onnx").exists())
+    if total >= SIZE_BUDGET_BYTES:
+        raise RuntimeError(f"{out}: models total {total / 2**20:.1f} MiB, over the {SIZE_BUDGET_BYTES / 2**20:.0f} MiB budget")
+    return cards
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    cfg = cfglib.parse(ExportConfig, argv, prog="python -m train export")
+    cards = export_all(cfg)
+    for name, card in cards.items():
+        print(
+            f"{cfg.out}/{name}.onnx: {card['parameters']:,} parameters, {card['onnx']['bytes'] / 2**20:.1f} MiB, "
+            f"onnxruntime vs torch {card['reference']['onnxruntime_max_abs_diff']:.2e}"
+        )
+    print(json.dumps({name: f"{cfg.out}/{name}.onnx" for name in cards}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,60 @@
+"""Shapes and action tables the models are trained with (paper, Tables 1-5 and 8).
+
+These mirror ``firmware-runtime/nav-core`` (``avoid.rs``, ``plan.rs``); the exported model cards
+carry them so the runtime can check that it drives the model it was built for.
+"""
+
+from __future__ import annotations
+
+import math
+
+IMAGE_HEIGHT = 240
+"""Camera image height the encoder takes, px (Table 7: 3*240*320)."""
+IMAGE_WIDTH = 320
+"""Camera image width the encoder takes, px."""
+FEATURES = 256
+"""Length of one encoder feature vector (Table 2, FC output)."""
+WINDOW = 5
+"""Observations the recurrent policies see per decision, oldest first (Tables 5 and 8)."""
+DECISION_INTERVAL_S = 0.4
+"""Seconds between two avoidance decisions; an action is held this long (Table 8)."""
+SUCCESS_DECISIONS = 50
+"""Decisions without a collision that make an avoidance flight a success (4.2.2)."""
+
+AVOID_ACTIONS = (
+    {"forward_mps": 2.0, "yaw_rate_rps": 0.0},
+    {"forward_mps": 2.0, "yaw_rate_rps": 0.25},
+    {"forward_mps": 2.0, "yaw_rate_rps": -0.25},
+    {"forward_mps": 2.0, "yaw_rate_rps": 0.5},
+    {"forward_mps": 2.0, "yaw_rate_rps": -0.5},
+)
+"""Table 4 in order. Forward speed along body x (FRD), m/s; yaw rate about body z (FRD, z down),
+rad/s, positive turns right. The paper's Gazebo frame is FLU; the set is symmetric."""
+AVOID_N_ACTIONS = len(AVOID_ACTIONS)
+
+MAP_HEIGHT = 120
+"""Planner map rows (Table 5: 120*160)."""
+MAP_WIDTH = 160
+"""Planner map columns."""
+MAP_CHANNELS = 3
+"""Planner observation channels: obstacles, goal, current position (3.2.2)."""
+PLAN_N_ACTIONS = 12
+"""Planner headings, 30 degrees apart (3.2.3)."""
+PLAN_STEP_PX = 7.0
+"""Planner step length, px (Table 5)."""
+
+
+def plan_headings() -> list[dict[str, float]]:
+    """The 12 planner headings: 0 = north (-row), clockwise in 30-degree steps, like NED yaw."""
+    out = []
+    for k in range(PLAN_N_ACTIONS):
+        theta = k * math.pi / 6.0
+        out.append(
+            {
+                "heading_deg": 30.0 * k,
+                "step_px": PLAN_STEP_PX,
+                "d_row_px": round(-PLAN_STEP_PX * math.cos(theta), 6),
+                "d_col_px": round(PLAN_STEP_PX * math.sin(theta), 6),
+            }
+        )
+    return out
