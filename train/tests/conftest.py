@@ -50,3 +50,8 @@ def require_quadsim() -> None:
 @pytest.fixture
 def quadsim_required() -> None:
     require_quadsim()
+
+
+import fake_envs  # noqa: E402  (tests/ is on sys.path under pytest's rootdir-relative import mode)
+
+fake_envs.register()

@@ -75,3 +75,44 @@ class RateMeter:
         r = self.count / max(now - self.t0, 1e-9)
         self.count, self.t0 = 0, now
         return r
+
+
+def rng_state(np_rng: np.random.Generator | None = None) -> dict[str, Any]:
+    """Python, NumPy and torch RNG states (plus a NumPy Generator's), for resumable checkpoints."""
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+        "generator": np_rng.bit_generator.state if np_rng is not None else None,
+    }
+
+
+def set_rng_state(state: dict[str, Any], np_rng: np.random.Generator | None = None) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if np_rng is not None and state.get("generator") is not None:
+        np_rng.bit_generator.state = state["generator"]
+
+
+def append_csv(path: Path, row: dict[str, Any]) -> None:
+    """Append one row to a CSV file, writing the header if the file is new."""
+    path = Path(path)
+    new = not path.exists()
+    with path.open("a") as f:
+        if new:
+            f.write(",".join(row) + "\n")
+        f.write(",".join(str(v) for v in row.values()) + "\n")
+
+
+def read_csv(path: Path) -> dict[str, list[float]]:
+    lines = Path(path).read_text().strip().splitlines()
+    header = lines[0].split(",")
+    cols: dict[str, list[float]] = {h: [] for h in header}
+    for line in lines[1:]:
+        for h, v in zip(header, line.split(",")):
+            try:
+                cols[h].append(float(v))
+            except ValueError:
+                cols[h].append(float("nan"))
+    return cols

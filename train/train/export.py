@@ -256,6 +256,17 @@ def _training_info(ckpt: dict[str, Any] | None, seed: int) -> dict[str, Any]:
     }
 
 
+def _evaluation(ckpt: dict[str, Any] | None) -> dict[str, Any]:
+    """A checkpoint's evaluation: its own, or ``evaluation.json`` that eval-* wrote into its run."""
+    if ckpt is None:
+        return {}
+    found = dict(ckpt.get("evaluation") or {})
+    run = ckpt.get("run_dir")
+    if run and (Path(run) / "evaluation.json").exists():
+        found.update(json.loads((Path(run) / "evaluation.json").read_text()))
+    return found
+
+
 def build_encoder(ckpt: dict[str, Any] | None, seed: int) -> ModelSpec:
     torch.manual_seed(seed)
     enc = networks.Encoder()
@@ -270,7 +281,7 @@ def build_encoder(ckpt: dict[str, Any] | None, seed: int) -> ModelSpec:
         inputs=[("image", (1, 3, spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH))],
         outputs=["features"],
         training=_training_info(ckpt, seed),
-        evaluation=dict(ckpt.get("evaluation", {})) if ckpt else {},
+        evaluation=_evaluation(ckpt),
         extra_card={
             "normalisation": {"scale": 1.0 / 255.0, "mean": [0.0, 0.0, 0.0], "std": [1.0, 1.0, 1.0], "layout": "NCHW", "channel_order": "RGB"},
             "feature_range": [0.0, 1.0],
@@ -310,7 +321,7 @@ def build_avoid(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpec:
         inputs=[("features", (1, spec.WINDOW, spec.FEATURES))],
         outputs=_policy_outputs(net),
         training={"algo": algo, **_training_info(ckpt, seed)},
-        evaluation=dict(ckpt.get("evaluation", {})) if ckpt else {},
+        evaluation=_evaluation(ckpt),
         extra_card={
             "algo": algo,
             "recurrent": net.recurrent,
@@ -339,7 +350,7 @@ def build_planner(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpe
         inputs=[("maps", (1, spec.WINDOW, spec.MAP_CHANNELS, spec.MAP_HEIGHT, spec.MAP_WIDTH))],
         outputs=_policy_outputs(net),
         training={"algo": algo, **_training_info(ckpt, seed)},
-        evaluation=dict(ckpt.get("evaluation", {})) if ckpt else {},
+        evaluation=_evaluation(ckpt),
         extra_card={
             "algo": algo,
             "recurrent": net.recurrent,

@@ -1,0 +1,162 @@
+"""Every entry point runs end to end on a tiny budget against the fake envs (tests/fake_envs.py),
+so the loops, checkpoints, resumption, reports and export-from-checkpoint are exercised without
+the Rust simulator; test_smoke_quadsim.py runs the same entry points on the real envs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from train import __main__ as cli
+from train import avoid, collect, eval_avoid, eval_plan, export, plan, train_encoder
+from train.common import load_checkpoint
+
+TINY_Q = ["--total-steps", "40", "--learning-starts", "12", "--train-frequency", "4", "--batch-size", "4", "--log-every", "10", "--checkpoint-every", "20", "--eps-decay-steps", "30"]
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    return tmp_path_factory.mktemp("work")
+
+
+@pytest.fixture(scope="module")
+def images(work):
+    out = work / "images.npy"
+    assert collect.main(["--env-id", "FakeQuadAvoid-v0", "--out", str(out), "--images", "10", "--keep-every", "3"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def encoder_ckpt(work, images):
+    argv = ["--images", str(images), "--steps", "2", "--batch-size", "3", "--run-root", str(work / "runs"), "--checkpoint-every", "1"]
+    assert train_encoder.main(argv) == 0
+    return work / "runs" / "encoder__separate__s1" / "checkpoint.pt"
+
+
+@pytest.fixture(scope="module")
+def avoid_ckpt(work, encoder_ckpt):
+    argv = ["--env-id", "FakeQuadAvoid-v0", "--encoder-checkpoint", str(encoder_ckpt), "--run-root", str(work / "runs"), *TINY_Q]
+    assert avoid.main(argv) == 0
+    return work / "runs" / "avoid__d3rqn__mixed__s1" / "checkpoint.pt"
+
+
+@pytest.fixture(scope="module")
+def plan_ckpt(work):
+    assert plan.main(["--env-id", "FakeQuadPlan-v0", "--run-root", str(work / "runs"), *TINY_Q]) == 0
+    return work / "runs" / "plan__d3rqn__s1" / "checkpoint.pt"
+
+
+def test_collect_writes_a_uint8_memmap_with_sidecar(images):
+    arr = np.load(images, mmap_mode="r")
+    assert arr.shape == (10, 240, 320, 3) and arr.dtype == np.uint8
+    meta = json.loads(images.with_name(images.name + ".json").read_text())
+    assert sum(meta["per_family"].values()) == 10 and set(meta["per_family"]) == {"forest", "dense", "urban"}
+
+
+def test_encoder_trains_checkpoints_and_resumes(work, images, encoder_ckpt):
+    ckpt = load_checkpoint(encoder_ckpt)
+    assert ckpt["kind"] == "encoder" and ckpt["step"] == 2 and np.isfinite(ckpt["evaluation"]["loss"])
+    summary = json.loads((encoder_ckpt.parent / "summary.json").read_text())
+    assert summary["fwd_bwd_s_per_batch"] > 0
+    argv = ["--images", str(images), "--steps", "3", "--batch-size", "3", "--run-root", str(work / "runs"), "--negatives", "shifted", "--run-name", "encoder__separate__s1"]
+    assert train_encoder.main(argv) == 0
+    assert load_checkpoint(encoder_ckpt)["step"] == 3
+
+
+def test_avoid_trains_logs_rates_and_embeds_the_encoder(avoid_ckpt, encoder_ckpt):
+    ckpt = load_checkpoint(avoid_ckpt)
+    assert ckpt["kind"] == "avoid_policy" and ckpt["algo"] == "d3rqn" and ckpt["step"] == 40
+    assert ckpt["learner"]["updates"] > 0
+    enc = load_checkpoint(encoder_ckpt)["model"]
+    assert all(torch.equal(ckpt["encoder"][k], enc[k]) for k in enc)
+    summary = json.loads((avoid_ckpt.parent / "summary.json").read_text())
+    assert summary["env_steps_per_s"] > 0 and summary["updates_per_s"] > 0 and summary["observe_ms"] > 0
+    assert (avoid_ckpt.parent / "curve.csv").exists()
+    assert list(avoid_ckpt.parent.glob("events.out.tfevents.*"))
+
+
+@pytest.mark.parametrize("algo", ["dqn", "d3qn", "drqn"])
+def test_avoid_baselines_train(work, algo):
+    argv = ["--env-id", "FakeQuadAvoid-v0", "--algo", algo, "--family", "forest", "--run-root", str(work / "runs"), *TINY_Q, "--total-steps", "20"]
+    assert avoid.main(argv) == 0
+    assert load_checkpoint(work / "runs" / f"avoid__{algo}__forest__s1")["algo"] == algo
+
+
+def test_avoid_resumes_from_its_checkpoint(work, encoder_ckpt):
+    base = ["--env-id", "FakeQuadAvoid-v0", "--encoder-checkpoint", str(encoder_ckpt), "--run-root", str(work / "runs"), "--run-name", "resume", *TINY_Q]
+    assert avoid.main(base + ["--total-steps", "25"]) == 0
+    first = load_checkpoint(work / "runs" / "resume")
+    assert avoid.main(base + ["--total-steps", "45"]) == 0
+    second = load_checkpoint(work / "runs" / "resume")
+    assert (first["step"], second["step"]) == (25, 45)
+    assert second["episode"] >= first["episode"] and second["learner"]["updates"] > first["learner"]["updates"]
+
+
+def test_eval_avoid_prints_table_9_and_json_last(avoid_ckpt, work, capsys):
+    argv = ["--env-id", "FakeQuadAvoid-v0", "--checkpoint", str(avoid_ckpt), "--episodes", "3", "--seed-start", "1000000", "--json"]
+    assert eval_avoid.main(argv) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    last = json.loads(out[-1])
+    assert set(last) == {"success_rate", "episodes"} and last["episodes"] == 3
+    assert any("| D3RQN | paper |" in line for line in out) and any("| D3RQN | ours |" in line for line in out)
+    eval_dir = avoid_ckpt.parent / "eval"
+    assert (eval_dir / "learning_curve.png").stat().st_size > 0
+    res = json.loads((eval_dir / "results.json").read_text())
+    assert res["execution_hz"] > 0 and set(res["per_family"]) == {"forest", "dense", "urban"}
+
+
+@pytest.mark.parametrize("policy", ["straight", "random"])
+def test_eval_avoid_baselines(policy, work):
+    argv = ["--env-id", "FakeQuadAvoid-v0", "--policy", policy, "--episodes", "3", "--seed-start", "1000000", "--out", str(work / policy)]
+    assert eval_avoid.main(argv) == 0
+    assert json.loads((work / policy / "results.json").read_text())["episodes"] == 3
+
+
+def test_plan_trains_and_eval_plan_reports_table_6(plan_ckpt, capsys):
+    ckpt = load_checkpoint(plan_ckpt)
+    assert ckpt["kind"] == "planner" and ckpt["step"] == 40 and ckpt["learner"]["updates"] > 0
+    argv = ["--env-id", "FakeQuadPlan-v0", "--checkpoint", str(plan_ckpt), "--episodes", "3", "--seed-start", "1000000", "--json", "--plots", "2"]
+    assert eval_plan.main(argv) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    last = json.loads(out[-1])
+    assert set(last) == {"sr30", "sr50", "sr100", "avg_steps", "astar_ratio"}
+    assert last["sr30"] <= last["sr50"] <= last["sr100"] <= 1.0
+    assert (plan_ckpt.parent / "eval" / "paths.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("algo", ["dqn", "d3qn"])
+def test_plan_baselines_train(work, algo):
+    assert plan.main(["--env-id", "FakeQuadPlan-v0", "--algo", algo, "--run-root", str(work / "runs"), *TINY_Q, "--total-steps", "20"]) == 0
+
+
+def test_export_from_checkpoints_matches_the_trained_torch_nets(work, encoder_ckpt, avoid_ckpt, plan_ckpt):
+    out = work / "exported"
+    argv = ["--init", "checkpoint", "--checkpoint", f"{encoder_ckpt},{avoid_ckpt},{plan_ckpt}", "--out", str(out)]
+    assert export.main(argv) == 0
+    card = json.loads((out / "avoid_policy.card.json").read_text())
+    assert card["training"]["init"] == "checkpoint" and card["training"]["steps"] == 40
+    assert "success_rate" in card["evaluation"]  # from the eval-avoid run above (module order)
+    sess = ort.InferenceSession(str(out / "avoid_policy.onnx"), providers=["CPUExecutionProvider"])
+    x = np.load(out / "avoid_policy.ref" / "input_features.npy")
+    from train import networks
+
+    net = networks.make_avoid_net("d3rqn")
+    net.load_state_dict(load_checkpoint(avoid_ckpt)["model"])
+    export.round_to_fp16(net)
+    with torch.no_grad():
+        want = net(torch.from_numpy(x)).numpy()
+    assert np.max(np.abs(sess.run(["q"], {"features": x})[0] - want)) <= 1e-4
+
+
+def test_cli_lists_every_command_and_dispatches(capsys):
+    assert cli.main([]) == 2
+    assert set(cli.COMMANDS) == {"collect", "encoder", "avoid", "eval-avoid", "plan", "eval-plan", "export"}
+    for name in cli.COMMANDS:
+        with pytest.raises(SystemExit) as exc:
+            cli.main([name, "--help"])
+        assert exc.value.code == 0
+    assert "--seed" in capsys.readouterr().out

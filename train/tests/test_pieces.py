@@ -1,0 +1,142 @@
+"""Unit checks of the training pieces on synthetic data: the config parser, the episodic replay's
+windows (what Omega_t and Omega_{t+1} contain), the double-DQN target of eq. 5, the contrastive
+loss of eq. 8 and the augmentations of 3.3.1."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pytest
+import torch
+
+from train import config, networks
+from train.dqn import DoubleDQN, epsilon_at
+from train.replay import Batch, DeltaCodec, EpisodeReplay, FeatureCodec, Window, window_indices
+from train.vision import augment_batch, augmentation, contrastive_loss, dif, preprocess
+
+
+@dataclass
+class _Cfg:
+    seed: int = 1
+    """the seed"""
+    lr: float = 5e-5
+    """learning rate"""
+    algo: Literal["dqn", "d3rqn"] = "d3rqn"
+    """which"""
+    path: Path | None = None
+    """where"""
+    resume: bool = True
+    """resume?"""
+
+
+def test_config_parses_typed_flags_with_field_docstrings_as_help():
+    cfg = config.parse(_Cfg, ["--seed", "3", "--lr", "1e-3", "--algo", "dqn", "--path", "/x", "--no-resume"])
+    assert cfg == _Cfg(3, 1e-3, "dqn", Path("/x"), False)
+    assert config.parse(_Cfg, []) == _Cfg()
+    assert config.parse(_Cfg, ["--path", "none"]).path is None
+    assert "learning rate" in config.build_parser(_Cfg).format_help()
+    with pytest.raises(SystemExit):
+        config.parse(_Cfg, ["--algo", "ppo"])
+
+
+def test_window_indices_repeat_the_first_observation():
+    assert window_indices(np.array([0]), 5).tolist() == [[0, 0, 0, 0, 0, 1]]
+    assert window_indices(np.array([6]), 5).tolist() == [[2, 3, 4, 5, 6, 7]]
+
+
+def test_replay_windows_are_omega_t_and_omega_t_plus_1():
+    replay = EpisodeReplay(capacity=100, window=5, codec=FeatureCodec())
+    obs = np.arange(8, dtype=np.float32)[:, None].repeat(3, 1)  # obs k has value k
+    replay.push(obs, actions=list(range(7)), rewards=np.arange(7) * 10.0, terminated=[False] * 6 + [True])
+    batch = replay.sample(64, np.random.default_rng(0))
+    for o, n, a, r, d in zip(batch.obs, batch.next_obs, batch.actions, batch.rewards, batch.terminated):
+        t = int(a)  # action t was taken at step t in this episode
+        assert o[:, 0].tolist() == [max(t + k, 0) for k in range(-4, 1)]
+        assert n[:, 0].tolist() == [max(t + k, 0) for k in range(-3, 2)]
+        assert r == 10.0 * t and d == (t == 6)
+
+
+def test_replay_is_fifo_by_transitions_and_window_matches_acting():
+    replay = EpisodeReplay(capacity=10, window=5, codec=FeatureCodec())
+    for _ in range(4):
+        replay.push(np.zeros((5, 2)), [0] * 4, [0.0] * 4, [False] * 4)
+    assert len(replay) == 8 and len(replay.episodes) == 2
+    w = Window(5)
+    w.reset(np.array([1.0]))
+    w.push(np.array([2.0]))
+    assert w.array()[:, 0].tolist() == [1, 1, 1, 1, 2]
+
+
+def test_delta_codec_reconstructs_planner_maps():
+    rng = np.random.default_rng(0)
+    base = (rng.random((3, 120, 160)) > 0.9).astype(np.float32)
+    frames = np.stack([base] * 6)
+    for k in range(6):
+        frames[k, 2, 10 + k, 20:25] = 1.0
+    codec = DeltaCodec()
+    stored = codec.encode(frames)
+    assert np.array_equal(codec.decode(stored, np.array([5, 0, 3])), frames[[5, 0, 3]])
+    assert codec.nbytes(stored) < frames.nbytes / 4
+
+
+def test_double_dqn_target_uses_online_argmax_and_target_values():
+    torch.manual_seed(0)
+    learner = DoubleDQN(networks.make_avoid_net("d3rqn"), lr=5e-5, gamma=0.99, target_update=400, max_grad_norm=10)
+    with torch.no_grad():
+        for p in learner.target.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    rng = np.random.default_rng(0)
+    batch = Batch(
+        obs=rng.random((4, 5, 256), dtype=np.float32),
+        next_obs=rng.random((4, 5, 256), dtype=np.float32),
+        actions=np.array([0, 1, 2, 3]),
+        rewards=np.array([1.0, -1.0, 0.5, 2.0], np.float32),
+        terminated=np.array([False, True, False, False]),
+    )
+    nxt = torch.as_tensor(batch.next_obs)
+    with torch.no_grad():
+        pick = learner.online(nxt).argmax(-1)
+        want = torch.as_tensor(batch.rewards) + 0.99 * learner.target(nxt)[torch.arange(4), pick] * torch.tensor([1.0, 0.0, 1.0, 1.0])
+    assert torch.allclose(learner.td_target(batch), want, atol=1e-6)
+    stats = learner.update(batch)
+    assert math.isfinite(stats.loss) and learner.updates == 1
+
+
+def test_target_network_syncs_every_target_update_steps():
+    torch.manual_seed(0)
+    learner = DoubleDQN(networks.make_avoid_net("dqn"), lr=1e-3, gamma=0.99, target_update=2, max_grad_norm=10)
+    rng = np.random.default_rng(0)
+    batch = Batch(rng.random((8, 5, 256), dtype=np.float32), rng.random((8, 5, 256), dtype=np.float32), rng.integers(0, 5, 8), rng.random(8).astype(np.float32), np.zeros(8, bool))
+    w_target = lambda: next(learner.target.parameters()).clone()  # noqa: E731
+    before = w_target()
+    learner.update(batch)
+    assert torch.equal(w_target(), before)
+    learner.update(batch)
+    assert torch.equal(w_target(), next(learner.online.parameters()))
+    assert epsilon_at(0, 1.0, 0.1, 10) == 1.0 and epsilon_at(5, 1.0, 0.1, 10) == pytest.approx(0.55) and epsilon_at(99, 1.0, 0.1, 10) == 0.1
+
+
+def test_dif_is_normalised_euclidean_in_0_1_and_loss_is_eq_8():
+    zeros, ones = torch.zeros(2, 256), torch.ones(2, 256)
+    assert torch.allclose(dif(zeros, ones), torch.ones(2))
+    assert torch.allclose(dif(ones, ones), torch.zeros(2))
+    loss, pos, neg = contrastive_loss(ones, ones, zeros)  # perfect: identical positives, opposite negatives
+    assert loss.item() == pytest.approx(0.0) and pos.item() == 0.0 and neg.item() == pytest.approx(1.0)
+    loss, _, _ = contrastive_loss(ones, zeros, ones)  # worst case
+    assert loss.item() == pytest.approx(2.0)
+
+
+def test_augmentations_keep_shape_and_range_and_differ_per_image():
+    torch.manual_seed(0)
+    img = preprocess(np.random.default_rng(0).integers(0, 256, (2, 240, 320, 3), dtype=np.uint8))
+    assert img.shape == (2, 3, 240, 320) and img.dtype == torch.float32 and float(img.max()) <= 1.0
+    same = img[:1].repeat(4, 1, 1, 1)
+    out = augment_batch(augmentation(), same)
+    assert out.shape == same.shape and float(out.min()) >= 0.0 and float(out.max()) <= 1.0
+    assert not all(torch.equal(out[0], out[k]) for k in range(1, 4))
+    with pytest.raises(TypeError):
+        preprocess(np.zeros((240, 320, 3), np.float32))

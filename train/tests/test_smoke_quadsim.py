@@ -1,0 +1,70 @@
+"""The real entry points on the real simulator (QuadAvoid-v0, QuadPlan-v0, quadsim.astar/rrt),
+on a budget of seconds. Nothing here is skipped: without `quadsim` every test fails with the
+command that builds it (see conftest.require_quadsim)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import require_quadsim
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    require_quadsim()
+    return tmp_path_factory.mktemp("sim")
+
+
+def test_env_api_contract(sim):
+    from train import simenv
+
+    env = simenv.make("QuadAvoid-v0", family="forest")
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (240, 320, 3) and obs.dtype == np.uint8 and env.action_space.n == 5
+    obs, r, term, trunc, info = env.step(0)
+    assert {"position_ned", "nearest_obstacle_m", "collision", "success", "family", "decisions"} <= set(info)
+    assert simenv.eval_seed_start() >= 1_000_000
+    env = simenv.make("QuadPlan-v0")
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (3, 120, 160) and obs.dtype == np.float32 and env.action_space.n == 12
+    assert {"position_px", "goal_px", "astar_steps", "success"} <= set(info)
+
+
+def test_collect_encoder_avoid_eval_export_on_the_simulator(sim, capsys):
+    from train import avoid, collect, eval_avoid, export, train_encoder
+
+    images = sim / "images.npy"
+    assert collect.main(["--out", str(images), "--images", "6", "--keep-every", "1"]) == 0
+    runs = sim / "runs"
+    assert train_encoder.main(["--images", str(images), "--steps", "1", "--batch-size", "2", "--run-root", str(runs)]) == 0
+    enc = runs / "encoder__separate__s1" / "checkpoint.pt"
+    tiny = ["--total-steps", "30", "--learning-starts", "10", "--batch-size", "4", "--log-every", "10", "--checkpoint-every", "30"]
+    assert avoid.main(["--encoder-checkpoint", str(enc), "--run-root", str(runs), *tiny]) == 0
+    ckpt = runs / "avoid__d3rqn__mixed__s1" / "checkpoint.pt"
+    capsys.readouterr()
+    assert eval_avoid.main(["--checkpoint", str(ckpt), "--episodes", "3", "--json"]) == 0
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["episodes"] == 3 and 0.0 <= last["success_rate"] <= 1.0
+    assert export.main(["--init", "checkpoint", "--checkpoint", f"{enc},{ckpt}", "--models", "encoder,avoid_policy", "--out", str(sim / "models")]) == 0
+
+
+def test_plan_and_eval_plan_with_astar_and_rrt_on_the_simulator(sim, capsys):
+    from train import eval_plan, plan
+
+    runs = sim / "runs"
+    tiny = ["--total-steps", "120", "--learning-starts", "20", "--batch-size", "4", "--log-every", "20", "--checkpoint-every", "120"]
+    assert plan.main(["--run-root", str(runs), *tiny]) == 0
+    ckpt = runs / "plan__d3rqn__s1" / "checkpoint.pt"
+    for policy in ("checkpoint", "astar", "rrt"):
+        capsys.readouterr()
+        argv = ["--policy", policy, "--episodes", "3", "--json", "--out", str(sim / f"eval-{policy}")]
+        if policy == "checkpoint":
+            argv += ["--checkpoint", str(ckpt)]
+        assert eval_plan.main(argv) == 0
+        last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert set(last) == {"sr30", "sr50", "sr100", "avg_steps", "astar_ratio"}
+        if policy == "astar":
+            assert last["sr100"] == 1.0 and last["astar_ratio"] == pytest.approx(1.0)

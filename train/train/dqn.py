@@ -1,0 +1,108 @@
+"""Double DQN on observation windows, shared by the avoidance and planning trainers.
+
+Loss eq. 4 on the last step of each window, with the double-DQN target of eq. 5 as used by
+D3QN/D3RQN: the online net picks ``argmax_a Q(Omega_{t+1}, a; theta)``, the target net
+evaluates it. Targets do not bootstrap through terminations (collision, goal); a truncation
+(the 50-decision success, a planner step limit) does bootstrap.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from train.networks import QNet
+from train.replay import Batch
+
+
+@dataclass
+class UpdateStats:
+    loss: float
+    q_mean: float
+    target_mean: float
+    grad_norm: float
+
+
+def epsilon_at(step: int, start: float, end: float, decay_steps: int) -> float:
+    """Linear schedule from ``start`` to ``end`` over ``decay_steps`` env steps, then flat."""
+    if decay_steps <= 0 or step >= decay_steps:
+        return end
+    frac = max(step, 0) / decay_steps
+    return start + frac * (end - start)
+
+
+@torch.no_grad()
+def greedy_action(net: QNet, window: np.ndarray) -> int:
+    """argmax_a Q(Omega_t, a) for one window ``[T, ...]`` (eq. 6)."""
+    q = net(torch.as_tensor(window, dtype=torch.float32).unsqueeze(0))
+    return int(q.argmax(dim=-1).item())
+
+
+def epsilon_greedy(net: QNet, window: np.ndarray, epsilon: float, rng: np.random.Generator) -> int:
+    if rng.random() < epsilon:
+        return int(rng.integers(net.n_actions))
+    return greedy_action(net, window)
+
+
+class DoubleDQN:
+    """Online/target pair with Adam; ``update`` does one gradient step on a replay batch."""
+
+    def __init__(self, net: QNet, lr: float, gamma: float, target_update: int, max_grad_norm: float, loss: str = "mse") -> None:
+        if loss not in ("mse", "huber"):
+            raise ValueError(f"loss must be mse or huber, got {loss!r}")
+        self.online = net
+        self.target = copy.deepcopy(net).eval()
+        for p in self.target.parameters():
+            p.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=lr)
+        self.gamma = gamma
+        self.target_update = target_update
+        self.max_grad_norm = max_grad_norm
+        self.loss_kind = loss
+        self.updates = 0
+
+    def td_target(self, batch: Batch) -> torch.Tensor:
+        next_obs = torch.as_tensor(batch.next_obs, dtype=torch.float32)
+        rewards = torch.as_tensor(batch.rewards, dtype=torch.float32)
+        not_done = 1.0 - torch.as_tensor(batch.terminated, dtype=torch.float32)
+        with torch.no_grad():
+            best = self.online(next_obs).argmax(dim=-1, keepdim=True)
+            q_next = self.target(next_obs).gather(1, best).squeeze(1)
+        return rewards + self.gamma * not_done * q_next
+
+    def update(self, batch: Batch) -> UpdateStats:
+        self.online.train()
+        obs = torch.as_tensor(batch.obs, dtype=torch.float32)
+        actions = torch.as_tensor(batch.actions, dtype=torch.int64)
+        target = self.td_target(batch)
+        q = self.online(obs).gather(1, actions[:, None]).squeeze(1)
+        loss = F.mse_loss(q, target) if self.loss_kind == "mse" else F.smooth_l1_loss(q, target)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.online.parameters(), self.max_grad_norm)
+        self.optimizer.step()
+        self.updates += 1
+        if self.updates % self.target_update == 0:
+            self.sync_target()
+        return UpdateStats(float(loss.item()), float(q.mean().item()), float(target.mean().item()), float(grad_norm))
+
+    def sync_target(self) -> None:
+        self.target.load_state_dict(self.online.state_dict())
+
+    def state(self) -> dict:
+        return {
+            "model": self.online.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "updates": self.updates,
+        }
+
+    def load_state(self, state: dict) -> None:
+        self.online.load_state_dict(state["model"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.updates = int(state["updates"])

@@ -1,0 +1,192 @@
+"""``python -m train eval-plan``: a planner on held-out maps (4.1.2, Table 6, Figs. 9 and 10).
+
+Map ``k`` uses seed ``seed_start + k`` (the env's evaluation range by default). The policy steps
+greedily (eq. 6) for up to 100 steps; SR(n) is the fraction of maps whose goal was reached within
+n steps, AS the mean step count of the successful ones (within 100), and the A* ratio the mean of
+steps / A*-optimal steps (``info["astar_steps"]``) over successes. Baselines: ``random``, and
+``astar`` / ``rrt`` from ``quadsim`` (their action lists are replayed in the env, so every
+policy is scored by the same transition function). Writes ``table.md`` (Table 6 with the paper's
+rows), ``results.json``, ``paths.png`` (Fig. 10 style) and, for a trained run,
+``learning_curve.png``; ``--json`` prints ``{"sr30","sr50","sr100","avg_steps","astar_ratio"}`` last.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from train import config as cfglib
+from train import networks, simenv, spec
+from train.common import load_checkpoint, seed_everything, write_json
+from train.dqn import greedy_action
+from train.replay import Window
+from train.report import learning_curve_png, table_6
+
+MAX_STEPS = 100
+SR_AT = (30, 50, 100)
+
+
+@dataclass
+class EvalPlanConfig:
+    """Evaluate a planner (or the random/A*/RRT baselines) on held-out maps."""
+
+    checkpoint: Path | None = None
+    """planner checkpoint (runs/<run>/checkpoint.pt or the run folder); needed for --policy checkpoint"""
+    policy: Literal["checkpoint", "random", "astar", "rrt"] = "checkpoint"
+    """what plans: the trained network or a Table 6 baseline"""
+    episodes: int = 1000
+    """held-out maps"""
+    seed_start: int | None = None
+    """first map seed; default the env's evaluation range (train.envs.EVAL_SEED_START)"""
+    env_id: str = "QuadPlan-v0"
+    """Gymnasium env id (tests substitute a fake with the same API)"""
+    out: Path | None = None
+    """folder for table.md, results.json and PNGs; default <run>/eval or runs/eval-plan__<policy>"""
+    plots: int = 6
+    """paths to draw into paths.png (Fig. 10 has 6)"""
+    seed: int = 0
+    """seed for the random baseline and RRT"""
+    json: bool = False
+    """print {"sr30","sr50","sr100","avg_steps","astar_ratio"} as JSON on the last line"""
+    threads: int = 1
+    """torch CPU threads"""
+
+
+def _rc(p) -> tuple[int, int]:
+    return int(round(float(p[0]))), int(round(float(p[1])))
+
+
+def occupancy(obs: np.ndarray) -> np.ndarray:
+    """The obstacle channel of a planner observation as a uint8 0/1 grid [120, 160]."""
+    return (np.asarray(obs)[0] > 0.5).astype(np.uint8)
+
+
+def _classical(policy: str, obs, info, seed: int) -> list[int] | None:
+    qs = simenv.quadsim()
+    occ, start, goal = occupancy(obs), _rc(info["position_px"]), _rc(info["goal_px"])
+    if policy == "astar":
+        path = qs.astar(occ, start, goal)
+    else:
+        path = qs.rrt(occ, start, goal, seed)
+    return None if path is None else [int(a) for a in path]
+
+
+def evaluate(cfg: EvalPlanConfig) -> dict:
+    seed_everything(cfg.seed, cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    if cfg.episodes <= 0:
+        raise ValueError("--episodes must be positive")
+    seed_start = cfg.seed_start if cfg.seed_start is not None else simenv.eval_seed_start()
+    net, ckpt = None, None
+    if cfg.policy == "checkpoint":
+        if cfg.checkpoint is None:
+            raise ValueError("--policy checkpoint needs --checkpoint runs/<run>/checkpoint.pt (from `python -m train plan`)")
+        ckpt = load_checkpoint(cfg.checkpoint)
+        if ckpt.get("kind") != "planner":
+            raise ValueError(f"{cfg.checkpoint}: a {ckpt.get('kind')!r} checkpoint, not a planner")
+        net = networks.make_planner_net(ckpt["algo"])
+        net.load_state_dict(ckpt["model"])
+        net.eval()
+    label = ckpt["algo"].upper() if ckpt else {"random": "Random", "astar": "A*", "rrt": "RRT"}[cfg.policy]
+    env = simenv.make(cfg.env_id)
+    window = Window(spec.WINDOW)
+    steps_to_goal: list[int | None] = []
+    ratios: list[float] = []
+    drawn = []
+    for k in tqdm(range(cfg.episodes), desc=f"eval-plan {label}", unit="map", mininterval=2.0):
+        obs, info = env.reset(seed=seed_start + k)
+        first_obs, astar_steps = obs, info.get("astar_steps")
+        path = [_rc(info["position_px"])]
+        plan = _classical(cfg.policy, obs, info, cfg.seed + k) if cfg.policy in ("astar", "rrt") else None
+        window.reset(np.asarray(obs, np.float32))
+        reached, steps = None, 0
+        while steps < MAX_STEPS:
+            if cfg.policy == "checkpoint":
+                a = greedy_action(net, window.array())
+            elif cfg.policy == "random":
+                a = int(rng.integers(spec.PLAN_N_ACTIONS))
+            else:
+                if plan is None or steps >= len(plan):
+                    break
+                a = plan[steps]
+            obs, _, terminated, truncated, info = env.step(a)
+            steps += 1
+            window.push(np.asarray(obs, np.float32))
+            path.append(_rc(info["position_px"]))
+            if info.get("success", False):
+                reached = steps
+                break
+            if terminated or truncated:
+                break
+        steps_to_goal.append(reached)
+        if reached is not None and astar_steps:
+            ratios.append(reached / float(astar_steps))
+        if len(drawn) < cfg.plots:
+            drawn.append((occupancy(first_obs), path, _rc(info["goal_px"]), reached))
+    env.close()
+    ok = [s for s in steps_to_goal if s is not None]
+    result = {
+        "policy": label,
+        "episodes": cfg.episodes,
+        "seed_start": seed_start,
+        **{f"sr{n}": sum(1 for s in ok if s <= n) / cfg.episodes for n in SR_AT},
+        "avg_steps": float(np.mean(ok)) if ok else None,
+        "astar_ratio": float(np.mean(ratios)) if ratios else None,
+        "checkpoint": str(cfg.checkpoint) if ckpt else None,
+        "training_steps": ckpt.get("step") if ckpt else None,
+    }
+    run = Path(ckpt["run_dir"]) if ckpt and ckpt.get("run_dir") else None
+    out = Path(cfg.out) if cfg.out else (run / "eval" if run else Path("runs") / f"eval-plan__{cfg.policy}")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(table_6([result]))
+    result["paths_png"] = str(paths_png(drawn, out / "paths.png", label)) if drawn else None
+    if run is not None:
+        png = learning_curve_png({label: run / "curve.csv"}, out / "learning_curve.png", f"global planning, {label}")
+        result["learning_curve_png"] = str(png) if png else None
+        write_json(run / "evaluation.json", result)
+    write_json(out / "results.json", result)
+    result["out"] = str(out)
+    return result
+
+
+def paths_png(drawn, out: Path, label: str) -> Path:
+    """Fig. 10 style: obstacle map, start (green), goal (red), visited positions (blue)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = min(3, len(drawn))
+    rows = (len(drawn) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for ax, (occ, path, goal, reached) in zip(axes.flat, drawn):
+        ax.imshow(occ, cmap="Greys", vmin=0, vmax=1, origin="upper")
+        p = np.asarray(path)
+        ax.plot(p[:, 1], p[:, 0], "-o", color="tab:blue", markersize=2, linewidth=1)
+        ax.plot(p[0, 1], p[0, 0], "o", color="tab:green", markersize=6)
+        ax.plot(goal[1], goal[0], "*", color="tab:red", markersize=10)
+        ax.set_title(f"{label}: {'reached in %d' % reached if reached else 'not reached'}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    cfg = cfglib.parse(EvalPlanConfig, argv, prog="python -m train eval-plan")
+    result = evaluate(cfg)
+    print((Path(result["out"]) / "table.md").read_text())
+    if cfg.json:
+        print(json.dumps({k: result[k] for k in ("sr30", "sr50", "sr100", "avg_steps", "astar_ratio")}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

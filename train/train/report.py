@@ -1,0 +1,105 @@
+"""Markdown tables and plots for the evaluation commands (paper Tables 6 and 9, Figs. 9, 10, 13)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from train.common import read_csv
+
+PAPER_TABLE_9 = [
+    # policy, training time, execution frequency, success rate
+    ("Straight", "-", "-", 0.0),
+    ("Random", "-", "-", 0.002),
+    ("DQN", "10.2 h", "15 Hz", 0.113),
+    ("D3QN", "11.5 h", "15 Hz", 0.144),
+    ("DRQN", "16.1 h", "15 Hz", 0.732),
+    ("D3RQN", "16.0 h", "15 Hz", 0.996),
+]
+
+PAPER_TABLE_6 = [
+    # policy, SR30, SR50, SR100, average steps when successful
+    ("Random", 0.0, 0.0, 0.0, None),
+    ("DQN", 0.612, 0.625, 0.629, 24.22),
+    ("D3QN", 0.735, 0.738, 0.740, 23.95),
+    ("RRT", 0.926, 0.968, 0.997, 39.68),
+    ("D3RQN", 0.972, 0.973, 0.973, 22.31),
+]
+
+
+def _fmt(x, digits=3) -> str:
+    if x is None or (isinstance(x, float) and np.isnan(x)):
+        return "-"
+    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
+
+
+def table_9(ours: dict, families: Sequence[str]) -> str:
+    """Paper Table 9 with our row(s) appended; per-family success rates in extra columns."""
+    fam_cols = " | ".join(f"SR {f}" for f in families)
+    lines = [
+        f"| Policy | Source | Training Time | Execution Frequency | Success Rate | {fam_cols} | Episodes |",
+        "|---|---|---|---|---|" + "---|" * len(families) + "---|",
+    ]
+    blank = " | ".join("-" for _ in families)
+    for name, tt, hz, sr in PAPER_TABLE_9:
+        lines.append(f"| {name} | paper | {tt} | {hz} | {sr:.3f} | {blank} | 2000 |")
+    per = " | ".join(_fmt(ours["per_family"].get(f, {}).get("success_rate")) for f in families)
+    tt = "-" if ours.get("training_h") is None else f"{ours['training_h']:.2f} h"
+    hz = "-" if ours.get("execution_hz") is None else f"{ours['execution_hz']:.1f} Hz"
+    lines.append(f"| {ours['policy']} | ours | {tt} | {hz} | {ours['success_rate']:.3f} | {per} | {ours['episodes']} |")
+    return "\n".join(lines) + "\n"
+
+
+def table_6(ours: Sequence[dict]) -> str:
+    lines = ["| Policy | Source | SR (30 Steps) | SR (50 Steps) | SR (100 Steps) | AS | A* ratio | Maps |", "|---|---|---|---|---|---|---|---|"]
+    for name, a, b, c, d in PAPER_TABLE_6:
+        lines.append(f"| {name} | paper | {a:.3f} | {b:.3f} | {c:.3f} | {_fmt(d, 2)} | - | - |")
+    for row in ours:
+        lines.append(
+            f"| {row['policy']} | ours | {row['sr30']:.3f} | {row['sr50']:.3f} | {row['sr100']:.3f} | "
+            f"{_fmt(row['avg_steps'], 2)} | {_fmt(row['astar_ratio'], 3)} | {row['episodes']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _smooth(y: np.ndarray, k: int) -> np.ndarray:
+    if len(y) == 0:
+        return y
+    k = max(1, min(k, len(y)))
+    c = np.cumsum(np.insert(y, 0, 0.0))
+    out = np.empty_like(y, dtype=float)
+    for n in range(len(y)):
+        lo = max(0, n - k + 1)
+        out[n] = (c[n + 1] - c[lo]) / (n + 1 - lo)
+    return out
+
+
+def learning_curve_png(curves: dict[str, Path], out: Path, title: str, smooth: int = 100) -> Path | None:
+    """Fig. 9/13 style: smoothed episodic return and success rate against env steps, one line per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = {k: Path(v) for k, v in curves.items() if v is not None and Path(v).exists()}
+    if not curves:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for label, path in curves.items():
+        cols = read_csv(path)
+        step = np.asarray(cols["step"])
+        axes[0].plot(step, _smooth(np.asarray(cols["return"]), smooth), label=label)
+        if "success" in cols:
+            axes[1].plot(step, _smooth(np.asarray(cols["success"]), smooth), label=label)
+    axes[0].set(xlabel="env steps", ylabel="episodic return", title=title)
+    axes[1].set(xlabel="env steps", ylabel=f"success rate ({smooth}-episode mean)", ylim=(-0.02, 1.02))
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,196 @@
+"""``python -m train encoder``: contrastive training of the encoder (eq. 8, Algorithm 2's encoder
+phase, Table 7).
+
+Each step draws a batch ``o_i`` and a batch ``o_j`` of other images, augments ``o_i`` twice and
+``o_j`` once (3.3.1), and minimises ``Dif(z_i, z_i') + [1 - Dif(z_i, z_j)]`` with Dif the
+Euclidean distance divided by sqrt(256) (features are sigmoid outputs in [0, 1]^256, so Dif is
+in [0, 1]). ``--negatives shifted`` reuses the batch's own second views as negatives (z_j =
+z'_{i+1}): one encoder pass fewer per step, the same loss otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from train import config as cfglib
+from train import networks, spec
+from train.collect import DEFAULT_IMAGES
+from train.common import load_checkpoint, rng_state, run_dir, save_checkpoint, seed_everything, set_rng_state, write_json
+from train.vision import augment_batch, augmentation, contrastive_loss, preprocess
+
+
+@dataclass
+class EncoderConfig:
+    """Train the Table 2 encoder with the contrastive loss of eq. 8 on collected images."""
+
+    images: Path = DEFAULT_IMAGES
+    """uint8 .npy [N, 240, 320, 3] RGB from `python -m train collect`"""
+    seed: int = 1
+    """seed for batch sampling, augmentations and network init"""
+    steps: int = 20_000
+    """gradient steps"""
+    batch_size: int = 64
+    """images per batch (Table 7)"""
+    lr: float = 5e-5
+    """Adam learning rate (Table 7)"""
+    negatives: Literal["separate", "shifted"] = "separate"
+    """separate: a second batch o_j (Algorithm 2); shifted: other images' second views"""
+    run_root: Path = Path("runs")
+    """folder holding one subfolder per run"""
+    run_name: str | None = None
+    """run folder name; default encoder__<negatives>__s<seed>"""
+    checkpoint_every: int = 500
+    """steps between resumable checkpoints (and one at the end)"""
+    resume: bool = True
+    """continue from runs/<run>/checkpoint.pt when it exists"""
+    log_every: int = 10
+    """steps between tensorboard scalars"""
+    threads: int = 1
+    """torch CPU threads"""
+
+
+def _name(cfg: EncoderConfig) -> str:
+    return cfg.run_name or f"encoder__{cfg.negatives}__s{cfg.seed}"
+
+
+def load_images(path: Path) -> np.ndarray:
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no images; collect them with `python -m train collect --out {path}`")
+    images = np.load(path, mmap_mode="r")
+    want = (spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH, 3)
+    if images.dtype != np.uint8 or images.ndim != 4 or tuple(images.shape[1:]) != want:
+        raise ValueError(f"{path}: images are {images.dtype} {images.shape}, want uint8 [N, {want[0]}, {want[1]}, 3]")
+    if len(images) < 2:
+        raise ValueError(f"{path}: need at least 2 images for negative pairs, found {len(images)}")
+    return images
+
+
+def sample_pairs(n: int, batch: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Indices i (distinct when n >= batch) and j with j != i elementwise: a negative pair is
+    always two different images, for both --negatives modes."""
+    i = rng.choice(n, batch, replace=False) if n >= batch else rng.integers(0, n, batch)
+    j = (i + rng.integers(1, n, batch)) % n
+    return i, j
+
+
+def train(cfg: EncoderConfig) -> dict:
+    from torch.utils.tensorboard import SummaryWriter
+
+    seed_everything(cfg.seed, cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    images = load_images(cfg.images)
+    out = run_dir(cfg.run_root, _name(cfg))
+    encoder = networks.Encoder()
+    opt = torch.optim.Adam(encoder.parameters(), lr=cfg.lr)
+    step, wall = 0, 0.0
+    ckpt_path = out / "checkpoint.pt"
+    if cfg.resume and ckpt_path.exists():
+        ckpt = load_checkpoint(ckpt_path)
+        if ckpt.get("kind") != "encoder":
+            raise ValueError(f"{ckpt_path}: holds a {ckpt.get('kind')} checkpoint; pick another --run-name")
+        encoder.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        step, wall = ckpt["step"], ckpt["wall_s"]
+        set_rng_state(ckpt["rng"], rng)
+        print(f"resumed {ckpt_path} at step {step}")
+
+    def save(evaluation: dict) -> None:
+        save_checkpoint(
+            ckpt_path,
+            {
+                "kind": "encoder",
+                "algo": "contrastive",
+                "model": encoder.state_dict(),
+                "optimizer": opt.state_dict(),
+                "config": cfglib.to_dict(cfg),
+                "seed": cfg.seed,
+                "step": step,
+                "wall_s": wall,
+                "run_name": _name(cfg),
+                "run_dir": str(out),
+                "images": str(cfg.images),
+                "rng": rng_state(rng),
+                "evaluation": evaluation,
+            },
+        )
+
+    aug = augmentation()
+    writer = SummaryWriter(str(out))
+    t_start = time.perf_counter() - wall
+    timing = {"augment_s": 0.0, "fwd_bwd_s": 0.0, "steps": 0}
+    last = {}
+    bar = tqdm(total=cfg.steps, initial=step, desc=_name(cfg), unit="step", mininterval=2.0)
+    encoder.train()
+    while step < cfg.steps:
+        i, j = sample_pairs(len(images), cfg.batch_size, rng)
+        t0 = time.perf_counter()
+        x_i = preprocess(np.ascontiguousarray(images[i]))
+        v1, v2 = augment_batch(aug, x_i), augment_batch(aug, x_i)
+        vj = augment_batch(aug, preprocess(np.ascontiguousarray(images[j]))) if cfg.negatives == "separate" else None
+        t1 = time.perf_counter()
+        if vj is None:
+            z = encoder(torch.cat([v1, v2]))
+            z_i, z_i2 = z[: cfg.batch_size], z[cfg.batch_size :]
+            z_j = torch.roll(z_i2, 1, dims=0)
+        else:
+            z = encoder(torch.cat([v1, v2, vj]))
+            z_i, z_i2, z_j = z.split(cfg.batch_size)
+        loss, pos, neg = contrastive_loss(z_i, z_i2, z_j)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        t2 = time.perf_counter()
+        step += 1
+        timing["augment_s"] += t1 - t0
+        timing["fwd_bwd_s"] += t2 - t1
+        timing["steps"] += 1
+        last = {"loss": float(loss.item()), "positive_dif": float(pos), "negative_dif": float(neg)}
+        bar.update(1)
+        if step % cfg.log_every == 0 or step == cfg.steps:
+            writer.add_scalar("losses/contrastive", last["loss"], step)
+            writer.add_scalar("losses/positive_dif", last["positive_dif"], step)
+            writer.add_scalar("losses/negative_dif", last["negative_dif"], step)
+            writer.add_scalar("perf/fwd_bwd_s_per_batch", t2 - t1, step)
+            writer.add_scalar("perf/augment_s_per_batch", t1 - t0, step)
+            writer.add_scalar("perf/images_per_s", (3 if vj is not None else 2) * cfg.batch_size / (t2 - t0), step)
+            bar.set_postfix(loss=f"{last['loss']:.3f}", pos=f"{last['positive_dif']:.3f}", neg=f"{last['negative_dif']:.3f}")
+        if step % cfg.checkpoint_every == 0:
+            wall = time.perf_counter() - t_start
+            save(last)
+    bar.close()
+    wall = time.perf_counter() - t_start
+    save(last)
+    writer.close()
+    n = max(timing["steps"], 1)
+    summary = {
+        "run_dir": str(out),
+        "checkpoint": str(ckpt_path),
+        "steps": step,
+        "wall_s": round(wall, 2),
+        "augment_s_per_batch": round(timing["augment_s"] / n, 4),
+        "fwd_bwd_s_per_batch": round(timing["fwd_bwd_s"] / n, 4),
+        "batch_size": cfg.batch_size,
+        "negatives": cfg.negatives,
+        **last,
+    }
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    cfg = cfglib.parse(EncoderConfig, argv, prog="python -m train encoder")
+    print(json.dumps(train(cfg)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
