@@ -1,0 +1,201 @@
+//! Camera frames to the companion over TCP (default 127.0.0.1:5600).
+//!
+//! Each frame is a 32-byte little-endian header followed by the pixels:
+//!
+//! | offset | size | field        | value                                   |
+//! |--------|------|--------------|-----------------------------------------|
+//! | 0      | 4    | magic        | `b"QCAM"`                               |
+//! | 4      | 2    | version      | 1                                       |
+//! | 6      | 2    | pixel_format | 1 = RGB8                                |
+//! | 8      | 8    | frame_id     | frame counter, 0-based, +1 per frame    |
+//! | 16     | 8    | sim_time_us  | simulation time of the frame, µs        |
+//! | 24     | 2    | width        | pixels (320)                            |
+//! | 26     | 2    | height       | pixels (240)                            |
+//! | 28     | 4    | payload_len  | width * height * 3                      |
+//!
+//! then `payload_len` bytes of RGB, row-major, top row first. Any number of clients may
+//! connect; each gets every frame from the moment it connects. In real time a client that
+//! falls behind by more than two frames loses frames (counted); in lockstep the simulation
+//! waits for it.
+
+use std::io::{self, Write};
+use std::net::{TcpListener, TcpStream};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+
+pub const MAGIC: [u8; 4] = *b"QCAM";
+pub const VERSION: u16 = 1;
+pub const PIXEL_FORMAT_RGB8: u16 = 1;
+pub const HEADER_LEN: usize = 32;
+
+/// The per-frame header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameHeader {
+    pub frame_id: u64,
+    pub sim_time_us: u64,
+    pub width: u16,
+    pub height: u16,
+    pub pixel_format: u16,
+    pub payload_len: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum HeaderError {
+    #[error("bad magic {0:?} (want b\"QCAM\")")]
+    Magic([u8; 4]),
+    #[error("camera stream version {0}, this reader knows 1")]
+    Version(u16),
+}
+
+impl FrameHeader {
+    pub fn rgb8(frame_id: u64, sim_time_us: u64, width: u16, height: u16) -> Self {
+        FrameHeader {
+            frame_id,
+            sim_time_us,
+            width,
+            height,
+            pixel_format: PIXEL_FORMAT_RGB8,
+            payload_len: u32::from(width) * u32::from(height) * 3,
+        }
+    }
+
+    pub fn encode(&self) -> [u8; HEADER_LEN] {
+        let mut b = [0u8; HEADER_LEN];
+        b[0..4].copy_from_slice(&MAGIC);
+        b[4..6].copy_from_slice(&VERSION.to_le_bytes());
+        b[6..8].copy_from_slice(&self.pixel_format.to_le_bytes());
+        b[8..16].copy_from_slice(&self.frame_id.to_le_bytes());
+        b[16..24].copy_from_slice(&self.sim_time_us.to_le_bytes());
+        b[24..26].copy_from_slice(&self.width.to_le_bytes());
+        b[26..28].copy_from_slice(&self.height.to_le_bytes());
+        b[28..32].copy_from_slice(&self.payload_len.to_le_bytes());
+        b
+    }
+
+    pub fn decode(b: &[u8; HEADER_LEN]) -> Result<Self, HeaderError> {
+        let magic = [b[0], b[1], b[2], b[3]];
+        if magic != MAGIC {
+            return Err(HeaderError::Magic(magic));
+        }
+        let u16_at = |i: usize| u16::from_le_bytes([b[i], b[i + 1]]);
+        let u64_at = |i: usize| u64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
+        let version = u16_at(4);
+        if version != VERSION {
+            return Err(HeaderError::Version(version));
+        }
+        Ok(FrameHeader {
+            pixel_format: u16_at(6),
+            frame_id: u64_at(8),
+            sim_time_us: u64_at(16),
+            width: u16_at(24),
+            height: u16_at(26),
+            payload_len: u32::from_le_bytes([b[28], b[29], b[30], b[31]]),
+        })
+    }
+}
+
+struct Client {
+    tx: SyncSender<Arc<Vec<u8>>>,
+}
+
+/// TCP frame server: an accept thread plus one writer thread per client.
+pub struct CameraServer {
+    clients: Arc<Mutex<Vec<Client>>>,
+    connected: Arc<AtomicU64>,
+    pub frames_sent: u64,
+    pub frames_dropped: u64,
+    pub local_port: u16,
+}
+
+impl CameraServer {
+    pub fn bind(host: &str, port: u16) -> io::Result<Self> {
+        let listener = TcpListener::bind((host, port))?;
+        let local_port = listener.local_addr()?.port();
+        let clients: Arc<Mutex<Vec<Client>>> = Arc::default();
+        let connected = Arc::new(AtomicU64::new(0));
+        let (c2, n2) = (clients.clone(), connected.clone());
+        std::thread::Builder::new().name("camera-accept".into()).spawn(move || {
+            for stream in listener.incoming().flatten() {
+                let _ = stream.set_nodelay(true);
+                let (tx, rx) = sync_channel::<Arc<Vec<u8>>>(2);
+                let spawned = std::thread::Builder::new().name("camera-client".into()).spawn(move || {
+                    let mut s: TcpStream = stream;
+                    while let Ok(frame) = rx.recv() {
+                        if s.write_all(&frame).is_err() {
+                            break;
+                        }
+                    }
+                });
+                if spawned.is_ok() {
+                    if let Ok(mut v) = c2.lock() {
+                        v.push(Client { tx });
+                        n2.fetch_add(1, Ordering::SeqCst);
+                    }
+                }
+            }
+        })?;
+        Ok(CameraServer { clients, connected, frames_sent: 0, frames_dropped: 0, local_port })
+    }
+
+    /// Connections accepted so far (including ones that have gone).
+    pub fn connections(&self) -> u64 {
+        self.connected.load(Ordering::SeqCst)
+    }
+
+    pub fn has_clients(&self) -> bool {
+        self.clients.lock().map(|v| !v.is_empty()).unwrap_or(false)
+    }
+
+    /// Sends a frame to every client. `wait`: block on slow clients (lockstep) instead of
+    /// dropping the frame for them.
+    pub fn publish(&mut self, header: &FrameHeader, rgb: &[u8], wait: bool) {
+        let mut buf = Vec::with_capacity(HEADER_LEN + rgb.len());
+        buf.extend_from_slice(&header.encode());
+        buf.extend_from_slice(rgb);
+        let frame = Arc::new(buf);
+        let Ok(mut clients) = self.clients.lock() else { return };
+        let mut sent = 0;
+        let mut dropped = 0;
+        clients.retain(|c| {
+            if wait {
+                let ok = c.tx.send(frame.clone()).is_ok();
+                sent += u64::from(ok);
+                ok
+            } else {
+                match c.tx.try_send(frame.clone()) {
+                    Ok(()) => {
+                        sent += 1;
+                        true
+                    }
+                    Err(TrySendError::Full(_)) => {
+                        dropped += 1;
+                        true
+                    }
+                    Err(TrySendError::Disconnected(_)) => false,
+                }
+            }
+        });
+        self.frames_sent += sent;
+        self.frames_dropped += dropped;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_is_32_bytes_little_endian_and_round_trips() {
+        let h = FrameHeader::rgb8(0x0102, 66_666, 320, 240);
+        let b = h.encode();
+        assert_eq!(&b[0..4], b"QCAM");
+        assert_eq!(&b[4..8], &[1, 0, 1, 0]);
+        assert_eq!(&b[8..10], &[2, 1]);
+        assert_eq!(u32::from_le_bytes([b[28], b[29], b[30], b[31]]), 320 * 240 * 3);
+        assert_eq!(FrameHeader::decode(&b), Ok(h));
+        let mut bad = b;
+        bad[0] = b'X';
+        assert!(FrameHeader::decode(&bad).is_err());
+    }
+}

@@ -1,0 +1,174 @@
+//! What the autopilot sees of the vehicle and what it asks of it, independent of the
+//! simulator crate, so the commander and the MAVLink layer are testable without physics.
+//! `sim_backend.rs` maps these onto `sim_harness::Sim`.
+
+/// Vehicle state in the world frame (NED, metres, origin = world origin of the scenario).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct VehicleSnapshot {
+    /// Simulation time, s.
+    pub time_s: f64,
+    /// Position, NED, m.
+    pub position_ned_m: [f32; 3],
+    /// Velocity, NED, m/s.
+    pub velocity_ned_mps: [f32; 3],
+    /// Attitude quaternion (w, x, y, z), body FRD to NED.
+    pub attitude_wxyz: [f32; 4],
+    /// Roll, pitch, yaw, rad.
+    pub euler_rad: [f32; 3],
+    /// Body rates about FRD x, y, z, rad/s.
+    pub body_rates_rps: [f32; 3],
+    /// On the ground (land detector).
+    pub landed: bool,
+}
+
+/// Velocity frame of a velocity command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum VelocityFrame {
+    /// North, east, down.
+    LocalNed,
+    /// Forward, right, down, rotated by the current yaw (PX4's MAV_FRAME_BODY_NED).
+    BodyFrd,
+}
+
+/// What the autopilot asks the vehicle controller for, once per tick.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum VehicleCommand {
+    /// Motors off (disarmed, or armed and idling on the ground).
+    Idle,
+    /// Velocity, m/s, in `frame`; yaw rate about down, rad/s. vz == 0 holds altitude.
+    Velocity { frame: VelocityFrame, v_mps: [f32; 3], yaw_rate_rps: f32 },
+    /// Position, NED, m, and yaw, rad.
+    Position { ned_m: [f32; 3], yaw_rad: f32 },
+}
+
+/// A collision the simulator reported (sticky).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CrashInfo {
+    /// Where it happened, NED, m.
+    pub position_ned_m: [f32; 3],
+    /// Speed at impact, m/s.
+    pub speed_mps: f32,
+}
+
+/// The simulator as the run loop drives it.
+pub trait Vehicle {
+    fn snapshot(&self) -> VehicleSnapshot;
+    fn command(&mut self, cmd: VehicleCommand);
+    /// Advance whole physics steps until sim time reaches about `t_s`.
+    fn advance_to(&mut self, t_s: f64);
+    fn crash(&self) -> Option<CrashInfo>;
+    /// Distance from the vehicle to the nearest obstacle surface, m.
+    fn nearest_obstacle_m(&self) -> f32;
+    /// Camera size (width, height) in pixels.
+    fn camera_size(&self) -> (usize, usize);
+    /// Renders RGB8, row-major, top row first, into `rgb` (width * height * 3 bytes).
+    fn render_rgb(&mut self, rgb: &mut [u8]);
+}
+
+/// A first-order kinematic point mass without obstacles: the test double for the commander
+/// and link tests (and `sitl run --physics kinematic` when the simulator is unavailable).
+#[derive(Debug, Clone)]
+pub struct KinematicVehicle {
+    state: VehicleSnapshot,
+    cmd: VehicleCommand,
+    ground_z: f32,
+    dt: f64,
+}
+
+impl KinematicVehicle {
+    pub fn new(spawn_ned_m: [f32; 3], yaw_rad: f32) -> Self {
+        let mut state = VehicleSnapshot { position_ned_m: spawn_ned_m, landed: true, ..Default::default() };
+        state.euler_rad[2] = yaw_rad;
+        state.attitude_wxyz = yaw_quat(yaw_rad);
+        KinematicVehicle { state, cmd: VehicleCommand::Idle, ground_z: spawn_ned_m[2], dt: 0.004 }
+    }
+
+    fn step(&mut self) {
+        let dt = self.dt as f32;
+        let s = &mut self.state;
+        let yaw = s.euler_rad[2];
+        let (want_v, yaw_rate) = match self.cmd {
+            VehicleCommand::Idle => ([0.0, 0.0, if s.landed { 0.0 } else { 2.0 }], 0.0),
+            VehicleCommand::Velocity { frame, v_mps, yaw_rate_rps } => {
+                let v = match frame {
+                    VelocityFrame::LocalNed => v_mps,
+                    VelocityFrame::BodyFrd => {
+                        let (sy, cy) = yaw.sin_cos();
+                        [cy * v_mps[0] - sy * v_mps[1], sy * v_mps[0] + cy * v_mps[1], v_mps[2]]
+                    }
+                };
+                (v, yaw_rate_rps)
+            }
+            VehicleCommand::Position { ned_m, yaw_rad } => {
+                let mut v = [0.0; 3];
+                for i in 0..3 {
+                    v[i] = (1.5 * (ned_m[i] - s.position_ned_m[i])).clamp(-5.0, 5.0);
+                }
+                (v, (2.0 * crate::commander::wrap_pi(yaw_rad - yaw)).clamp(-1.0, 1.0))
+            }
+        };
+        let alpha = (dt / 0.3).min(1.0);
+        for i in 0..3 {
+            s.velocity_ned_mps[i] += alpha * (want_v[i] - s.velocity_ned_mps[i]);
+            s.position_ned_m[i] += s.velocity_ned_mps[i] * dt;
+        }
+        if s.position_ned_m[2] >= self.ground_z {
+            s.position_ned_m[2] = self.ground_z;
+            s.velocity_ned_mps = [0.0; 3];
+            s.landed = true;
+        } else if s.position_ned_m[2] < self.ground_z - 0.1 {
+            s.landed = false;
+        }
+        if !s.landed {
+            s.euler_rad[2] = crate::commander::wrap_pi(yaw + yaw_rate * dt);
+            s.body_rates_rps = [0.0, 0.0, yaw_rate];
+        } else {
+            s.body_rates_rps = [0.0; 3];
+        }
+        s.attitude_wxyz = yaw_quat(s.euler_rad[2]);
+        s.time_s += self.dt;
+    }
+}
+
+fn yaw_quat(yaw: f32) -> [f32; 4] {
+    let (s, c) = (yaw / 2.0).sin_cos();
+    [c, 0.0, 0.0, s]
+}
+
+impl Vehicle for KinematicVehicle {
+    fn snapshot(&self) -> VehicleSnapshot {
+        self.state
+    }
+    fn command(&mut self, cmd: VehicleCommand) {
+        self.cmd = cmd;
+    }
+    fn advance_to(&mut self, t_s: f64) {
+        while self.state.time_s + self.dt * 0.5 <= t_s {
+            self.step();
+        }
+    }
+    fn crash(&self) -> Option<CrashInfo> {
+        None
+    }
+    fn nearest_obstacle_m(&self) -> f32 {
+        f32::INFINITY
+    }
+    fn camera_size(&self) -> (usize, usize) {
+        (320, 240)
+    }
+    fn render_rgb(&mut self, rgb: &mut [u8]) {
+        // Sky over ground, so a viewer shows something; brightness follows altitude.
+        let (w, h) = self.camera_size();
+        let alt = (self.ground_z - self.state.position_ned_m[2]).clamp(0.0, 50.0);
+        for y in 0..h {
+            for x in 0..w {
+                let i = (y * w + x) * 3;
+                if i + 2 >= rgb.len() {
+                    return;
+                }
+                let px = if y < h / 2 { [135, 180, 235] } else { [90, (110.0 + alt) as u8, 60] };
+                rgb[i..i + 3].copy_from_slice(&px);
+            }
+        }
+    }
+}
