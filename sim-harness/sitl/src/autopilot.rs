@@ -273,12 +273,10 @@ impl Autopilot {
                     }
                 }
             }
-            MavMessage::TIMESYNC(d) => {
-                if d.tc1 == 0 {
-                    #[allow(clippy::needless_update)]
-                    let m = TIMESYNC_DATA { tc1: (now * 1e9) as i64, ts1: d.ts1, ..Default::default() };
-                    self.send(Dest::Link(link), MavMessage::TIMESYNC(m));
-                }
+            MavMessage::TIMESYNC(d) if d.tc1 == 0 => {
+                #[allow(clippy::needless_update)]
+                let m = TIMESYNC_DATA { tc1: (now * 1e9) as i64, ts1: d.ts1, ..Default::default() };
+                self.send(Dest::Link(link), MavMessage::TIMESYNC(m));
             }
             _ => {}
         }

@@ -147,9 +147,9 @@ impl CameraServer {
         self.clients.lock().map(|v| !v.is_empty()).unwrap_or(false)
     }
 
-    /// Sends a frame to every client. `wait`: block on slow clients (lockstep) instead of
-    /// dropping the frame for them.
-    pub fn publish(&mut self, header: &FrameHeader, rgb: &[u8], wait: bool) {
+    /// Sends a frame to every client. `wait`: how long to wait for a slow client (lockstep)
+    /// before dropping the frame for it; None drops at once (real time).
+    pub fn publish(&mut self, header: &FrameHeader, rgb: &[u8], wait: Option<std::time::Duration>) {
         let mut buf = Vec::with_capacity(HEADER_LEN + rgb.len());
         buf.extend_from_slice(&header.encode());
         buf.extend_from_slice(rgb);
@@ -157,23 +157,21 @@ impl CameraServer {
         let Ok(mut clients) = self.clients.lock() else { return };
         let mut sent = 0;
         let mut dropped = 0;
-        clients.retain(|c| {
-            if wait {
-                let ok = c.tx.send(frame.clone()).is_ok();
-                sent += u64::from(ok);
-                ok
-            } else {
-                match c.tx.try_send(frame.clone()) {
-                    Ok(()) => {
-                        sent += 1;
-                        true
-                    }
-                    Err(TrySendError::Full(_)) => {
-                        dropped += 1;
-                        true
-                    }
-                    Err(TrySendError::Disconnected(_)) => false,
+        let deadline = wait.map(|w| std::time::Instant::now() + w);
+        clients.retain(|c| loop {
+            match c.tx.try_send(frame.clone()) {
+                Ok(()) => {
+                    sent += 1;
+                    return true;
                 }
+                Err(TrySendError::Full(_)) if deadline.is_some_and(|d| std::time::Instant::now() < d) => {
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                }
+                Err(TrySendError::Full(_)) => {
+                    dropped += 1;
+                    return true;
+                }
+                Err(TrySendError::Disconnected(_)) => return false,
             }
         });
         self.frames_sent += sent;

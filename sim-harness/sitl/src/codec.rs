@@ -175,7 +175,7 @@ mod tests {
                 x ^= x << 13;
                 x ^= x >> 7;
                 x ^= x << 17;
-                d.push(if x % 7 == 0 { 0xFD } else { x as u8 });
+                d.push(if x.is_multiple_of(7) { 0xFD } else { x as u8 });
             }
             let _ = parse_datagram(&d, &mut st);
         }

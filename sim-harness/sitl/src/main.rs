@@ -30,11 +30,26 @@ enum Cmd {
     /// Fly a scenario, talking MAVLink like PX4 SITL.
     Run(RunArgs),
     /// Measure render and physics speed; prints one JSON line.
-    Bench,
-    /// Write camera frames and top-down views per family.
+    Bench {
+        /// Frames to render per family.
+        #[arg(long, default_value_t = 300)]
+        frames: u32,
+        /// Simulated seconds of physics per family.
+        #[arg(long, default_value_t = 60.0)]
+        physics_s: f64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Write camera frames, depth images and top-down views per family as PNG.
     Render {
         #[arg(long)]
         out: PathBuf,
+        /// Scenario seeds (comma-separated).
+        #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+        seeds: Vec<u64>,
+        /// Domain-randomise the camera.
+        #[arg(long)]
+        randomise: bool,
     },
 }
 
@@ -101,8 +116,16 @@ struct RunArgs {
 fn main() -> Result<()> {
     match Cli::parse().cmd {
         Cmd::Run(a) => run_cmd(a),
-        Cmd::Bench => bench_cmd(),
-        Cmd::Render { out } => render_cmd(&out),
+        Cmd::Bench { frames, physics_s, seed } => {
+            let report = sim_harness::bench::run(&sim_harness::bench::BenchConfig { frames, physics_s, seed });
+            println!("{}", serde_json::to_string(&report)?);
+            Ok(())
+        }
+        Cmd::Render { out, seeds, randomise } => {
+            let files = sim_harness::gallery::write(&out, &seeds, randomise).with_context(|| format!("sitl render --out {}", out.display()))?;
+            eprintln!("sitl render: wrote {} files to {}", files.len(), out.display());
+            Ok(())
+        }
     }
 }
 
@@ -182,15 +205,6 @@ fn fly<V: Vehicle>(vehicle: V, params: Params, cfg: RunConfig, stop: Arc<AtomicB
     run(Core::new(vehicle, ap, lockstep), cfg, stop, extra)
 }
 
-fn write_topdown(_scenario: &sim_harness::Scenario, _traj: &[(f32, f32)], _path: &std::path::Path) -> Result<()> {
-    // sim_harness::topdown has not landed yet; the PNG is written once it has.
-    Ok(())
-}
-
-fn bench_cmd() -> Result<()> {
-    bail!("sitl bench: sim_harness::bench has not landed yet")
-}
-
-fn render_cmd(_out: &std::path::Path) -> Result<()> {
-    bail!("sitl render: sim_harness::gallery has not landed yet")
+fn write_topdown(scenario: &sim_harness::Scenario, traj: &[(f32, f32)], path: &std::path::Path) -> Result<()> {
+    sim_harness::topdown::write_png(scenario, traj, path).with_context(|| format!("writing {}", path.display()))
 }

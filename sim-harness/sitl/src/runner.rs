@@ -85,6 +85,7 @@ struct Shell<V: Vehicle> {
     log: FlightLog,
     trajectory: Vec<(f32, f32)>,
     cfg: RunConfig,
+    stop: Arc<AtomicBool>,
 }
 
 impl<V: Vehicle> Shell<V> {
@@ -133,14 +134,15 @@ impl<V: Vehicle> Shell<V> {
     fn wait(&mut self, deadline: Instant, until: &mut dyn FnMut(&mut Self) -> bool) {
         loop {
             self.drain();
-            if until(self) {
+            if until(self) || self.stop.load(Ordering::SeqCst) {
                 return;
             }
             let now = Instant::now();
             if now >= deadline {
                 return;
             }
-            match self.rx.recv_timeout(deadline - now) {
+            // Short slices, so Ctrl-C / SIGTERM is noticed promptly during long lockstep waits.
+            match self.rx.recv_timeout((deadline - now).min(Duration::from_millis(100))) {
                 Ok(d) => self.on_datagram(d),
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => return,
@@ -153,7 +155,7 @@ impl<V: Vehicle> Shell<V> {
         self.log.write(&row)?;
         self.trajectory.push((row.snap.position_ned_m[0], row.snap.position_ned_m[1]));
         self.flush();
-        if self.core.ticks % u64::from(self.cfg.ticks_per_frame) == 0 {
+        if self.core.ticks.is_multiple_of(u64::from(self.cfg.ticks_per_frame)) {
             self.frame(self.core.ticks / u64::from(self.cfg.ticks_per_frame));
         }
         Ok(())
@@ -167,7 +169,8 @@ impl<V: Vehicle> Shell<V> {
         self.core.vehicle.render_rgb(&mut self.rgb);
         let (w, h) = self.core.vehicle.camera_size();
         let header = FrameHeader::rgb8(frame_id, (self.core.now_s() * 1e6).round() as u64, w as u16, h as u16);
-        cam.publish(&header, &self.rgb, self.cfg.lockstep);
+        let wait = if self.cfg.lockstep { Some(self.cfg.lockstep_timeout) } else { None };
+        cam.publish(&header, &self.rgb, wait);
     }
 
     fn done(&self, stop: &AtomicBool) -> bool {
@@ -282,6 +285,7 @@ pub fn run<V: Vehicle>(core: Core<V>, cfg: RunConfig, stop: Arc<AtomicBool>, ext
         log,
         trajectory: Vec::new(),
         cfg: cfg.clone(),
+        stop: stop.clone(),
     };
     let wall = Instant::now();
     let r = if cfg.lockstep { shell.run_lockstep(&stop) } else { shell.run_realtime(&stop) };

@@ -108,9 +108,9 @@ impl KinematicVehicle {
             }
         };
         let alpha = (dt / 0.3).min(1.0);
-        for i in 0..3 {
-            s.velocity_ned_mps[i] += alpha * (want_v[i] - s.velocity_ned_mps[i]);
-            s.position_ned_m[i] += s.velocity_ned_mps[i] * dt;
+        for ((v, p), w) in s.velocity_ned_mps.iter_mut().zip(s.position_ned_m.iter_mut()).zip(want_v) {
+            *v += alpha * (w - *v);
+            *p += *v * dt;
         }
         if s.position_ned_m[2] >= self.ground_z {
             s.position_ned_m[2] = self.ground_z;
