@@ -66,6 +66,11 @@ impl GridMap {
         GridMap { cells: vec![0; MAP_H * MAP_W] }
     }
 
+    /// A map from `MAP_H * MAP_W` row-major cells (non-zero = occupied); `None` on a wrong length.
+    pub fn from_cells(cells: &[u8]) -> Option<Self> {
+        (cells.len() == MAP_H * MAP_W).then(|| GridMap { cells: cells.iter().map(|&c| (c != 0) as u8).collect() })
+    }
+
     /// Clears every cell.
     pub fn clear(&mut self) {
         self.cells.fill(0);

@@ -1,0 +1,460 @@
+//! The flight state machine: handshake, offboard, arm, takeoff, avoid, land/hold, and the
+//! failsafes (camera stall, bad model output, heartbeat loss). Pure: time comes in as seconds,
+//! events as data, and [`Controller::outputs`] says what to send. No I/O, no allocation.
+
+use nav_core::avoid::AVOID_ACTIONS_N;
+
+use super::ports::{
+    AutopilotCommand, AutopilotEvent, AutopilotHeartbeat, FramedSetpoint, OperatorCommand, SetpointFrame,
+};
+use super::setpoint::{select, QValues, VelocitySetpoint};
+use super::window::{FeatureWindow, Features, WindowTensor};
+
+/// What to do when the avoidance flight's duration is over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndAction {
+    /// Command MAV_CMD_NAV_LAND.
+    Land,
+    /// Stay in OFFBOARD with zero-velocity setpoints.
+    Hold,
+}
+
+/// Parameters of the state machine. Built from [`crate::config::Config`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlightConfig {
+    /// Frame of outgoing setpoints.
+    pub setpoint_frame: SetpointFrame,
+    /// Forward speed of every avoidance action, m/s (Table 4: 2.0).
+    pub cruise_speed_mps: f32,
+    /// Altitude above the take-off point at which avoidance starts, m.
+    pub takeoff_altitude_m: f32,
+    /// Climb speed during take-off, m/s (positive = up).
+    pub climb_rate_mps: f32,
+    /// Control ticks per policy decision (loop rate x 0.4 s; 6 at 15 Hz).
+    pub decision_every_ticks: u32,
+    /// Setpoint streaming before OFFBOARD is requested, s (PX4 needs > 1 s at >= 2 Hz).
+    pub offboard_stream_s: f64,
+    /// Interval between retries of an unanswered command, s.
+    pub command_retry_s: f64,
+    /// Autopilot heartbeat silence that counts as link loss, s.
+    pub heartbeat_timeout_s: f64,
+    /// Frame age beyond which the avoid phase hovers, s.
+    pub camera_stall_timeout_s: f64,
+    /// Period of our own HEARTBEAT, s.
+    pub heartbeat_period_s: f64,
+    /// Length of the avoid phase before `end_action`, s; 0 = until an operator command.
+    pub avoid_duration_s: f64,
+    /// What happens when `avoid_duration_s` is over.
+    pub end_action: EndAction,
+}
+
+/// Where the flight is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Phase {
+    /// No autopilot heartbeat (start-up, or lost for longer than the timeout): send nothing but our heartbeat.
+    WaitHeartbeat,
+    /// Streaming hover setpoints so PX4 will accept OFFBOARD.
+    StreamSetpoints,
+    /// Asking for OFFBOARD (DO_SET_MODE) until the heartbeat shows it.
+    RequestOffboard,
+    /// Asking to arm until the heartbeat shows armed.
+    Arm,
+    /// Climbing to the take-off altitude.
+    Takeoff,
+    /// Flying the policy.
+    Avoid,
+    /// Landing commanded; setpoints stop once the autopilot leaves OFFBOARD.
+    Land,
+    /// Holding position with zero-velocity setpoints.
+    Hold,
+    /// Finished, or the autopilot left OFFBOARD/disarmed on its own: send nothing but our heartbeat.
+    Done,
+}
+
+/// Why the avoid phase is hovering instead of flying the policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum HoverReason {
+    /// Fewer than WINDOW feature vectors since the avoid phase started.
+    WindowFilling,
+    /// No camera frame for longer than the stall timeout.
+    CameraStall,
+    /// The model returned NaN/inf, or inference failed.
+    BadModelOutput,
+    /// LOCAL_NED setpoints requested but no ATTITUDE yaw received yet.
+    NoYaw,
+}
+
+/// Event counters, for the exit report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Counters {
+    /// Policy decisions taken.
+    pub decisions: u64,
+    /// Decision ticks skipped because the previous inference was still running.
+    pub decisions_skipped: u64,
+    /// Policy outputs (or features) with NaN/inf, and failed inferences.
+    pub bad_model_outputs: u64,
+    /// Ticks hovered because the camera stalled.
+    pub camera_stall_ticks: u64,
+    /// Autopilot heartbeat losses.
+    pub heartbeat_losses: u64,
+    /// Setpoints emitted.
+    pub setpoints: u64,
+    /// Commands emitted.
+    pub commands: u64,
+}
+
+/// What to send this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outputs {
+    /// Target (sysid, compid) of the autopilot, if one is known.
+    pub target: Option<(u8, u8)>,
+    /// Setpoint to send, if any.
+    pub setpoint: Option<FramedSetpoint>,
+    /// Command to send, if any.
+    pub command: Option<AutopilotCommand>,
+    /// Send our HEARTBEAT now; the bool is `active` (MAV_STATE_ACTIVE).
+    pub heartbeat: Option<bool>,
+}
+
+/// The flight state machine and the avoidance decision state.
+pub struct Controller {
+    cfg: FlightConfig,
+    phase: Phase,
+    phase_since_s: f64,
+    autopilot: Option<AutopilotHeartbeat>,
+    last_heartbeat_s: f64,
+    last_command_s: f64,
+    last_own_heartbeat_s: f64,
+    down_m: Option<f32>,
+    yaw_rad: Option<f32>,
+    last_frame_s: Option<f64>,
+    window: FeatureWindow,
+    policy_input: WindowTensor,
+    avoid_ticks: u64,
+    held: VelocitySetpoint,
+    held_action: Option<usize>,
+    hover: Option<HoverReason>,
+    counters: Counters,
+}
+
+impl Controller {
+    /// A controller waiting for the first autopilot heartbeat.
+    pub fn new(cfg: FlightConfig) -> Self {
+        Self {
+            cfg,
+            phase: Phase::WaitHeartbeat,
+            phase_since_s: 0.0,
+            autopilot: None,
+            last_heartbeat_s: f64::NEG_INFINITY,
+            last_command_s: f64::NEG_INFINITY,
+            last_own_heartbeat_s: f64::NEG_INFINITY,
+            down_m: None,
+            yaw_rad: None,
+            last_frame_s: None,
+            window: FeatureWindow::new(),
+            policy_input: [[0.0; nav_core::avoid::FEATURES]; nav_core::avoid::WINDOW],
+            avoid_ticks: 0,
+            held: VelocitySetpoint::HOVER,
+            held_action: None,
+            hover: Some(HoverReason::WindowFilling),
+            counters: Counters::default(),
+        }
+    }
+
+    /// Current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Event counters so far.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// Why the avoid phase is hovering, if it is.
+    pub fn hover_reason(&self) -> Option<HoverReason> {
+        self.hover
+    }
+
+    /// Table 4 index of the action being held, if the policy is flying.
+    pub fn held_action(&self) -> Option<usize> {
+        self.held_action
+    }
+
+    /// Feature vectors in the window.
+    pub fn window_len(&self) -> usize {
+        self.window.len()
+    }
+
+    fn enter(&mut self, now_s: f64, phase: Phase) {
+        if phase != self.phase {
+            tracing::info!(from = ?self.phase, to = ?phase, t_s = now_s, "phase");
+            self.phase = phase;
+            self.phase_since_s = now_s;
+            self.last_command_s = f64::NEG_INFINITY;
+            if phase == Phase::Avoid {
+                self.avoid_ticks = 0;
+                self.window.clear();
+                self.held = VelocitySetpoint::HOVER;
+                self.held_action = None;
+                self.hover = Some(HoverReason::WindowFilling);
+            }
+        }
+    }
+
+    fn link_up(&self, now_s: f64) -> bool {
+        self.autopilot.is_some() && now_s - self.last_heartbeat_s <= self.cfg.heartbeat_timeout_s
+    }
+
+    /// An operator request (from MAVLink or the process). Land before arming simply ends.
+    pub fn command(&mut self, now_s: f64, command: OperatorCommand) {
+        let airborne = matches!(self.phase, Phase::Takeoff | Phase::Avoid | Phase::Hold);
+        match (command, airborne) {
+            (OperatorCommand::Land, true) => self.enter(now_s, Phase::Land),
+            (OperatorCommand::Hold, true) => self.enter(now_s, Phase::Hold),
+            (_, false) if self.phase != Phase::Land => self.enter(now_s, Phase::Done),
+            _ => {}
+        }
+    }
+
+    /// Take in this tick's link events and advance the phase.
+    pub fn observe(&mut self, now_s: f64, events: &[AutopilotEvent]) {
+        for event in events {
+            match *event {
+                AutopilotEvent::Heartbeat(hb) => {
+                    self.autopilot = Some(hb);
+                    self.last_heartbeat_s = now_s;
+                }
+                AutopilotEvent::LocalPositionZ { down_m } if down_m.is_finite() => self.down_m = Some(down_m),
+                AutopilotEvent::Yaw { yaw_rad } if yaw_rad.is_finite() => self.yaw_rad = Some(yaw_rad),
+                AutopilotEvent::Operator(command) => self.command(now_s, command),
+                AutopilotEvent::CommandAck { command, result } if result != 0 => {
+                    tracing::warn!(command, result, "autopilot rejected a command; retrying");
+                }
+                _ => {}
+            }
+        }
+        if self.autopilot.is_some() && !self.link_up(now_s) && self.phase != Phase::WaitHeartbeat {
+            match self.phase {
+                Phase::Land | Phase::Done => {}
+                _ => {
+                    tracing::error!(timeout_s = self.cfg.heartbeat_timeout_s, "autopilot heartbeat lost: stop sending, re-handshake");
+                    self.counters.heartbeat_losses += 1;
+                    self.window.clear();
+                    self.enter(now_s, Phase::WaitHeartbeat);
+                }
+            }
+        }
+        let Some(hb) = self.autopilot else { return };
+        if !self.link_up(now_s) {
+            return;
+        }
+        let in_phase_s = now_s - self.phase_since_s;
+        match self.phase {
+            Phase::WaitHeartbeat => self.enter(now_s, Phase::StreamSetpoints),
+            Phase::StreamSetpoints if in_phase_s >= self.cfg.offboard_stream_s => {
+                self.enter(now_s, if hb.offboard() { Phase::Arm } else { Phase::RequestOffboard })
+            }
+            Phase::RequestOffboard if hb.offboard() => self.enter(now_s, Phase::Arm),
+            Phase::Arm if !hb.offboard() => self.enter(now_s, Phase::RequestOffboard),
+            Phase::Arm if hb.armed() => self.enter(now_s, Phase::Takeoff),
+            Phase::Takeoff | Phase::Avoid | Phase::Hold if !hb.offboard() || !hb.armed() => {
+                tracing::warn!(offboard = hb.offboard(), armed = hb.armed(), "autopilot left OFFBOARD or disarmed: standing by");
+                self.enter(now_s, Phase::Done)
+            }
+            Phase::Takeoff => {
+                let target = -self.cfg.takeoff_altitude_m * 0.95;
+                let reached = match self.down_m {
+                    Some(down) => down <= target,
+                    None => {
+                        in_phase_s >= f64::from(self.cfg.takeoff_altitude_m / self.cfg.climb_rate_mps) + 1.0
+                    }
+                };
+                if reached {
+                    self.enter(now_s, Phase::Avoid);
+                }
+            }
+            Phase::Avoid if self.cfg.avoid_duration_s > 0.0 && in_phase_s >= self.cfg.avoid_duration_s => {
+                let next = match self.cfg.end_action {
+                    EndAction::Land => Phase::Land,
+                    EndAction::Hold => Phase::Hold,
+                };
+                self.enter(now_s, next);
+            }
+            Phase::Land if !hb.armed() => self.enter(now_s, Phase::Done),
+            _ => {}
+        }
+    }
+
+    /// A new camera frame arrived at tick time `now_s`.
+    pub fn note_frame(&mut self, now_s: f64) {
+        self.last_frame_s = Some(now_s);
+    }
+
+    fn camera_stalled(&self, now_s: f64) -> bool {
+        match self.last_frame_s {
+            Some(t) => now_s - t > self.cfg.camera_stall_timeout_s,
+            None => true,
+        }
+    }
+
+    /// True when this tick is a decision tick (every `decision_every_ticks` ticks of the avoid
+    /// phase) and the camera is live: the shell should encode the current frame now.
+    pub fn decision_due(&self, now_s: f64) -> bool {
+        self.phase == Phase::Avoid
+            && self.avoid_ticks % u64::from(self.cfg.decision_every_ticks.max(1)) == 0
+            && !self.camera_stalled(now_s)
+    }
+
+    /// A decision tick came while the previous inference was still in flight.
+    pub fn note_decision_skipped(&mut self) {
+        self.counters.decisions_skipped += 1;
+    }
+
+    /// Encoder output arrived: push it into the window. Returns the policy input (oldest first)
+    /// once the window is full, i.e. when the shell should run the policy.
+    pub fn on_features(&mut self, features: &Features) -> Option<&WindowTensor> {
+        if features.iter().any(|v| !v.is_finite()) {
+            tracing::error!("encoder output is not finite: hovering");
+            self.bad_output();
+            return None;
+        }
+        if self.phase != Phase::Avoid {
+            return None;
+        }
+        self.window.push(features);
+        if self.window.copy_oldest_first(&mut self.policy_input) {
+            Some(&self.policy_input)
+        } else {
+            None
+        }
+    }
+
+    /// Policy output arrived: argmax -> Table 4 action, held until the next decision.
+    /// NaN/inf -> hover and an error.
+    pub fn on_q(&mut self, q: &QValues) {
+        if self.phase != Phase::Avoid {
+            return;
+        }
+        match select(q, self.cfg.cruise_speed_mps) {
+            Ok((index, setpoint)) => {
+                self.counters.decisions += 1;
+                self.held = setpoint;
+                self.held_action = Some(index);
+                self.hover = None;
+            }
+            Err(error) => {
+                tracing::error!(%error, "policy output rejected");
+                self.bad_output();
+            }
+        }
+    }
+
+    /// Inference failed (backend error): hover until the next good decision.
+    pub fn on_inference_failed(&mut self) {
+        self.bad_output();
+    }
+
+    fn bad_output(&mut self) {
+        self.counters.bad_model_outputs += 1;
+        self.held = VelocitySetpoint::HOVER;
+        self.held_action = None;
+        self.hover = Some(HoverReason::BadModelOutput);
+    }
+
+    /// The setpoint the avoid phase flies this tick (hover on stall).
+    fn avoid_setpoint(&mut self, now_s: f64) -> VelocitySetpoint {
+        if self.camera_stalled(now_s) {
+            self.counters.camera_stall_ticks += 1;
+            if self.hover != Some(HoverReason::CameraStall) {
+                tracing::warn!(timeout_s = self.cfg.camera_stall_timeout_s, "camera stalled: hovering");
+            }
+            self.held = VelocitySetpoint::HOVER;
+            self.held_action = None;
+            self.hover = Some(HoverReason::CameraStall);
+        } else if self.hover == Some(HoverReason::CameraStall) {
+            // Frames are back; hover until the next decision (window is kept).
+            self.hover = Some(HoverReason::WindowFilling);
+        }
+        self.held
+    }
+
+    fn framed(&mut self, body: VelocitySetpoint) -> FramedSetpoint {
+        match self.cfg.setpoint_frame {
+            SetpointFrame::BodyNed => FramedSetpoint {
+                frame: SetpointFrame::BodyNed,
+                velocity_mps: [body.forward_mps, body.right_mps, body.down_mps],
+                yaw_rate_rps: body.yaw_rate_rps,
+                body,
+            },
+            SetpointFrame::LocalNed => {
+                let Some(yaw) = self.yaw_rad else {
+                    self.hover = Some(HoverReason::NoYaw);
+                    let hover = VelocitySetpoint::HOVER;
+                    return FramedSetpoint { frame: SetpointFrame::LocalNed, velocity_mps: [0.0; 3], yaw_rate_rps: 0.0, body: hover };
+                };
+                let rotation = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), yaw);
+                let ned = rotation * nalgebra::Vector3::new(body.forward_mps, body.right_mps, body.down_mps);
+                FramedSetpoint {
+                    frame: SetpointFrame::LocalNed,
+                    velocity_mps: [ned.x, ned.y, ned.z],
+                    yaw_rate_rps: body.yaw_rate_rps,
+                    body,
+                }
+            }
+        }
+    }
+
+    /// What to send at tick time `now_s`. Call once per tick, after [`Self::observe`] and the
+    /// inference results; advances the decision counter.
+    pub fn outputs(&mut self, now_s: f64) -> Outputs {
+        let link_up = self.link_up(now_s);
+        let target = self.autopilot.map(|hb| (hb.system_id, hb.component_id));
+        let heartbeat = if now_s - self.last_own_heartbeat_s >= self.cfg.heartbeat_period_s {
+            self.last_own_heartbeat_s = now_s;
+            Some(!matches!(self.phase, Phase::WaitHeartbeat | Phase::Done))
+        } else {
+            None
+        };
+        let offboard = self.autopilot.is_some_and(|hb| hb.offboard());
+        let body = match self.phase {
+            Phase::WaitHeartbeat | Phase::Done => None,
+            Phase::StreamSetpoints | Phase::RequestOffboard | Phase::Arm | Phase::Hold => Some(VelocitySetpoint::HOVER),
+            Phase::Takeoff => Some(VelocitySetpoint::climb(self.cfg.climb_rate_mps)),
+            Phase::Avoid => {
+                let setpoint = self.avoid_setpoint(now_s);
+                self.avoid_ticks += 1;
+                Some(setpoint)
+            }
+            Phase::Land => offboard.then_some(VelocitySetpoint::HOVER),
+        };
+        let wanted = match self.phase {
+            Phase::RequestOffboard => Some(AutopilotCommand::SetOffboard),
+            Phase::Arm => Some(AutopilotCommand::Arm),
+            Phase::Land if self.autopilot.is_some_and(|hb| hb.armed() && hb.offboard()) => Some(AutopilotCommand::Land),
+            _ => None,
+        };
+        let command = match wanted {
+            Some(c) if link_up && now_s - self.last_command_s >= self.cfg.command_retry_s => {
+                self.last_command_s = now_s;
+                self.counters.commands += 1;
+                tracing::info!(command = ?c, "command");
+                Some(c)
+            }
+            _ => None,
+        };
+        let setpoint = match body {
+            Some(body) if link_up => {
+                self.counters.setpoints += 1;
+                let framed = self.framed(body);
+                Some(framed)
+            }
+            _ => None,
+        };
+        Outputs { target, setpoint, command: if link_up { command } else { None }, heartbeat }
+    }
+}
+
+/// Check at compile time that the action table and the Q head agree.
+const _: () = assert!(AVOID_ACTIONS_N == 5);

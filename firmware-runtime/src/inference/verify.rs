@@ -1,0 +1,92 @@
+//! `flightd verify-model`: run a model's reference inputs through tract and compare with the
+//! exporter's reference outputs (max abs diff <= [`TOLERANCE`]).
+
+use std::path::{Path, PathBuf};
+
+use super::backend::ModelError;
+use super::card::{self, ModelKind};
+use super::npy;
+use super::tract::TractModel;
+
+/// Largest allowed absolute difference between tract and the exporter's reference outputs.
+pub const TOLERANCE: f32 = 1e-4;
+
+/// One compared output.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct OutputCheck {
+    /// Output name.
+    pub name: String,
+    /// Elements compared.
+    pub elements: usize,
+    /// Largest absolute difference.
+    pub max_abs_diff: f32,
+}
+
+/// Result of a successful verification.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct VerifyReport {
+    /// The model file.
+    pub model: PathBuf,
+    /// Its kind (from the card).
+    pub kind: ModelKind,
+    /// Every compared output, all within [`TOLERANCE`].
+    pub outputs: Vec<OutputCheck>,
+}
+
+/// Verify `model` (a `.onnx` with `<name>.card.json` and `<name>.ref/` beside it). The card is
+/// also checked against the runtime (encoder and avoidance policy).
+pub fn verify_model(model: &Path) -> Result<VerifyReport, ModelError> {
+    let card = card::load(model)?;
+    match card.kind {
+        ModelKind::Encoder => {
+            card::check_encoder(model, &card)?;
+        }
+        ModelKind::AvoidPolicy => card::check_avoid_policy(model, &card)?,
+        ModelKind::Planner => {}
+    }
+    let ref_dir = card::reference_dir(model);
+    if !ref_dir.is_dir() {
+        return Err(ModelError::Reference { path: ref_dir, detail: "reference folder missing".into() });
+    }
+    let mut inputs = Vec::new();
+    for spec in &card.inputs {
+        let array = npy::read(&ref_dir.join(format!("input_{}.npy", spec.name)))?;
+        if array.shape != spec.shape {
+            return Err(ModelError::Shape { path: ref_dir.clone(), role: "input", name: spec.name.clone(), got: array.shape, want: spec.shape.clone() });
+        }
+        inputs.push((spec.name.as_str(), array));
+    }
+    let input_shapes: Vec<(&str, Vec<usize>)> = inputs.iter().map(|(n, a)| (*n, a.shape.clone())).collect();
+    let output_shapes: Vec<(&str, Vec<usize>)> = card.outputs.iter().map(|s| (s.name.as_str(), s.shape.clone())).collect();
+    let mut tract = TractModel::load(model, &input_shapes, &output_shapes)?;
+    let mut ordered: Vec<&[f32]> = Vec::new();
+    for name in tract.input_names() {
+        let Some((_, array)) = inputs.iter().find(|(n, _)| n == name) else {
+            return Err(ModelError::Reference { path: ref_dir.clone(), detail: format!("no reference for graph input `{name}`") });
+        };
+        ordered.push(&array.data);
+    }
+    let outputs = tract.run(&ordered)?;
+    let mut checks = Vec::new();
+    for spec in &card.outputs {
+        let file = ref_dir.join(format!("output_{}.npy", spec.name));
+        if !file.exists() {
+            continue;
+        }
+        let want = npy::read(&file)?;
+        let Some(ix) = tract.output_index(&spec.name) else { continue };
+        let got = &outputs[ix];
+        if got.len() != want.data.len() {
+            return Err(ModelError::Shape { path: model.to_path_buf(), role: "output", name: spec.name.clone(), got: vec![got.len()], want: want.shape });
+        }
+        let max_abs_diff = got.iter().zip(&want.data).map(|(a, b)| (a - b).abs()).fold(0.0f32, |m, d| if d.is_nan() { f32::INFINITY } else { m.max(d) });
+        if max_abs_diff > TOLERANCE {
+            return Err(ModelError::Mismatch { path: model.to_path_buf(), output: spec.name.clone(), max_abs_diff, tolerance: TOLERANCE });
+        }
+        checks.push(OutputCheck { name: spec.name.clone(), elements: got.len(), max_abs_diff });
+    }
+    if checks.is_empty() {
+        return Err(ModelError::Reference { path: ref_dir, detail: "no output_<name>.npy for any card output".into() });
+    }
+    Ok(VerifyReport { model: model.to_path_buf(), kind: card.kind, outputs: checks })
+}

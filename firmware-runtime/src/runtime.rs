@@ -1,0 +1,146 @@
+//! Assembles a flight from a [`Config`]: checks the models, opens the link and the camera,
+//! starts the camera and inference threads, then runs [`Ticker::tick`] until the flight is
+//! over or the process is told to stop.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use crate::camera::pool::{FramePool, PoolReader};
+use crate::camera::replay::PngReplay;
+use crate::camera::sitl::SitlStream;
+use crate::camera::{spawn_camera, CameraError, FrameSource};
+use crate::config::{CameraSource, Config};
+use crate::control::flight::{Controller, Counters, Phase};
+use crate::control::ports::OperatorCommand;
+use crate::control::tick::{TickIo, Ticker};
+use crate::inference::backend::{Backend, ModelError};
+use crate::inference::tract::TractBackend;
+use crate::inference::worker::InferenceWorker;
+use crate::link::codec::ParseStats;
+use crate::link::{self, AnyTransport, MavLink, OpenError};
+use crate::telemetry::LatencyReport;
+
+/// Why a flight could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    /// A model or its card is wrong.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The MAVLink link could not be opened.
+    #[error(transparent)]
+    Link(#[from] OpenError),
+    /// The camera source could not be opened.
+    #[error(transparent)]
+    Camera(#[from] CameraError),
+    /// A thread could not be started.
+    #[error("cannot start the {what} thread: {source}")]
+    Thread {
+        /// Which thread.
+        what: &'static str,
+        /// OS error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// Process-level requests, set from signal handlers.
+#[derive(Debug, Default)]
+pub struct Signals {
+    /// Land now (first Ctrl-C).
+    pub land: AtomicBool,
+    /// Leave the loop now (second Ctrl-C).
+    pub exit: AtomicBool,
+}
+
+/// What a flight did.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FlightSummary {
+    /// Per-stage latencies and loop counters.
+    pub latency: LatencyReport,
+    /// State machine counters.
+    pub counters: Counters,
+    /// Phase at exit.
+    pub final_phase: Phase,
+    /// Failed sends.
+    pub send_errors: u64,
+    /// MAVLink receive counters.
+    pub link: ParseStats,
+}
+
+/// Load the tract backend for `config` (cards and shapes checked).
+pub fn load_backend(config: &Config) -> Result<TractBackend, ModelError> {
+    let (encoder, policy) = config.model_paths();
+    TractBackend::load(&encoder, &policy)
+}
+
+/// Open the configured camera source.
+pub fn open_camera(config: &Config) -> Result<Box<dyn FrameSource>, CameraError> {
+    match config.camera.source {
+        CameraSource::Sitl => Ok(Box::new(SitlStream::new(&config.camera.address))),
+        CameraSource::Replay => {
+            let dir = config.camera.replay_dir.clone().unwrap_or_default();
+            Ok(Box::new(PngReplay::open(&dir, config.camera.replay_rate_hz, config.camera.replay_loop)?))
+        }
+        CameraSource::V4l2 => Err(CameraError::Unsupported("v4l2".into())),
+    }
+}
+
+/// Fly: `backend` must already be loaded and checked. Returns when the flight is over
+/// (phase Done), on `signals.exit`, or after `max_duration_s` of tick time.
+pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, max_duration_s: Option<f64>) -> Result<FlightSummary, RuntimeError> {
+    let signing = match &config.link.signing_key_file {
+        Some(path) => Some(link::signing(link::read_signing_key(path)?)),
+        None => None,
+    };
+    let transport = AnyTransport::open(&config.link.endpoint)?;
+    let mut mavlink = MavLink::new(transport, config.link.system_id, config.link.component_id, signing);
+    let source = open_camera(config)?;
+
+    let pool = Arc::new(FramePool::new());
+    let stop = Arc::new(AtomicBool::new(false));
+    let camera = spawn_camera(source, pool.clone(), stop.clone()).map_err(|source| RuntimeError::Thread { what: "camera", source })?;
+    let mut inference = InferenceWorker::spawn(backend, pool.clone()).map_err(|source| RuntimeError::Thread { what: "inference", source })?;
+    let mut frames = PoolReader::new(pool.clone());
+
+    let mut controller = Controller::new(config.flight());
+    let mut ticker = Ticker::new(config.control.clock, config.control.loop_rate_hz);
+    tracing::info!(
+        endpoint = %config.link.endpoint,
+        clock = ?config.control.clock,
+        rate_hz = config.control.loop_rate_hz,
+        decision_every_ticks = config.decision_every_ticks(),
+        "flightd running"
+    );
+    let mut land_sent = false;
+    loop {
+        if signals.exit.load(Ordering::Relaxed) {
+            tracing::warn!("exit requested");
+            break;
+        }
+        if !land_sent && signals.land.load(Ordering::Relaxed) {
+            land_sent = true;
+            controller.command(ticker.now_s(), OperatorCommand::Land);
+        }
+        let report = ticker.tick(&mut controller, &mut TickIo { link: &mut mavlink, frames: &mut frames, inference: &mut inference });
+        if report.phase == Phase::Done {
+            tracing::info!("flight over");
+            break;
+        }
+        if max_duration_s.is_some_and(|d| report.now_s >= d) {
+            tracing::info!("duration reached");
+            break;
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    pool.close();
+    drop(inference);
+    // The camera thread may be blocked in a read; it ends on its next frame or error.
+    drop(camera);
+    Ok(FlightSummary {
+        latency: ticker.latencies.report(ticker.ticks, ticker.overruns),
+        counters: controller.counters(),
+        final_phase: controller.phase(),
+        send_errors: ticker.send_errors,
+        link: mavlink.parse_stats(),
+    })
+}

@@ -1,0 +1,190 @@
+//! The control thread must not allocate in steady state: an allocator call can take
+//! milliseconds under memory pressure (tract frees and maps ~50 MB per encoder run on the
+//! inference thread), and a 15 Hz loop with a 4 s offboard timeout must not inherit that
+//! jitter. This test runs >= 1000 ticks of the avoid phase through the real [`Ticker::tick`],
+//! the real frame pool (fed by a camera thread), the real inference thread (with a fake
+//! backend) and a fake in-memory link that serialises every message with the real MAVLink
+//! codec, and counts allocations made by the control thread only.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use firmware_runtime::camera::pool::{FramePool, PoolReader};
+use firmware_runtime::config::Config;
+use firmware_runtime::control::flight::{Controller, Phase};
+use firmware_runtime::control::ports::{
+    AutopilotCommand, AutopilotEvent, AutopilotHeartbeat, AutopilotPort, EventBuf, FramedSetpoint, LinkError,
+};
+use firmware_runtime::control::setpoint::QValues;
+use firmware_runtime::control::tick::{ClockMode, TickIo, Ticker};
+use firmware_runtime::control::window::{Features, WindowTensor};
+use firmware_runtime::inference::backend::{Backend, EncodeTimes, ModelError};
+use firmware_runtime::inference::worker::InferenceWorker;
+use firmware_runtime::link::codec::{self, Sender};
+use mavlink::MAVLinkV2MessageRaw;
+
+struct CountingAlloc;
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn note() {
+    let _ = COUNTING.try_with(|on| {
+        if on.get() {
+            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+        }
+    });
+}
+
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
+/// A PX4-like autopilot in memory; every outgoing message goes through the real codec.
+struct FakeLink {
+    base_mode: u8,
+    custom_mode: u32,
+    down_m: f32,
+    sender: Sender,
+    raw: MAVLinkV2MessageRaw,
+    last: [u8; 280],
+    bytes_sent: u64,
+    setpoints: u64,
+}
+
+impl FakeLink {
+    fn sent(&mut self, msg: &mavlink::dialects::common::MavMessage) {
+        let bytes = self.sender.encode(&mut self.raw, msg, None);
+        self.last[..bytes.len()].copy_from_slice(bytes);
+        self.bytes_sent += bytes.len() as u64;
+    }
+}
+
+impl AutopilotPort for FakeLink {
+    fn poll(&mut self, events: &mut EventBuf) {
+        let hb = AutopilotHeartbeat { system_id: 1, component_id: 1, base_mode: self.base_mode, custom_mode: self.custom_mode };
+        let _ = events.push(AutopilotEvent::Heartbeat(hb));
+        let _ = events.push(AutopilotEvent::LocalPositionZ { down_m: self.down_m });
+    }
+    fn send_setpoint(&mut self, target: (u8, u8), sp: &FramedSetpoint, t: u32) -> Result<(), LinkError> {
+        self.setpoints += 1;
+        self.down_m += sp.velocity_mps[2] / 15.0;
+        self.sent(&codec::setpoint_message(target, sp, t));
+        Ok(())
+    }
+    fn send_command(&mut self, target: (u8, u8), command: AutopilotCommand) -> Result<(), LinkError> {
+        match command {
+            AutopilotCommand::SetOffboard => self.custom_mode = 6 << 16,
+            AutopilotCommand::Arm => self.base_mode |= 128,
+            AutopilotCommand::Land => {}
+        }
+        self.sent(&codec::command_message(target, command));
+        Ok(())
+    }
+    fn send_heartbeat(&mut self, active: bool) -> Result<(), LinkError> {
+        self.sent(&codec::heartbeat_message(active));
+        Ok(())
+    }
+}
+
+/// Deterministic stand-in for tract: features from the image, Q-values from the window.
+struct FakeBackend;
+
+impl Backend for FakeBackend {
+    fn encode(&mut self, rgb: &[u8], out: &mut Features) -> Result<EncodeTimes, ModelError> {
+        out.fill(f32::from(rgb[0]) / 255.0);
+        Ok(EncodeTimes { preprocess_us: 1, encode_us: 2 })
+    }
+    fn policy(&mut self, window: &WindowTensor, q: &mut QValues) -> Result<(), ModelError> {
+        q.fill(0.0);
+        q[(window[4][0] * 255.0) as usize % 5] = 1.0;
+        Ok(())
+    }
+}
+
+#[test]
+fn zero_alloc_control_tick() {
+    let pool = Arc::new(FramePool::new());
+    let stop = Arc::new(AtomicBool::new(false));
+    let camera = {
+        let (pool, stop) = (pool.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let mut id = 0u64;
+            while !stop.load(Ordering::Relaxed) {
+                if let Some(slot) = pool.begin_write() {
+                    pool.pixels(slot).fill((id % 251) as u8);
+                    pool.publish(slot, id, id * 66_667);
+                    id += 1;
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        })
+    };
+    let mut inference = InferenceWorker::spawn(Box::new(FakeBackend), pool.clone()).unwrap();
+    let mut frames = PoolReader::new(pool.clone());
+    let mut link = FakeLink {
+        base_mode: 1,
+        custom_mode: 3 << 16,
+        down_m: 0.0,
+        sender: Sender { system_id: 1, component_id: 191, sequence: 0 },
+        raw: MAVLinkV2MessageRaw::new(),
+        last: [0; 280],
+        bytes_sent: 0,
+        setpoints: 0,
+    };
+    let mut config = Config::default();
+    config.control.avoid_duration_s = 0.0;
+    let mut ctl = Controller::new(config.flight());
+    let mut ticker = Ticker::new(ClockMode::Frame, 15.0);
+
+    // Warm up: handshake, take-off, fill the window, a few decisions.
+    for _ in 0..3000 {
+        ticker.tick(&mut ctl, &mut TickIo { link: &mut link, frames: &mut frames, inference: &mut inference });
+        if ctl.phase() == Phase::Avoid && ctl.counters().decisions >= 5 {
+            break;
+        }
+    }
+    assert_eq!(ctl.phase(), Phase::Avoid, "warm-up did not reach the avoid phase");
+    let decisions_before = ctl.counters().decisions;
+    let setpoints_before = link.setpoints;
+
+    const TICKS: u64 = 1200;
+    ALLOCATIONS.with(|n| n.set(0));
+    COUNTING.with(|on| on.set(true));
+    for _ in 0..TICKS {
+        ticker.tick(&mut ctl, &mut TickIo { link: &mut link, frames: &mut frames, inference: &mut inference });
+    }
+    COUNTING.with(|on| on.set(false));
+    let allocations = ALLOCATIONS.with(Cell::get);
+
+    stop.store(true, Ordering::Relaxed);
+    camera.join().unwrap();
+    assert_eq!(ctl.phase(), Phase::Avoid);
+    let decisions = ctl.counters().decisions - decisions_before;
+    assert!(decisions >= TICKS / 6 - 5, "only {decisions} decisions in {TICKS} ticks");
+    assert_eq!(link.setpoints - setpoints_before, TICKS, "a setpoint every tick");
+    assert!(link.bytes_sent > 0);
+    assert_eq!(allocations, 0, "{allocations} allocations on the control thread in {TICKS} steady-state ticks");
+}
