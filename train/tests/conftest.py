@@ -19,8 +19,7 @@ torch.set_num_threads(1)
 
 SETUP_HINT = (
     "the Rust simulator module `quadsim` (and train/train/envs.py) must be importable for this test: "
-    "build it into the venv with `cd sim-harness && ../.venv/bin/maturin develop --release` "
-    "(see the repository README), then rerun pytest"
+    "run `bash scripts/setup.sh` (it builds sim-harness/py with maturin into .venv), then rerun pytest"
 )
 
 ENV_IMPORT_ERROR: BaseException | None = None
@@ -41,10 +40,14 @@ def require_quadsim() -> None:
     """Fail (not skip) the calling test when the simulator cannot be imported."""
     if ENV_IMPORT_ERROR is not None:
         pytest.fail(f"{SETUP_HINT} (import error: {ENV_IMPORT_ERROR})", pytrace=False)
+    error = None
     try:
         importlib.import_module("quadsim")
+        importlib.import_module("train.envs")
     except ImportError as exc:
-        pytest.fail(f"{SETUP_HINT} (import error: {exc})", pytrace=False)
+        error = exc
+    if error is not None:
+        pytest.fail(f"{SETUP_HINT} (import error: {error})", pytrace=False)
 
 
 @pytest.fixture

@@ -135,11 +135,12 @@ def test_plan_baselines_train(work, algo):
 
 def test_export_from_checkpoints_matches_the_trained_torch_nets(work, encoder_ckpt, avoid_ckpt, plan_ckpt):
     out = work / "exported"
+    assert eval_avoid.main(["--env-id", "FakeQuadAvoid-v0", "--checkpoint", str(avoid_ckpt), "--episodes", "1", "--seed-start", "1000000"]) == 0
     argv = ["--init", "checkpoint", "--checkpoint", f"{encoder_ckpt},{avoid_ckpt},{plan_ckpt}", "--out", str(out)]
     assert export.main(argv) == 0
     card = json.loads((out / "avoid_policy.card.json").read_text())
     assert card["training"]["init"] == "checkpoint" and card["training"]["steps"] == 40
-    assert "success_rate" in card["evaluation"]  # from the eval-avoid run above (module order)
+    assert card["evaluation"]["episodes"] == 1 and "success_rate" in card["evaluation"]
     sess = ort.InferenceSession(str(out / "avoid_policy.onnx"), providers=["CPUExecutionProvider"])
     x = np.load(out / "avoid_policy.ref" / "input_features.npy")
     from train import networks
@@ -154,7 +155,7 @@ def test_export_from_checkpoints_matches_the_trained_torch_nets(work, encoder_ck
 
 def test_cli_lists_every_command_and_dispatches(capsys):
     assert cli.main([]) == 2
-    assert set(cli.COMMANDS) == {"collect", "encoder", "avoid", "eval-avoid", "plan", "eval-plan", "export"}
+    assert set(cli.COMMANDS) == {"collect", "encoder", "avoid", "eval-avoid", "plan", "eval-plan", "export", "bench"}
     for name in cli.COMMANDS:
         with pytest.raises(SystemExit) as exc:
             cli.main([name, "--help"])

@@ -18,6 +18,7 @@ COMMANDS = {
     "plan": ("train.plan", "train the global planner D3RQN (or a baseline) in QuadPlan-v0"),
     "eval-plan": ("train.eval_plan", "evaluate a planner on held-out maps (Table 6)"),
     "export": ("train.export", "export encoder, avoidance policy and planner to ONNX with cards and references"),
+    "bench": ("train.bench", "time encoder, contrastive step and Q-updates on this machine"),
 }
 
 

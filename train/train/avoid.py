@@ -38,7 +38,7 @@ class AvoidConfig(qlearn.QLearnConfig):
 
 def train(cfg: AvoidConfig) -> dict:
     qlearn.seed_run(cfg)
-    encoder = load_frozen_encoder(cfg.encoder_checkpoint, cfg.seed)
+    encoder = load_frozen_encoder(cfg.encoder_checkpoint, cfg.seed, cfg.device)
     task = qlearn.Task(
         kind="avoid_policy",
         algo=cfg.algo,
@@ -47,7 +47,7 @@ def train(cfg: AvoidConfig) -> dict:
         observe=encoder,
         env_kwargs={"family": None if cfg.family == "mixed" else cfg.family},
         run_name=cfg.run_name or f"avoid__{cfg.algo}__{cfg.family}__s{cfg.seed}",
-        extra_checkpoint=lambda: {"encoder": encoder.encoder.state_dict(), "encoder_source": encoder.source},
+        extra_checkpoint=lambda: {"encoder": {k: v.cpu() for k, v in encoder.encoder.state_dict().items()}, "encoder_source": encoder.source},
         episode_info=lambda info: {"family": info.get("family", ""), "collision": int(bool(info.get("collision", False)))},
         observe_ms=encoder.mean_ms,
     )

@@ -37,8 +37,9 @@ def epsilon_at(step: int, start: float, end: float, decay_steps: int) -> float:
 
 @torch.no_grad()
 def greedy_action(net: QNet, window: np.ndarray) -> int:
-    """argmax_a Q(Omega_t, a) for one window ``[T, ...]`` (eq. 6)."""
-    q = net(torch.as_tensor(window, dtype=torch.float32).unsqueeze(0))
+    """argmax_a Q(Omega_t, a) for one window ``[T, ...]`` (eq. 6), on the net's device."""
+    device = next(net.parameters()).device
+    q = net(torch.as_tensor(window, dtype=torch.float32, device=device).unsqueeze(0))
     return int(q.argmax(dim=-1).item())
 
 
@@ -51,10 +52,13 @@ def epsilon_greedy(net: QNet, window: np.ndarray, epsilon: float, rng: np.random
 class DoubleDQN:
     """Online/target pair with Adam; ``update`` does one gradient step on a replay batch."""
 
-    def __init__(self, net: QNet, lr: float, gamma: float, target_update: int, max_grad_norm: float, loss: str = "mse") -> None:
+    def __init__(
+        self, net: QNet, lr: float, gamma: float, target_update: int, max_grad_norm: float, loss: str = "mse", device: str = "cpu"
+    ) -> None:
         if loss not in ("mse", "huber"):
             raise ValueError(f"loss must be mse or huber, got {loss!r}")
-        self.online = net
+        self.device = torch.device(device)
+        self.online = net.to(self.device)
         self.target = copy.deepcopy(net).eval()
         for p in self.target.parameters():
             p.requires_grad_(False)
@@ -66,9 +70,10 @@ class DoubleDQN:
         self.updates = 0
 
     def td_target(self, batch: Batch) -> torch.Tensor:
-        next_obs = torch.as_tensor(batch.next_obs, dtype=torch.float32)
-        rewards = torch.as_tensor(batch.rewards, dtype=torch.float32)
-        not_done = 1.0 - torch.as_tensor(batch.terminated, dtype=torch.float32)
+        dev = self.device
+        next_obs = torch.as_tensor(batch.next_obs, dtype=torch.float32, device=dev)
+        rewards = torch.as_tensor(batch.rewards, dtype=torch.float32, device=dev)
+        not_done = 1.0 - torch.as_tensor(batch.terminated, dtype=torch.float32, device=dev)
         with torch.no_grad():
             best = self.online(next_obs).argmax(dim=-1, keepdim=True)
             q_next = self.target(next_obs).gather(1, best).squeeze(1)
@@ -76,8 +81,8 @@ class DoubleDQN:
 
     def update(self, batch: Batch) -> UpdateStats:
         self.online.train()
-        obs = torch.as_tensor(batch.obs, dtype=torch.float32)
-        actions = torch.as_tensor(batch.actions, dtype=torch.int64)
+        obs = torch.as_tensor(batch.obs, dtype=torch.float32, device=self.device)
+        actions = torch.as_tensor(batch.actions, dtype=torch.int64, device=self.device)
         target = self.td_target(batch)
         q = self.online(obs).gather(1, actions[:, None]).squeeze(1)
         loss = F.mse_loss(q, target) if self.loss_kind == "mse" else F.smooth_l1_loss(q, target)
@@ -104,5 +109,5 @@ class DoubleDQN:
     def load_state(self, state: dict) -> None:
         self.online.load_state_dict(state["model"])
         self.target.load_state_dict(state["target"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        self.optimizer.load_state_dict(state["optimizer"])  # moves its state to the params' device
         self.updates = int(state["updates"])

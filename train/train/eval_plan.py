@@ -66,9 +66,13 @@ def occupancy(obs: np.ndarray) -> np.ndarray:
     return (np.asarray(obs)[0] > 0.5).astype(np.uint8)
 
 
-def _classical(policy: str, obs, info, seed: int) -> list[int] | None:
+def _classical(policy: str, env, obs, info, seed: int) -> list[int] | None:
+    """quadsim's A* or RRT action list on the env's known-obstacle map, from (row, col) px floats."""
     qs = simenv.quadsim()
-    occ, start, goal = occupancy(obs), _rc(info["position_px"]), _rc(info["goal_px"])
+    grid = getattr(env.unwrapped, "occupancy", None)
+    occ = np.ascontiguousarray(grid() if callable(grid) else occupancy(obs), dtype=np.uint8)
+    start = (float(info["position_px"][0]), float(info["position_px"][1]))
+    goal = (float(info["goal_px"][0]), float(info["goal_px"][1]))
     if policy == "astar":
         path = qs.astar(occ, start, goal)
     else:
@@ -102,7 +106,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         obs, info = env.reset(seed=seed_start + k)
         first_obs, astar_steps = obs, info.get("astar_steps")
         path = [_rc(info["position_px"])]
-        plan = _classical(cfg.policy, obs, info, cfg.seed + k) if cfg.policy in ("astar", "rrt") else None
+        plan = _classical(cfg.policy, env, obs, info, cfg.seed + k) if cfg.policy in ("astar", "rrt") else None
         window.reset(np.asarray(obs, np.float32))
         reached, steps = None, 0
         while steps < MAX_STEPS:

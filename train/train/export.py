@@ -330,6 +330,7 @@ def build_avoid(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpec:
             "decision_interval_s": spec.DECISION_INTERVAL_S,
             "window": spec.WINDOW,
             "window_order": "oldest first",
+            "window_fill": "until five features exist, the window holds copies of the first one (as in training)",
             "initial_state": "zero, inside the graph; h_n/c_n are outputs only",
         },
     )
@@ -360,6 +361,7 @@ def build_planner(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpe
             "decision_interval_s": spec.DECISION_INTERVAL_S,
             "window": spec.WINDOW,
             "window_order": "oldest first",
+            "window_fill": "until five maps exist, the window holds copies of the first one (as in training)",
             "initial_state": "zero, inside the graph; h_n/c_n are outputs only",
         },
     )

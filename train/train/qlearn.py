@@ -80,6 +80,8 @@ class QLearnConfig:
     """env steps between perf/ scalars and progress-bar updates"""
     threads: int = 1
     """torch CPU threads"""
+    device: str = "cpu"
+    """torch device for the networks (cpu, cuda)"""
 
 
 @dataclass
@@ -106,7 +108,7 @@ def run(cfg: QLearnConfig, task: Task) -> dict[str, Any]:
 
     rng = np.random.default_rng(cfg.seed)
     out = run_dir(cfg.run_root, task.run_name)
-    learner = DoubleDQN(task.net, cfg.lr, cfg.gamma, cfg.target_update, cfg.max_grad_norm, cfg.loss)
+    learner = DoubleDQN(task.net, cfg.lr, cfg.gamma, cfg.target_update, cfg.max_grad_norm, cfg.loss, cfg.device)
     replay = EpisodeReplay(cfg.buffer_size, cfg.window, task.codec)
     step, episode, wall = 0, 0, 0.0
     ckpt_path, replay_path = out / "checkpoint.pt", out / "replay.pt"
@@ -130,7 +132,7 @@ def run(cfg: QLearnConfig, task: Task) -> dict[str, Any]:
             {
                 "kind": task.kind,
                 "algo": task.algo,
-                "model": learner.online.state_dict(),
+                "model": {k: v.cpu() for k, v in learner.online.state_dict().items()},
                 "learner": learner.state(),
                 "config": cfglib.to_dict(cfg),
                 "seed": cfg.seed,

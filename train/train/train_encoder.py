@@ -55,6 +55,8 @@ class EncoderConfig:
     """steps between tensorboard scalars"""
     threads: int = 1
     """torch CPU threads"""
+    device: str = "cpu"
+    """torch device for the encoder and the augmentations (cpu, cuda)"""
 
 
 def _name(cfg: EncoderConfig) -> str:
@@ -74,6 +76,11 @@ def load_images(path: Path) -> np.ndarray:
     return images
 
 
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
 def sample_pairs(n: int, batch: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Indices i (distinct when n >= batch) and j with j != i elementwise: a negative pair is
     always two different images, for both --negatives modes."""
@@ -89,7 +96,8 @@ def train(cfg: EncoderConfig) -> dict:
     rng = np.random.default_rng(cfg.seed)
     images = load_images(cfg.images)
     out = run_dir(cfg.run_root, _name(cfg))
-    encoder = networks.Encoder()
+    device = torch.device(cfg.device)
+    encoder = networks.Encoder().to(device)
     opt = torch.optim.Adam(encoder.parameters(), lr=cfg.lr)
     step, wall = 0, 0.0
     ckpt_path = out / "checkpoint.pt"
@@ -109,7 +117,7 @@ def train(cfg: EncoderConfig) -> dict:
             {
                 "kind": "encoder",
                 "algo": "contrastive",
-                "model": encoder.state_dict(),
+                "model": {k: v.cpu() for k, v in encoder.state_dict().items()},
                 "optimizer": opt.state_dict(),
                 "config": cfglib.to_dict(cfg),
                 "seed": cfg.seed,
@@ -133,9 +141,10 @@ def train(cfg: EncoderConfig) -> dict:
     while step < cfg.steps:
         i, j = sample_pairs(len(images), cfg.batch_size, rng)
         t0 = time.perf_counter()
-        x_i = preprocess(np.ascontiguousarray(images[i]))
+        x_i = preprocess(np.ascontiguousarray(images[i])).to(device)
         v1, v2 = augment_batch(aug, x_i), augment_batch(aug, x_i)
-        vj = augment_batch(aug, preprocess(np.ascontiguousarray(images[j]))) if cfg.negatives == "separate" else None
+        vj = augment_batch(aug, preprocess(np.ascontiguousarray(images[j])).to(device)) if cfg.negatives == "separate" else None
+        _sync(device)
         t1 = time.perf_counter()
         if vj is None:
             z = encoder(torch.cat([v1, v2]))
@@ -148,6 +157,7 @@ def train(cfg: EncoderConfig) -> dict:
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
+        _sync(device)
         t2 = time.perf_counter()
         step += 1
         timing["augment_s"] += t1 - t0

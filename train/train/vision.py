@@ -74,8 +74,9 @@ class FrozenEncoder:
     the time it took, so trainers can log the encoder's share of the step time.
     """
 
-    def __init__(self, encoder: torch.nn.Module, source: str) -> None:
-        self.encoder = encoder.eval()
+    def __init__(self, encoder: torch.nn.Module, source: str, device: str = "cpu") -> None:
+        self.device = torch.device(device)
+        self.encoder = encoder.to(self.device).eval()
         for p in self.encoder.parameters():
             p.requires_grad_(False)
         self.source = source
@@ -87,7 +88,7 @@ class FrozenEncoder:
         import time
 
         t0 = time.perf_counter()
-        z = self.encoder(preprocess(image))[0].numpy().astype(np.float32)
+        z = self.encoder(preprocess(image).to(self.device))[0].cpu().numpy().astype(np.float32)
         self.seconds += time.perf_counter() - t0
         self.calls += 1
         return z
@@ -96,7 +97,7 @@ class FrozenEncoder:
         return 1000.0 * self.seconds / max(self.calls, 1)
 
 
-def load_frozen_encoder(checkpoint, seed: int) -> FrozenEncoder:
+def load_frozen_encoder(checkpoint, seed: int, device: str = "cpu") -> FrozenEncoder:
     """From an ``encoder`` checkpoint, or a seeded random encoder when ``checkpoint`` is None."""
     from train.common import load_checkpoint
     from train.networks import Encoder
@@ -104,9 +105,9 @@ def load_frozen_encoder(checkpoint, seed: int) -> FrozenEncoder:
     torch.manual_seed(seed)
     enc = Encoder()
     if checkpoint is None:
-        return FrozenEncoder(enc, f"random(seed={seed})")
+        return FrozenEncoder(enc, f"random(seed={seed})", device)
     ckpt = load_checkpoint(checkpoint)
     if ckpt.get("kind") != "encoder":
         raise ValueError(f"{checkpoint}: an {ckpt.get('kind')!r} checkpoint, not an encoder (train one with `python -m train encoder`)")
     enc.load_state_dict(ckpt["model"])
-    return FrozenEncoder(enc, str(checkpoint))
+    return FrozenEncoder(enc, str(checkpoint), device)
