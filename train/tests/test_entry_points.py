@@ -97,7 +97,8 @@ def test_avoid_resumes_from_its_checkpoint(work, encoder_ckpt):
 
 
 def test_eval_avoid_prints_table_9_and_json_last(avoid_ckpt, work, capsys):
-    argv = ["--env-id", "FakeQuadAvoid-v0", "--checkpoint", str(avoid_ckpt), "--episodes", "3", "--seed-start", "1000000", "--json"]
+    baseline = work / "runs" / "avoid__dqn__forest__s1"  # from test_avoid_baselines_train (module order)
+    argv = ["--env-id", "FakeQuadAvoid-v0", "--checkpoint", str(avoid_ckpt), "--episodes", "3", "--seed-start", "1000000", "--json", "--compare", str(baseline)]
     assert eval_avoid.main(argv) == 0
     out = capsys.readouterr().out.strip().splitlines()
     last = json.loads(out[-1])

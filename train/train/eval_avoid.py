@@ -46,6 +46,8 @@ class EvalAvoidConfig:
     """Gymnasium env id (tests substitute a fake with the same API)"""
     out: Path | None = None
     """folder for table.md, results.json and learning_curve.png; default <run>/eval or runs/eval-avoid__<policy>"""
+    compare: str = ""
+    """comma-separated other run folders whose curve.csv join the learning-curve plot (Fig. 13)"""
     seed: int = 0
     """seed for the random baseline"""
     json: bool = False
@@ -133,7 +135,8 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     (out / "table.md").write_text(table_9(result, families))
     if run is not None:
-        png = learning_curve_png({label: run / "curve.csv"}, out / "learning_curve.png", f"obstacle avoidance, {label}")
+        curves = {label: run / "curve.csv", **{Path(r).name: Path(r) / "curve.csv" for r in cfg.compare.split(",") if r.strip()}}
+        png = learning_curve_png(curves, out / "learning_curve.png", f"obstacle avoidance, {label}")
         result["learning_curve_png"] = str(png) if png else None
         write_json(run / "evaluation.json", {k: v for k, v in result.items() if k != "learning_curve_png"})
     write_json(out / "results.json", result)

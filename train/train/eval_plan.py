@@ -49,6 +49,8 @@ class EvalPlanConfig:
     """folder for table.md, results.json and PNGs; default <run>/eval or runs/eval-plan__<policy>"""
     plots: int = 6
     """paths to draw into paths.png (Fig. 10 has 6)"""
+    compare: str = ""
+    """comma-separated other run folders whose curve.csv join the learning-curve plot (Fig. 9)"""
     seed: int = 0
     """seed for the random baseline and RRT"""
     json: bool = False
@@ -150,7 +152,8 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
     (out / "table.md").write_text(table_6([result]))
     result["paths_png"] = str(paths_png(drawn, out / "paths.png", label)) if drawn else None
     if run is not None:
-        png = learning_curve_png({label: run / "curve.csv"}, out / "learning_curve.png", f"global planning, {label}")
+        curves = {label: run / "curve.csv", **{Path(r).name: Path(r) / "curve.csv" for r in cfg.compare.split(",") if r.strip()}}
+        png = learning_curve_png(curves, out / "learning_curve.png", f"global planning, {label}")
         result["learning_curve_png"] = str(png) if png else None
         write_json(run / "evaluation.json", result)
     write_json(out / "results.json", result)
@@ -168,14 +171,17 @@ def paths_png(drawn, out: Path, label: str) -> Path:
     cols = min(3, len(drawn))
     rows = (len(drawn) + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
-    for ax in axes.flat:
+    for ax in axes.flat[len(drawn):]:
         ax.axis("off")
     for ax, (occ, path, goal, reached) in zip(axes.flat, drawn):
         ax.imshow(occ, cmap="Greys", vmin=0, vmax=1, origin="upper")
+        ax.set_xticks([])
+        ax.set_yticks([])
         p = np.asarray(path)
         ax.plot(p[:, 1], p[:, 0], "-o", color="tab:blue", markersize=2, linewidth=1)
-        ax.plot(p[0, 1], p[0, 0], "o", color="tab:green", markersize=6)
-        ax.plot(goal[1], goal[0], "*", color="tab:red", markersize=10)
+        ax.plot(p[0, 1], p[0, 0], "o", color="tab:green", markersize=6, label="start")
+        ax.plot(p[-1, 1], p[-1, 0], "s", color="tab:blue", markersize=4, label="end")
+        ax.plot(goal[1], goal[0], "*", color="tab:red", markersize=10, label="goal")
         ax.set_title(f"{label}: {'reached in %d' % reached if reached else 'not reached'}", fontsize=9)
     fig.tight_layout()
     fig.savefig(out, dpi=100)

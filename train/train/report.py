@@ -90,9 +90,10 @@ def learning_curve_png(curves: dict[str, Path], out: Path, title: str, smooth: i
     for label, path in curves.items():
         cols = read_csv(path)
         step = np.asarray(cols["step"])
-        axes[0].plot(step, _smooth(np.asarray(cols["return"]), smooth), label=label)
+        marker = "o" if len(step) < 30 else None
+        axes[0].plot(step, _smooth(np.asarray(cols["return"]), smooth), label=label, marker=marker)
         if "success" in cols:
-            axes[1].plot(step, _smooth(np.asarray(cols["success"]), smooth), label=label)
+            axes[1].plot(step, _smooth(np.asarray(cols["success"]), smooth), label=label, marker=marker)
     axes[0].set(xlabel="env steps", ylabel="episodic return", title=title)
     axes[1].set(xlabel="env steps", ylabel=f"success rate ({smooth}-episode mean)", ylim=(-0.02, 1.02))
     for ax in axes:
