@@ -140,3 +140,33 @@ def test_augmentations_keep_shape_and_range_and_differ_per_image():
     assert not all(torch.equal(out[0], out[k]) for k in range(1, 4))
     with pytest.raises(TypeError):
         preprocess(np.zeros((240, 320, 3), np.float32))
+
+
+class _TinyQ(networks.QNet):
+    """One linear layer on one-hot states: enough to check the update's fixed point."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.n_actions = 2
+        self.fc = torch.nn.Linear(2, 2)
+
+    def q_steps(self, x, state=None):
+        return self.fc(x), None
+
+
+def test_double_dqn_converges_to_the_bellman_fixed_point():
+    """State A: action 1 ends the episode with +1, action 0 moves to B with 0; in B both actions
+    end it with +0.5. Q*(A,1)=1, Q*(A,0)=0.99*0.5, Q*(B,.)=0.5: terminal steps must not bootstrap."""
+    torch.manual_seed(0)
+    learner = DoubleDQN(_TinyQ(), lr=0.05, gamma=0.99, target_update=20, max_grad_norm=10)
+    a_, b_ = [1.0, 0.0], [0.0, 1.0]
+    obs = np.array([[a_], [a_], [b_], [b_]], np.float32)
+    nxt = np.array([[a_], [b_], [a_], [a_]], np.float32)  # next of terminal steps is arbitrary
+    batch = Batch(obs, nxt, np.array([1, 0, 0, 1]), np.array([1.0, 0.0, 0.5, 0.5], np.float32), np.array([True, False, True, True]))
+    for _ in range(1500):
+        learner.update(batch)
+    with torch.no_grad():
+        q = learner.online(torch.tensor([[a_], [b_]]))
+    assert q[0, 1].item() == pytest.approx(1.0, abs=0.02)
+    assert q[0, 0].item() == pytest.approx(0.495, abs=0.02)
+    assert q[1].tolist() == pytest.approx([0.5, 0.5], abs=0.02)

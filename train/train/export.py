@@ -8,9 +8,11 @@ For each model ``<name>`` in ``--out``::
     <name>.ref/          input_<tensor>.npy and output_<tensor>.npy (float32), computed by torch
 
 Large initialisers are stored as float16 and restored to float32 by Cast nodes at the top of the
-graph. The torch model's weights are rounded to float16 precision *before* the reference outputs
-are computed, so the reference vectors describe exactly the weights in the file and the
-torch/onnxruntime parity stays at float32 rounding level (the card records the measured error).
+graph (all three in float32 would be ~103 MB, over the 80 MB budget; in float16 ~51 MB). The
+torch model's weights are rounded to float16 precision *before* the reference outputs are
+computed, so the reference vectors describe exactly the weights in the file and the
+torch/onnxruntime parity stays at float32 rounding level. The card records both the parity error
+and how much the rounding itself moved the outputs on the reference input.
 
 The recurrent policies take the whole window (5 steps, oldest first) and start from a zero LSTM
 state inside the graph; the final LSTM state is a graph output (``h_n``, ``c_n``), so no runtime
@@ -375,18 +377,25 @@ def export_one(model_spec: ModelSpec, cfg: ExportConfig, out: Path) -> dict[str,
     import onnx
 
     graph = model_spec.graph.eval()
+    rng = np.random.default_rng(cfg.seed)
+    feeds = {name: _REFERENCE_INPUTS[name](rng) for name, _ in model_spec.inputs}
+
+    def run_torch() -> dict[str, np.ndarray]:
+        with torch.no_grad():
+            result = graph(*(torch.from_numpy(feeds[n]) for n, _ in model_spec.inputs))
+        result = result if isinstance(result, tuple) else (result,)
+        return {n: t.numpy().astype(np.float32) for n, t in zip(model_spec.outputs, result)}
+
+    rounding_change = 0.0
     if cfg.fp16_weights:
+        before = run_torch()
         round_to_fp16(graph)
+        after = run_torch()
+        rounding_change = max(float(np.max(np.abs(after[n] - before[n]))) for n in model_spec.outputs)
     model, converted = to_onnx(graph, model_spec.inputs, model_spec.outputs, cfg)
     path = out / f"{model_spec.name}.onnx"
     onnx.save(model, path)
-
-    rng = np.random.default_rng(cfg.seed)
-    feeds = {name: _REFERENCE_INPUTS[name](rng) for name, _ in model_spec.inputs}
-    with torch.no_grad():
-        result = graph(*(torch.from_numpy(feeds[n]) for n, _ in model_spec.inputs))
-    result = result if isinstance(result, tuple) else (result,)
-    torch_out = {n: t.numpy().astype(np.float32) for n, t in zip(model_spec.outputs, result)}
+    torch_out = run_torch()
 
     ref = out / f"{model_spec.name}.ref"
     ref.mkdir(parents=True, exist_ok=True)
@@ -417,6 +426,7 @@ def export_one(model_spec: ModelSpec, cfg: ExportConfig, out: Path) -> dict[str,
             "bytes": path.stat().st_size,
             "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "weights_storage": f"{converted} initialisers float16 + Cast to float32" if converted else "float32",
+            "fp16_rounding_max_abs_change": rounding_change,
         },
         "reference": {
             "folder": ref.name,
