@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# One-time (idempotent) set-up on a fresh machine: Python venv at .venv with the training
+# stack, the Rust simulator bindings built into it with maturin, and the release binaries.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$PWD
+if [ ! -x .venv/bin/python ]; then
+  python3 -m venv .venv
+fi
+py=.venv/bin/python
+# torch from PyPI; the other packages as pinned loosely in train/pyproject.toml.
+$py -m pip install -q --disable-pip-version-check maturin pytest pymavlink
+$py -m pip install -q --disable-pip-version-check -e train
+VIRTUAL_ENV="$root/.venv" PATH="$root/.venv/bin:$PATH" \
+  .venv/bin/maturin develop -q --release -m sim-harness/py/Cargo.toml
+cargo build -q --release --workspace --bins
+echo "setup: ok (.venv, quadsim, target/release binaries)"

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Every test: Rust (all crates, release profile so the set-up build is reused) and Python
+# (train/ and hil-tests/). Models of the exact Table 2/3 architecture, seeded and untrained,
+# are exported for the runtime's tests first (not committed).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export FLIGHTD_TEST_MODELS="$PWD/target/test-models"
+if .venv/bin/python -c "import train.export" 2>/dev/null; then
+  .venv/bin/python -m train export --init random --seed 0 --out "$FLIGHTD_TEST_MODELS"
+fi
+cargo test --release --workspace
+.venv/bin/python -m pytest -q train/tests hil-tests

@@ -1,0 +1,197 @@
+//! `quadsim`: the simulator's Python face. Every number a Gymnasium env returns is computed
+//! here in Rust (dynamics, rendering, rewards, maps), so training sees exactly what the SITL
+//! flies; `train/train/envs.py` only wraps these classes in the Gymnasium API.
+
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use sim_harness::avoid_env::{AvoidConfig, AvoidEnv as RsAvoidEnv, EVAL_SEED_START};
+use sim_harness::plan_env::{PlanConfig, PlanEnv as RsPlanEnv};
+use sim_harness::{Family, Scenario, Sim, SimConfig};
+use nav_core::plan::RrtConfig;
+use nav_core::raster::{GridMap, MAP_C, MAP_H, MAP_W};
+
+fn parse_family(name: Option<&str>) -> PyResult<Option<Family>> {
+    name.map(|n| n.parse::<Family>().map_err(|e| PyValueError::new_err(e.to_string()))).transpose()
+}
+
+/// Rust core of QuadAvoid-v0.
+#[pyclass(unsendable)]
+struct AvoidEnv {
+    env: RsAvoidEnv,
+}
+
+#[pymethods]
+impl AvoidEnv {
+    #[new]
+    #[pyo3(signature = (family=None, decision_interval_s=0.4, altitude_m=1.5, success_decisions=50, reward_cap_m=10.0, randomise=false))]
+    fn new(family: Option<&str>, decision_interval_s: f32, altitude_m: f32, success_decisions: u32, reward_cap_m: f32, randomise: bool) -> PyResult<Self> {
+        let family = parse_family(family)?;
+        if !(decision_interval_s > 0.0 && decision_interval_s <= 5.0) {
+            return Err(PyValueError::new_err(format!("decision_interval_s = {decision_interval_s}: must be in (0, 5] s")));
+        }
+        if !(altitude_m >= 0.5 && altitude_m <= 2.5) {
+            return Err(PyValueError::new_err(format!("altitude_m = {altitude_m}: must be in [0.5, 2.5] m (below the canopies)")));
+        }
+        let mut sim = SimConfig::default();
+        sim.camera.randomise = randomise;
+        let cfg = AvoidConfig { family, decision_interval_s, altitude_m, success_decisions, reward_cap_m, sim };
+        Ok(AvoidEnv { env: RsAvoidEnv::new(cfg) })
+    }
+
+    /// Starts the episode of `seed`; returns the first frame, uint8 (240, 320, 3).
+    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyAny>> {
+        self.env.reset(seed).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        self.frame(py)
+    }
+
+    /// Holds `action` for one decision; returns (frame, reward, terminated, truncated, info).
+    fn step<'py>(&mut self, py: Python<'py>, action: usize) -> PyResult<(Bound<'py, PyAny>, f32, bool, bool, Bound<'py, PyDict>)> {
+        let s = self.env.step(action).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let info = self.info(py)?;
+        info.set_item("success", s.truncated)?;
+        Ok((self.frame(py)?, s.reward, s.terminated, s.truncated, info))
+    }
+
+    /// Current frame, uint8 (240, 320, 3).
+    fn frame<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let c = self.env.config().sim.camera;
+        Ok(PyArray1::from_slice(py, self.env.frame()).reshape([c.height as usize, c.width as usize, 3])?.into_any())
+    }
+
+    /// State of the running episode: position_ned (m), nearest_obstacle_m, collision, family, decisions.
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
+        let d = PyDict::new(py);
+        let st = sim.state();
+        d.set_item("position_ned", PyArray1::from_slice(py, &st.position_ned_m))?;
+        d.set_item("yaw_rad", st.euler_rad[2])?;
+        d.set_item("nearest_obstacle_m", sim.nearest_obstacle_m())?;
+        d.set_item("collision", sim.collision().is_some())?;
+        d.set_item("family", sim.scenario().family.map(|f| f.name()))?;
+        d.set_item("time_s", sim.time_s())?;
+        Ok(d)
+    }
+
+    /// Family the seed selects.
+    fn family_for_seed(&self, seed: u64) -> &'static str {
+        self.env.family_for_seed(seed).name()
+    }
+}
+
+/// Rust core of QuadPlan-v0.
+#[pyclass(unsendable)]
+struct PlanEnv {
+    env: RsPlanEnv,
+}
+
+#[pymethods]
+impl PlanEnv {
+    #[new]
+    #[pyo3(signature = (max_steps=100, obstacles=4))]
+    fn new(max_steps: u32, obstacles: u32) -> Self {
+        PlanEnv { env: RsPlanEnv::new(PlanConfig { max_steps, obstacles, ..PlanConfig::default() }) }
+    }
+
+    /// Starts the episode of `seed`; returns the observation, float32 (3, 120, 160).
+    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyAny>> {
+        self.env.reset(seed);
+        self.observation(py)
+    }
+
+    /// Takes heading `action`; returns (obs, reward, terminated, truncated, info).
+    fn step<'py>(&mut self, py: Python<'py>, action: usize) -> PyResult<(Bound<'py, PyAny>, f32, bool, bool, Bound<'py, PyDict>)> {
+        let s = self.env.step(action).ok_or_else(|| PyValueError::new_err(format!("action {action} not in Discrete(12), or the episode is over (call reset)")))?;
+        let info = self.info(py)?;
+        info.set_item("success", s.success)?;
+        info.set_item("steps", s.steps)?;
+        Ok((self.observation(py)?, s.reward, s.terminated, s.truncated, info))
+    }
+
+    /// Observation, float32 (3, 120, 160).
+    fn observation<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        Ok(PyArray1::from_slice(py, self.env.observation()).reshape([MAP_C, MAP_H, MAP_W])?.into_any())
+    }
+
+    /// Occupancy, uint8 (120, 160).
+    fn occupancy<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        Ok(PyArray1::from_slice(py, self.env.map().cells()).reshape([MAP_H, MAP_W])?.into_any())
+    }
+
+    /// position_px, goal_px, astar_steps.
+    fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let p = self.env.position();
+        let g = self.env.goal();
+        d.set_item("position_px", PyArray1::from_slice(py, &[p.0, p.1]))?;
+        d.set_item("goal_px", PyArray1::from_slice(py, &[g.0, g.1]))?;
+        d.set_item("astar_steps", self.env.astar_steps())?;
+        Ok(d)
+    }
+}
+
+fn grid(occ: &PyReadonlyArray2<'_, u8>) -> PyResult<GridMap> {
+    if occ.shape() != [MAP_H, MAP_W] {
+        return Err(PyValueError::new_err(format!("occupancy has shape {:?}, needs ({MAP_H}, {MAP_W})", occ.shape())));
+    }
+    let cells: Vec<u8> = occ.as_array().iter().copied().collect();
+    GridMap::from_cells(&cells).ok_or_else(|| PyValueError::new_err("occupancy has the wrong size"))
+}
+
+/// Optimal heading sequence on the 12-heading lattice, or None if the goal is unreachable.
+#[pyfunction]
+fn astar(occupancy: PyReadonlyArray2<'_, u8>, start: (f32, f32), goal: (f32, f32)) -> PyResult<Option<Vec<usize>>> {
+    let g = grid(&occupancy)?;
+    Ok(nav_core::plan::astar(&g, start, goal).ok().map(|p| p.actions))
+}
+
+/// RRT heading sequence on the same lattice, or None if it found no path in its budget.
+#[pyfunction]
+#[pyo3(signature = (occupancy, start, goal, seed=0, max_iterations=5000, goal_bias=0.1))]
+fn rrt(occupancy: PyReadonlyArray2<'_, u8>, start: (f32, f32), goal: (f32, f32), seed: u64, max_iterations: usize, goal_bias: f32) -> PyResult<Option<Vec<usize>>> {
+    let g = grid(&occupancy)?;
+    Ok(nav_core::plan::rrt(&g, start, goal, &RrtConfig { max_iterations, goal_bias, seed }).ok().map(|p| p.actions))
+}
+
+/// Scenario of `family` and `seed` as a JSON string (obstacles, spawn, bounds).
+#[pyfunction]
+fn scenario_json(family: &str, seed: u64) -> PyResult<String> {
+    let f: Family = family.parse().map_err(|e: sim_harness::ScenarioError| PyValueError::new_err(e.to_string()))?;
+    serde_json::to_string(&Scenario::generate(f, seed)).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+}
+
+/// Renders the view from the spawn of `family`/`seed` at `altitude_m`: (rgb uint8 HxWx3, depth float32 HxW m).
+#[pyfunction]
+#[pyo3(signature = (family, seed, altitude_m=1.5, randomise=false))]
+fn render_spawn_view<'py>(py: Python<'py>, family: &str, seed: u64, altitude_m: f32, randomise: bool) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let f: Family = family.parse().map_err(|e: sim_harness::ScenarioError| PyValueError::new_err(e.to_string()))?;
+    let sc = Scenario::generate(f, seed);
+    let mut cfg = SimConfig::default();
+    cfg.camera.randomise = randomise;
+    let mut sim = Sim::new(&sc, cfg).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    sim.randomise_camera(seed);
+    sim.teleport(sc.spawn.north_m, sc.spawn.east_m, altitude_m, sc.spawn.yaw_rad);
+    let (w, h) = (sim.camera_width(), sim.camera_height());
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut depth = vec![0f32; w * h];
+    sim.render_rgb_depth(&mut rgb, &mut depth);
+    Ok((PyArray1::from_vec(py, rgb).reshape([h, w, 3])?.into_any(), PyArray1::from_vec(py, depth).reshape([h, w])?.into_any()))
+}
+
+#[pymodule]
+fn quadsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<AvoidEnv>()?;
+    m.add_class::<PlanEnv>()?;
+    m.add_function(wrap_pyfunction!(astar, m)?)?;
+    m.add_function(wrap_pyfunction!(rrt, m)?)?;
+    m.add_function(wrap_pyfunction!(scenario_json, m)?)?;
+    m.add_function(wrap_pyfunction!(render_spawn_view, m)?)?;
+    m.add("EVAL_SEED_START", EVAL_SEED_START)?;
+    m.add("DECISION_INTERVAL_S", nav_core::avoid::DECISION_INTERVAL_S)?;
+    let actions: Vec<(f32, f32)> = nav_core::avoid::AVOID_ACTIONS.iter().map(|a| (a.forward_mps, a.yaw_rate_rps)).collect();
+    m.add("AVOID_ACTIONS", actions)?;
+    m.add("PLAN_STEP_PX", nav_core::plan::STEP_PX)?;
+    m.add("PLAN_GOAL_RADIUS_PX", nav_core::plan::GOAL_RADIUS_PX)?;
+    Ok(())
+}

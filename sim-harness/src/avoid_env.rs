@@ -1,0 +1,141 @@
+//! The Rust core of `QuadAvoid-v0`: one episode = one scenario chosen by the seed, the
+//! vehicle hovering at flight altitude at the spawn; each decision holds a Table 4 action for
+//! the decision interval with the full physics and controller underneath, then renders the
+//! camera. Reward eq. 9; terminated on collision; success after 50 decisions.
+
+use crate::control::{Command, VelFrame};
+use crate::sim::{Sim, SimConfig, SimError};
+use crate::world::{Family, Scenario};
+use nav_core::avoid::{avoid_action, DECISION_INTERVAL_S, SUCCESS_DECISIONS};
+use nav_core::reward::avoid_reward;
+
+/// First seed of the evaluation range; training uses seeds below it.
+pub const EVAL_SEED_START: u64 = 1_000_000;
+
+/// Episode settings.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AvoidConfig {
+    /// Scenario family; `None` lets the seed pick (seed % 3 over forest, dense, urban).
+    pub family: Option<Family>,
+    /// Seconds each action is held (Table 8: 0.4).
+    pub decision_interval_s: f32,
+    /// Flight altitude above ground, m.
+    pub altitude_m: f32,
+    /// Decisions without collision that end the episode as a success.
+    pub success_decisions: u32,
+    /// Upper bound on the eq. 9 reward in open space, m (the paper leaves it unbounded).
+    pub reward_cap_m: f32,
+    /// Simulator settings (camera randomisation included).
+    pub sim: SimConfig,
+}
+
+impl Default for AvoidConfig {
+    fn default() -> Self {
+        AvoidConfig { family: None, decision_interval_s: DECISION_INTERVAL_S, altitude_m: 1.5, success_decisions: SUCCESS_DECISIONS, reward_cap_m: 10.0, sim: SimConfig::default() }
+    }
+}
+
+/// What one decision produced.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct AvoidStep {
+    /// Eq. 9 reward.
+    pub reward: f32,
+    /// Collided (episode over, failure).
+    pub terminated: bool,
+    /// Reached the success count (episode over, success).
+    pub truncated: bool,
+    /// Distance to the nearest obstacle surface after the step, m.
+    pub nearest_obstacle_m: f32,
+    /// Decisions taken so far.
+    pub decisions: u32,
+}
+
+/// Errors stepping the environment.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    /// `step` before `reset`.
+    #[error("step() called before reset()")]
+    NotReset,
+    /// Action outside the action space.
+    #[error("action {0} is outside Discrete({1})")]
+    BadAction(usize, usize),
+    /// Simulator could not be built.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+}
+
+/// The environment.
+pub struct AvoidEnv {
+    cfg: AvoidConfig,
+    sim: Option<Sim>,
+    decisions: u32,
+    rgb: Vec<u8>,
+    done: bool,
+}
+
+impl AvoidEnv {
+    /// A new environment; call `reset` before stepping.
+    pub fn new(cfg: AvoidConfig) -> Self {
+        let n = cfg.sim.camera.width as usize * cfg.sim.camera.height as usize * 3;
+        AvoidEnv { cfg, sim: None, decisions: 0, rgb: vec![0; n], done: true }
+    }
+
+    /// Family the seed selects.
+    pub fn family_for_seed(&self, seed: u64) -> Family {
+        self.cfg.family.unwrap_or(Family::ALL[(seed % 3) as usize])
+    }
+
+    /// Starts an episode in the scenario of `seed`, hovering at the spawn; renders the first frame.
+    pub fn reset(&mut self, seed: u64) -> Result<(), EnvError> {
+        let scenario = Scenario::generate(self.family_for_seed(seed), seed);
+        let mut sim = Sim::new(&scenario, self.cfg.sim)?;
+        sim.randomise_camera(seed);
+        let sp = scenario.spawn;
+        sim.teleport(sp.north_m, sp.east_m, self.cfg.altitude_m, sp.yaw_rad);
+        sim.set_command(Command::Velocity { frame: VelFrame::BodyFrd, v_mps: [0.0; 3], yaw_rate_rps: 0.0 });
+        sim.render_rgb(&mut self.rgb);
+        self.sim = Some(sim);
+        self.decisions = 0;
+        self.done = false;
+        Ok(())
+    }
+
+    /// Holds action `a` for one decision interval, then renders the next frame.
+    pub fn step(&mut self, a: usize) -> Result<AvoidStep, EnvError> {
+        let act = avoid_action(a).ok_or(EnvError::BadAction(a, nav_core::avoid::AVOID_ACTIONS_N))?;
+        let sim = self.sim.as_mut().ok_or(EnvError::NotReset)?;
+        sim.set_command(Command::Velocity { frame: VelFrame::BodyFrd, v_mps: [act.forward_mps, 0.0, 0.0], yaw_rate_rps: act.yaw_rate_rps });
+        let n = (self.cfg.decision_interval_s as f64 * sim.config().physics_hz as f64).round() as u64;
+        for _ in 0..n {
+            sim.step();
+            if sim.collision().is_some() {
+                break;
+            }
+        }
+        self.decisions += 1;
+        sim.render_rgb(&mut self.rgb);
+        let d = sim.nearest_obstacle_m();
+        let collided = sim.collision().is_some();
+        let terminated = collided;
+        let truncated = !collided && self.decisions >= self.cfg.success_decisions;
+        self.done = terminated || truncated;
+        let reward = if collided { -1.0 } else { avoid_reward(d, self.cfg.reward_cap_m) };
+        Ok(AvoidStep { reward, terminated, truncated, nearest_obstacle_m: d, decisions: self.decisions })
+    }
+
+    /// The latest camera frame, RGB8, row-major.
+    pub fn frame(&self) -> &[u8] {
+        &self.rgb
+    }
+
+    /// The simulator of the running episode.
+    pub fn sim(&self) -> Option<&Sim> {
+        self.sim.as_ref()
+    }
+
+    /// Settings in force.
+    pub fn config(&self) -> &AvoidConfig {
+        &self.cfg
+    }
+}

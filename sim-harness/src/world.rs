@@ -1,0 +1,481 @@
+//! Semi-known worlds: ground, a walled boundary, *known* obstacles (buildings, boxes: what a
+//! map would hold) and *unknown* ones (trees, poles, billboards: only the camera sees them).
+//! Generated from a family and a seed, or loaded from a JSON/TOML file a user wrote.
+
+use nav_core::geometry::Footprint;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::{Path, PathBuf};
+
+/// What an obstacle is; decides its look and whether a map would have it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObstacleKind {
+    /// Building (known).
+    Building,
+    /// Crate or container (known).
+    Box,
+    /// Boundary wall (known).
+    Wall,
+    /// Tree trunk (unknown).
+    Trunk,
+    /// Tree canopy, raised above the ground (unknown).
+    Canopy,
+    /// Lamp or utility pole (unknown).
+    Pole,
+    /// Billboard or sign panel standing on the ground (unknown).
+    Billboard,
+}
+
+/// Surface pattern the renderer draws, so the encoder has texture to learn from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Texture {
+    /// Faint noise only.
+    Plain,
+    /// Brick courses.
+    Bricks,
+    /// Vertical bark streaks.
+    Bark,
+    /// Blotchy leaves.
+    Leaves,
+    /// Horizontal bands.
+    Stripes,
+    /// Large colour blocks (posters).
+    Panel,
+}
+
+/// One obstacle: a footprint extruded between two heights.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Obstacle {
+    /// What it is.
+    pub kind: ObstacleKind,
+    /// Whether the map (global planner) knows it.
+    pub known: bool,
+    /// Horizontal footprint, m, local NED.
+    pub footprint: Footprint,
+    /// Bottom height above ground, m (up).
+    pub bottom_m: f32,
+    /// Top height above ground, m (up).
+    pub top_m: f32,
+    /// Base colour, sRGB.
+    pub colour: [u8; 3],
+    /// Surface pattern.
+    pub texture: Texture,
+}
+
+/// Where and how the vehicle starts.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Spawn {
+    /// North, m (local NED).
+    pub north_m: f32,
+    /// East, m (local NED).
+    pub east_m: f32,
+    /// Heading, rad, from north towards east.
+    pub yaw_rad: f32,
+}
+
+/// A scenario family: which obstacles, how many, how big.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Family {
+    /// Trees of varied girth under canopies, a few known boxes.
+    Forest,
+    /// Poles, trees and billboards packed close, a few known buildings.
+    Dense,
+    /// Known buildings in blocks with unknown poles, billboards and street trees between them.
+    Urban,
+}
+
+impl Family {
+    /// All families, in seed order (seed % 3 picks one where a caller lets the seed choose).
+    pub const ALL: [Family; 3] = [Family::Forest, Family::Dense, Family::Urban];
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Forest => "forest",
+            Family::Dense => "dense",
+            Family::Urban => "urban",
+        }
+    }
+
+    /// Default generation parameters of the family.
+    pub fn params(self) -> FamilyParams {
+        let base = FamilyParams::default();
+        match self {
+            Family::Forest => FamilyParams { tree_density_per_m2: 0.045, pole_density_per_m2: 0.004, billboard_density_per_m2: 0.0, known_count: 6, known_size_m: [2.0, 5.0], known_height_m: [1.5, 4.0], ..base },
+            Family::Dense => FamilyParams { tree_density_per_m2: 0.02, pole_density_per_m2: 0.03, billboard_density_per_m2: 0.008, known_count: 5, known_size_m: [4.0, 9.0], known_height_m: [5.0, 12.0], ..base },
+            Family::Urban => FamilyParams { tree_density_per_m2: 0.008, pole_density_per_m2: 0.015, billboard_density_per_m2: 0.006, known_count: 18, known_size_m: [6.0, 14.0], known_height_m: [8.0, 25.0], ..base },
+        }
+    }
+}
+
+impl std::str::FromStr for Family {
+    type Err = ScenarioError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "forest" => Ok(Family::Forest),
+            "dense" => Ok(Family::Dense),
+            "urban" => Ok(Family::Urban),
+            other => Err(ScenarioError::UnknownFamily(other.to_string())),
+        }
+    }
+}
+
+/// Generation parameters; every density is obstacles per square metre of arena.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FamilyParams {
+    /// Half the arena's edge length, m (the arena is a square centred on the origin).
+    pub half_extent_m: f32,
+    /// Boundary wall height, m.
+    pub wall_height_m: f32,
+    /// Trees per m^2.
+    pub tree_density_per_m2: f32,
+    /// Trunk radius range, m.
+    pub trunk_radius_m: [f32; 2],
+    /// Tree height range, m.
+    pub tree_height_m: [f32; 2],
+    /// Canopy radius range, m.
+    pub canopy_radius_m: [f32; 2],
+    /// Height of the canopy's underside, m: above flight altitude, so it is seen, not hit.
+    pub canopy_bottom_m: f32,
+    /// Poles per m^2.
+    pub pole_density_per_m2: f32,
+    /// Pole radius range, m.
+    pub pole_radius_m: [f32; 2],
+    /// Pole height range, m.
+    pub pole_height_m: [f32; 2],
+    /// Billboards per m^2.
+    pub billboard_density_per_m2: f32,
+    /// Billboard width range, m.
+    pub billboard_width_m: [f32; 2],
+    /// Billboard height range, m.
+    pub billboard_height_m: [f32; 2],
+    /// Number of known obstacles (buildings / boxes).
+    pub known_count: u32,
+    /// Known obstacle edge length range, m.
+    pub known_size_m: [f32; 2],
+    /// Known obstacle height range, m.
+    pub known_height_m: [f32; 2],
+    /// Free radius around the spawn point, m.
+    pub spawn_clearance_m: f32,
+}
+
+impl Default for FamilyParams {
+    fn default() -> Self {
+        FamilyParams {
+            half_extent_m: 40.0,
+            wall_height_m: 6.0,
+            tree_density_per_m2: 0.02,
+            trunk_radius_m: [0.15, 0.4],
+            tree_height_m: [5.0, 12.0],
+            canopy_radius_m: [1.0, 2.2],
+            canopy_bottom_m: 2.8,
+            pole_density_per_m2: 0.01,
+            pole_radius_m: [0.08, 0.2],
+            pole_height_m: [3.0, 7.0],
+            billboard_density_per_m2: 0.004,
+            billboard_width_m: [2.0, 5.0],
+            billboard_height_m: [2.5, 4.0],
+            known_count: 6,
+            known_size_m: [3.0, 8.0],
+            known_height_m: [3.0, 10.0],
+            spawn_clearance_m: 3.0,
+        }
+    }
+}
+
+/// Errors loading, saving or generating a scenario.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read or written.
+    #[error("{path}: {source} (check the path and permissions)")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// The file is not a valid scenario; the message names the field.
+    #[error("{path}: not a valid scenario: {message} (see sim-harness/README.md, 'Scenario files')")]
+    Parse {
+        /// File.
+        path: PathBuf,
+        /// Parser message naming the field and line.
+        message: String,
+    },
+    /// A value parsed but makes no sense.
+    #[error("{path}: {field}: {message}")]
+    Invalid {
+        /// File.
+        path: PathBuf,
+        /// Field path.
+        field: String,
+        /// What is wrong and what is allowed.
+        message: String,
+    },
+    /// Unknown family name.
+    #[error("unknown scenario family '{0}': use forest, dense or urban")]
+    UnknownFamily(String),
+    /// File extension is neither .json nor .toml.
+    #[error("{0}: scenario files must end in .json or .toml")]
+    Format(PathBuf),
+}
+
+/// A complete world: what the simulator builds, renders and rasterises.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Family it was generated from, if any (informational).
+    #[serde(default)]
+    pub family: Option<Family>,
+    /// Seed it was generated from, if any (informational).
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Half the arena's edge length, m; the boundary walls stand there.
+    pub half_extent_m: f32,
+    /// Vehicle start.
+    pub spawn: Spawn,
+    /// Optional goal for navigation, (north, east) m.
+    #[serde(default)]
+    pub goal_ned_m: Option<[f32; 2]>,
+    /// Obstacles, walls included.
+    pub obstacles: Vec<Obstacle>,
+}
+
+fn range(rng: &mut ChaCha8Rng, r: [f32; 2]) -> f32 {
+    if r[1] > r[0] {
+        rng.random_range(r[0]..r[1])
+    } else {
+        r[0]
+    }
+}
+
+fn jitter_colour(rng: &mut ChaCha8Rng, base: [u8; 3], amount: i32) -> [u8; 3] {
+    base.map(|c| (c as i32 + rng.random_range(-amount..=amount)).clamp(0, 255) as u8)
+}
+
+impl Scenario {
+    /// Generates the scenario of `family` for `seed` with the family's default parameters.
+    pub fn generate(family: Family, seed: u64) -> Scenario {
+        Self::generate_with(family, &family.params(), seed)
+    }
+
+    /// Generates a scenario with explicit parameters. The same inputs give the same scenario.
+    pub fn generate_with(family: Family, p: &FamilyParams, seed: u64) -> Scenario {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ ((family as u64 + 1) << 56));
+        let h = p.half_extent_m;
+        let mut obstacles = Vec::new();
+        // Boundary walls: known, tall, plain concrete.
+        for (x, y, hx, hy) in [(h, 0.0, 0.5, h + 0.5), (-h, 0.0, 0.5, h + 0.5), (0.0, h, h + 0.5, 0.5), (0.0, -h, h + 0.5, 0.5)] {
+            obstacles.push(Obstacle {
+                kind: ObstacleKind::Wall,
+                known: true,
+                footprint: Footprint::Rect { x, y, hx, hy, yaw: 0.0 },
+                bottom_m: 0.0,
+                top_m: p.wall_height_m,
+                colour: [150, 146, 140],
+                texture: Texture::Bricks,
+            });
+        }
+        let spawn = Spawn {
+            north_m: rng.random_range(-0.6 * h..0.6 * h),
+            east_m: rng.random_range(-0.6 * h..0.6 * h),
+            yaw_rad: rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+        };
+        let clear_of_spawn = |f: &Footprint| f.signed_distance(spawn.north_m, spawn.east_m) > p.spawn_clearance_m;
+        let inner = h - 1.0;
+        let mut known_fp: Vec<Footprint> = Vec::new();
+        let mut tries = 0;
+        while (known_fp.len() as u32) < p.known_count && tries < 2000 {
+            tries += 1;
+            let hx = 0.5 * range(&mut rng, p.known_size_m);
+            let hy = 0.5 * range(&mut rng, p.known_size_m);
+            let yaw = if family == Family::Urban { 0.0 } else { rng.random_range(0.0..std::f32::consts::PI) };
+            let fp = Footprint::Rect { x: rng.random_range(-inner..inner), y: rng.random_range(-inner..inner), hx, hy, yaw };
+            let (cx, cy) = fp.centre();
+            let r = fp.bounding_radius();
+            if cx.abs() + r > inner || cy.abs() + r > inner || !clear_of_spawn(&fp) {
+                continue;
+            }
+            if known_fp.iter().any(|o| {
+                let (ox, oy) = o.centre();
+                ((ox - cx).powi(2) + (oy - cy).powi(2)).sqrt() < r + o.bounding_radius() + 3.0
+            }) {
+                continue;
+            }
+            known_fp.push(fp);
+            let building = family != Family::Forest;
+            let base = if building { [[176, 160, 140], [120, 130, 150], [190, 120, 90], [200, 200, 190]][rng.random_range(0..4)] } else { [[130, 100, 60], [70, 110, 140], [160, 60, 50]][rng.random_range(0..3)] };
+            obstacles.push(Obstacle {
+                kind: if building { ObstacleKind::Building } else { ObstacleKind::Box },
+                known: true,
+                footprint: fp,
+                bottom_m: 0.0,
+                top_m: range(&mut rng, p.known_height_m),
+                colour: jitter_colour(&mut rng, base, 20),
+                texture: if building { Texture::Bricks } else { Texture::Stripes },
+            });
+        }
+        let area = (2.0 * inner) * (2.0 * inner);
+        let free_of_known = |x: f32, y: f32, m: f32| known_fp.iter().all(|k| k.signed_distance(x, y) > m);
+        let n_trees = (p.tree_density_per_m2 * area).round() as usize;
+        let n_poles = (p.pole_density_per_m2 * area).round() as usize;
+        let n_boards = (p.billboard_density_per_m2 * area).round() as usize;
+        let mut placed = 0;
+        let mut guard = 0;
+        while placed < n_trees && guard < n_trees * 20 + 10 {
+            guard += 1;
+            let (x, y) = (rng.random_range(-inner..inner), rng.random_range(-inner..inner));
+            let r = range(&mut rng, p.trunk_radius_m);
+            let trunk = Footprint::Circle { x, y, r };
+            if !clear_of_spawn(&trunk) || !free_of_known(x, y, r + 0.5) {
+                continue;
+            }
+            let top = range(&mut rng, p.tree_height_m);
+            obstacles.push(Obstacle { kind: ObstacleKind::Trunk, known: false, footprint: trunk, bottom_m: 0.0, top_m: top, colour: jitter_colour(&mut rng, [95, 70, 45], 25), texture: Texture::Bark });
+            let cr = range(&mut rng, p.canopy_radius_m);
+            let green = [[60, 110, 45], [80, 130, 50], [45, 90, 55], [110, 120, 40]][rng.random_range(0..4)];
+            obstacles.push(Obstacle { kind: ObstacleKind::Canopy, known: false, footprint: Footprint::Circle { x, y, r: cr }, bottom_m: p.canopy_bottom_m.max(0.45 * top), top_m: top + 1.0, colour: jitter_colour(&mut rng, green, 20), texture: Texture::Leaves });
+            placed += 1;
+        }
+        placed = 0;
+        guard = 0;
+        while placed < n_poles && guard < n_poles * 20 + 10 {
+            guard += 1;
+            let (x, y) = (rng.random_range(-inner..inner), rng.random_range(-inner..inner));
+            let r = range(&mut rng, p.pole_radius_m);
+            let fp = Footprint::Circle { x, y, r };
+            if !clear_of_spawn(&fp) || !free_of_known(x, y, r + 0.5) {
+                continue;
+            }
+            let base = [[180, 180, 185], [200, 60, 50], [60, 60, 65], [220, 190, 40]][rng.random_range(0..4)];
+            obstacles.push(Obstacle { kind: ObstacleKind::Pole, known: false, footprint: fp, bottom_m: 0.0, top_m: range(&mut rng, p.pole_height_m), colour: jitter_colour(&mut rng, base, 15), texture: Texture::Stripes });
+            placed += 1;
+        }
+        placed = 0;
+        guard = 0;
+        while placed < n_boards && guard < n_boards * 20 + 10 {
+            guard += 1;
+            let (x, y) = (rng.random_range(-inner..inner), rng.random_range(-inner..inner));
+            let hx = 0.5 * range(&mut rng, p.billboard_width_m);
+            let fp = Footprint::Rect { x, y, hx, hy: 0.1, yaw: rng.random_range(0.0..std::f32::consts::PI) };
+            if !clear_of_spawn(&fp) || !free_of_known(x, y, hx + 0.5) {
+                continue;
+            }
+            let base = [[230, 70, 60], [40, 120, 200], [240, 200, 60], [230, 230, 230], [150, 60, 170]][rng.random_range(0..5)];
+            obstacles.push(Obstacle { kind: ObstacleKind::Billboard, known: false, footprint: fp, bottom_m: 0.0, top_m: range(&mut rng, p.billboard_height_m), colour: jitter_colour(&mut rng, base, 20), texture: Texture::Panel });
+            placed += 1;
+        }
+        Scenario { family: Some(family), seed: Some(seed), half_extent_m: h, spawn, goal_ned_m: None, obstacles }
+    }
+
+    /// Footprints of the obstacles a map would hold.
+    pub fn known_footprints(&self) -> impl Iterator<Item = &Footprint> {
+        self.obstacles.iter().filter(|o| o.known).map(|o| &o.footprint)
+    }
+
+    /// Reads a scenario from `.json` or `.toml`. Unknown or missing fields are named in the error.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io { path: path.into(), source })?;
+        let sc: Scenario = match path.extension().and_then(|e| e.to_str()) {
+            Some("json") => serde_json::from_str(&text).map_err(|e| ScenarioError::Parse { path: path.into(), message: e.to_string() })?,
+            Some("toml") => toml::from_str(&text).map_err(|e| ScenarioError::Parse { path: path.into(), message: e.to_string() })?,
+            _ => return Err(ScenarioError::Format(path.into())),
+        };
+        sc.validate(path)?;
+        Ok(sc)
+    }
+
+    /// Writes the scenario as `.json` or `.toml` (by extension).
+    pub fn save(&self, path: &Path) -> Result<(), ScenarioError> {
+        let text = match path.extension().and_then(|e| e.to_str()) {
+            Some("json") => serde_json::to_string_pretty(self).map_err(|e| ScenarioError::Parse { path: path.into(), message: e.to_string() })?,
+            Some("toml") => toml::to_string(self).map_err(|e| ScenarioError::Parse { path: path.into(), message: e.to_string() })?,
+            _ => return Err(ScenarioError::Format(path.into())),
+        };
+        std::fs::write(path, text).map_err(|source| ScenarioError::Io { path: path.into(), source })
+    }
+
+    /// Checks values that parse but cannot be simulated.
+    pub fn validate(&self, path: &Path) -> Result<(), ScenarioError> {
+        let bad = |field: String, message: &str| Err(ScenarioError::Invalid { path: path.into(), field, message: message.into() });
+        if !(self.half_extent_m.is_finite() && self.half_extent_m > 1.0) {
+            return bad("half_extent_m".into(), "must be a finite number > 1 m");
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let dims_ok = match o.footprint {
+                Footprint::Circle { x, y, r } => x.is_finite() && y.is_finite() && r.is_finite() && r > 0.0,
+                Footprint::Rect { x, y, hx, hy, yaw } => [x, y, hx, hy, yaw].iter().all(|v| v.is_finite()) && hx > 0.0 && hy > 0.0,
+            };
+            if !dims_ok {
+                return bad(format!("obstacles[{i}].footprint"), "needs finite coordinates and positive sizes (m)");
+            }
+            if !(o.bottom_m.is_finite() && o.top_m.is_finite() && o.top_m > o.bottom_m && o.bottom_m >= 0.0) {
+                return bad(format!("obstacles[{i}].top_m"), "needs 0 <= bottom_m < top_m (m above ground)");
+            }
+            if o.footprint.contains(self.spawn.north_m, self.spawn.east_m, 0.3) && o.bottom_m < 2.0 {
+                return bad("spawn".into(), &format!("lies inside or within 0.3 m of obstacles[{i}]; move it"));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn generation_is_deterministic_per_seed_and_differs_across_seeds() {
+        for f in Family::ALL {
+            assert_eq!(Scenario::generate(f, 7), Scenario::generate(f, 7));
+            assert_ne!(Scenario::generate(f, 7), Scenario::generate(f, 8));
+        }
+    }
+
+    #[test]
+    fn spawn_is_clear_of_every_obstacle_in_every_family() {
+        for f in Family::ALL {
+            for seed in 0..50 {
+                let s = Scenario::generate(f, seed);
+                for o in &s.obstacles {
+                    if o.bottom_m < 2.0 {
+                        assert!(o.footprint.signed_distance(s.spawn.north_m, s.spawn.east_m) > 2.9, "{f:?} seed {seed}");
+                    }
+                }
+                assert!(s.obstacles.iter().any(|o| o.known && o.kind != ObstacleKind::Wall));
+                assert!(s.obstacles.iter().any(|o| !o.known));
+            }
+        }
+    }
+
+    #[test]
+    fn scenario_round_trips_through_json_and_toml() {
+        let dir = std::env::temp_dir().join(format!("sc-rt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let s = Scenario::generate(Family::Dense, 3);
+        for ext in ["json", "toml"] {
+            let p = dir.join(format!("s.{ext}"));
+            s.save(&p).unwrap();
+            assert_eq!(Scenario::load(&p).unwrap(), s);
+        }
+    }
+
+    #[test]
+    fn broken_scenario_file_error_names_the_field() {
+        let dir = std::env::temp_dir().join(format!("sc-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("bad.json");
+        std::fs::write(&p, r#"{"half_extent_m": 20, "spawn": {"north_m": 0, "east_m": 0, "yaw_rad": 0}, "obstacles": [{"kind": "pole", "known": false, "footprint": {"shape": "circle", "x": 5, "y": 0, "r": 0.2}, "bottom_m": 0, "top_m": 3, "colour": [1,2,3], "textur": "plain"}]}"#).unwrap();
+        let e = Scenario::load(&p).unwrap_err().to_string();
+        assert!(e.contains("textur"), "{e}");
+        std::fs::write(&p, r#"{"half_extent_m": 20, "spawn": {"north_m": 0, "east_m": 0, "yaw_rad": 0}, "obstacles": [{"kind": "pole", "known": false, "footprint": {"shape": "circle", "x": 5, "y": 0, "r": -1}, "bottom_m": 0, "top_m": 3, "colour": [1,2,3], "texture": "plain"}]}"#).unwrap();
+        let e = Scenario::load(&p).unwrap_err().to_string();
+        assert!(e.contains("obstacles[0].footprint"), "{e}");
+    }
+}

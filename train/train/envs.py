@@ -1,0 +1,137 @@
+"""Gymnasium environments over the Rust simulator (``quadsim``, built by maturin).
+
+Every number here comes from Rust: dynamics, rendering, rewards (eq. 7, eq. 9), maps and
+the action tables. This module only adapts the calls to the Gymnasium API.
+
+Seeds: ``reset(seed=s)`` picks the scenario (family ``s % 3`` unless one is fixed, layout from
+``s``). Seeds ``>= EVAL_SEED_START`` (1,000,000) are reserved for evaluation; training uses
+seeds below it. ``reset()`` without a seed draws one from the env's own generator.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+try:
+    import quadsim
+except ImportError as exc:  # pragma: no cover - exercised only on a broken setup
+    raise ImportError(
+        "the Rust simulator module 'quadsim' is not installed in this Python; run "
+        "`bash scripts/setup.sh` (it builds sim-harness/py with maturin into .venv)"
+    ) from exc
+
+EVAL_SEED_START: int = int(quadsim.EVAL_SEED_START)
+"""First evaluation seed; training seeds are below it."""
+AVOID_ACTIONS: list[tuple[float, float]] = list(quadsim.AVOID_ACTIONS)
+"""Table 4: (forward m/s, yaw rate rad/s FRD) per action index."""
+FAMILIES = ("forest", "dense", "urban")
+
+
+class QuadAvoidEnv(gym.Env):
+    """Monocular obstacle avoidance (paper 3.3): RGB in, one of 5 actions every 0.4 s.
+
+    Observation: uint8 (240, 320, 3) RGB from the forward camera. Action: Discrete(5), Table 4.
+    Reward: eq. 9 (distance to the nearest obstacle if > 0.5 m, else -1; capped at
+    ``reward_cap_m`` in open space). Terminated on collision; truncated after
+    ``success_decisions`` (50) decisions, which is a success (``info["success"]``).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
+
+    def __init__(
+        self,
+        family: str | None = None,
+        decision_interval_s: float = 0.4,
+        altitude_m: float = 1.5,
+        success_decisions: int = 50,
+        reward_cap_m: float = 10.0,
+        randomise: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        if family is not None and family not in FAMILIES:
+            raise ValueError(f"family={family!r}: use one of {FAMILIES} or None")
+        self._env = quadsim.AvoidEnv(family, decision_interval_s, altitude_m, success_decisions, reward_cap_m, randomise)
+        self.observation_space = spaces.Box(0, 255, shape=(240, 320, 3), dtype=np.uint8)
+        self.action_space = spaces.Discrete(len(AVOID_ACTIONS))
+        self.render_mode = render_mode
+        self._frame: np.ndarray | None = None
+        self._decisions = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is None:
+            seed = int(self.np_random.integers(0, EVAL_SEED_START))
+        self._frame = self._env.reset(int(seed))
+        self._decisions = 0
+        info = self._env.info()
+        info.update(success=False, decisions=0, scenario_seed=int(seed))
+        return self._frame, info
+
+    def step(self, action):
+        if not self.action_space.contains(int(action)):
+            raise ValueError(f"action {action!r} is not in {self.action_space}")
+        frame, reward, terminated, truncated, info = self._env.step(int(action))
+        self._frame = frame
+        self._decisions += 1
+        info["decisions"] = self._decisions
+        return frame, float(reward), bool(terminated), bool(truncated), info
+
+    def render(self):
+        return None if self._frame is None else self._frame.copy()
+
+
+class QuadPlanEnv(gym.Env):
+    """Global path planning on a known map (paper 3.2, Fig. 8).
+
+    Observation: float32 (3, 120, 160): channel 0 = 1 on obstacle pixels, channel 1 = 1 on a
+    disc of radius 2 px at the goal, channel 2 = the same at the current position. Row 0 is
+    north. Action: Discrete(12), heading k = k * 30 deg clockwise from north, 7 px per step.
+    Reward: eq. 7 with K = 3, +10 on reaching the goal (within 5 px), -10 on collision or
+    leaving the map (terminated). Truncated after ``max_steps``. 4 random rectangles per map.
+    """
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, max_steps: int = 100, obstacles: int = 4, render_mode: str | None = None) -> None:
+        self._env = quadsim.PlanEnv(max_steps, obstacles)
+        self.observation_space = spaces.Box(0.0, 1.0, shape=(3, 120, 160), dtype=np.float32)
+        self.action_space = spaces.Discrete(12)
+        self.render_mode = render_mode
+        self._obs: np.ndarray | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is None:
+            seed = int(self.np_random.integers(0, EVAL_SEED_START))
+        self._obs = self._env.reset(int(seed))
+        info = self._env.info()
+        info.update(success=False, steps=0, map_seed=int(seed))
+        return self._obs, info
+
+    def step(self, action):
+        if not self.action_space.contains(int(action)):
+            raise ValueError(f"action {action!r} is not in {self.action_space}")
+        obs, reward, terminated, truncated, info = self._env.step(int(action))
+        self._obs = obs
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    def occupancy(self) -> np.ndarray:
+        """Known-obstacle map, uint8 (120, 160), 1 = occupied."""
+        return self._env.occupancy()
+
+    def render(self):
+        if self._obs is None:
+            return None
+        img = np.full((120, 160, 3), 235, dtype=np.uint8)
+        img[self._obs[0] > 0] = (60, 60, 70)
+        img[self._obs[1] > 0] = (30, 170, 40)
+        img[self._obs[2] > 0] = (220, 40, 40)
+        return img
+
+
+gym.register(id="QuadAvoid-v0", entry_point="train.envs:QuadAvoidEnv")
+gym.register(id="QuadPlan-v0", entry_point="train.envs:QuadPlanEnv")
