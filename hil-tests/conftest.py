@@ -1,7 +1,8 @@
 """Fixtures for hardware-in-the-loop style tests against the `sitl` binary.
 
 Each test starts the release binary (`cargo build -p sitl --release`; override with
-SITL_BIN=/path/to/sitl) as a subprocess on free ports, talks to it with pymavlink (MAVLink 2,
+SITL_BIN=/path/to/sitl; SITL_PHYSICS=kinematic flies the point-mass stand-in instead of the
+simulator) as a subprocess on free ports, talks to it with pymavlink (MAVLink 2,
 common dialect) and always kills it afterwards. Nothing here waits without a timeout.
 """
 from __future__ import annotations
@@ -111,6 +112,8 @@ def start_sitl(tmp_path):
         cmd = [str(sitl_bin()), "run", "--offboard-port", str(off), "--gcs-port", str(gcs),
                "--offboard-local-port", "0", "--gcs-local-port", "0", "--camera-port", str(cam),
                "--out", str(out), *args]
+        if os.environ.get("SITL_PHYSICS"):
+            cmd += ["--physics", os.environ["SITL_PHYSICS"]]
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(err, "w"))
         s = Sitl(proc, out, off, gcs, cam, err)
         started.append(s)

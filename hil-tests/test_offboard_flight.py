@@ -4,7 +4,10 @@ heartbeat -> stream setpoints -> OFFBOARD -> arm -> take off -> 2 m/s forward fo
 COM_OF_LOSS_T + 0.5 s. Also: OFFBOARD without setpoints is refused with an ACK result, and a
 crash into an obstacle disarms with a STATUSTEXT on both links."""
 import math
+import os
 import time
+
+import pytest
 
 from conftest import (FRAME_BODY_NED, FRAME_LOCAL_NED, PX4_HOLD, PX4_OFFBOARD, Client, mav,
                       mavutil)
@@ -66,6 +69,7 @@ def test_offboard_without_setpoints_is_denied(start_sitl, open_field):
     assert any("OFFBOARD denied" in t for t in c.texts), c.texts
 
 
+@pytest.mark.skipif(os.environ.get("SITL_PHYSICS") == "kinematic", reason="the kinematic stand-in has no obstacles")
 def test_crash_disarms_and_reports_on_both_links(start_sitl, open_field):
     s = start_sitl("--scenario", str(open_field))
     c = Client.connect(s.offboard_port)

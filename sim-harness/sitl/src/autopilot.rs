@@ -410,6 +410,16 @@ impl Autopilot {
         }
     }
 
+    /// Turns a stream off on every link (lockstep uses SYSTEM_TIME as its frame marker).
+    pub fn disable_stream(&mut self, id: u32) {
+        for streams in &mut self.streams {
+            for s in streams.iter_mut().filter(|s| s.id == id) {
+                s.interval_s = None;
+                s.default_s = None;
+            }
+        }
+    }
+
     fn set_interval(&mut self, link: LinkId, id: u32, us: f32, now: f64) -> bool {
         if !us.is_finite() {
             return false;

@@ -55,6 +55,7 @@ pub mod mode;
 pub mod params;
 pub mod runner;
 pub mod setpoint;
+#[cfg(feature = "sim")]
 pub mod sim_backend;
 pub mod tick;
 pub mod vehicle;

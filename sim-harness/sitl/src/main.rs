@@ -14,6 +14,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use sitl::autopilot::{Autopilot, GeoOrigin};
 use sitl::params::Params;
 use sitl::runner::{run, RunConfig};
+#[cfg(feature = "sim")]
 use sitl::sim_backend::SimVehicle;
 use sitl::tick::{Core, TICK_HZ};
 use sitl::vehicle::{KinematicVehicle, Vehicle};
@@ -30,6 +31,7 @@ enum Cmd {
     /// Fly a scenario, talking MAVLink like PX4 SITL.
     Run(RunArgs),
     /// Measure render and physics speed; prints one JSON line.
+    #[cfg(feature = "sim")]
     Bench {
         /// Frames to render per family.
         #[arg(long, default_value_t = 300)]
@@ -40,7 +42,18 @@ enum Cmd {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Write a generated scenario to a .json or .toml file (to edit, or for --scenario).
+    #[cfg(feature = "sim")]
+    Scenario {
+        #[arg(long, default_value = "forest")]
+        family: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Write camera frames, depth images and top-down views per family as PNG.
+    #[cfg(feature = "sim")]
     Render {
         #[arg(long)]
         out: PathBuf,
@@ -116,11 +129,19 @@ struct RunArgs {
 fn main() -> Result<()> {
     match Cli::parse().cmd {
         Cmd::Run(a) => run_cmd(a),
+        #[cfg(feature = "sim")]
         Cmd::Bench { frames, physics_s, seed } => {
             let report = sim_harness::bench::run(&sim_harness::bench::BenchConfig { frames, physics_s, seed });
             println!("{}", serde_json::to_string(&report)?);
             Ok(())
         }
+        #[cfg(feature = "sim")]
+        Cmd::Scenario { family, seed, out } => {
+            let fam: sim_harness::Family = family.parse().with_context(|| format!("--family {family}"))?;
+            sim_harness::Scenario::generate(fam, seed).save(&out).with_context(|| format!("sitl scenario --out {}", out.display()))?;
+            Ok(())
+        }
+        #[cfg(feature = "sim")]
         Cmd::Render { out, seeds, randomise } => {
             let files = sim_harness::gallery::write(&out, &seeds, randomise).with_context(|| format!("sitl render --out {}", out.display()))?;
             eprintln!("sitl render: wrote {} files to {}", files.len(), out.display());
@@ -139,13 +160,7 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     if a.camera_hz == 0 || TICK_HZ % a.camera_hz != 0 {
         bail!("--camera-hz {}: must divide {TICK_HZ} (60, 30, 20, 15, 12, 10, ...)", a.camera_hz);
     }
-    let scenario = match &a.scenario {
-        Some(p) => sim_harness::Scenario::load(p).with_context(|| format!("loading --scenario {}", p.display()))?,
-        None => {
-            let fam: sim_harness::Family = a.family.parse().with_context(|| format!("--family {}", a.family))?;
-            sim_harness::Scenario::generate(fam, a.seed)
-        }
-    };
+    let world = World::load(&a)?;
     let out = a.out.clone().unwrap_or_else(|| {
         let tag = a.scenario.as_ref().and_then(|p| p.file_stem()).map_or_else(|| format!("{}-{}", a.family, a.seed), |s| s.to_string_lossy().into_owned());
         PathBuf::from("runs").join(format!("sitl-{tag}"))
@@ -176,17 +191,19 @@ fn run_cmd(a: RunArgs) -> Result<()> {
         "camera_hz": a.camera_hz,
     });
     let result = match a.physics {
+        #[cfg(feature = "sim")]
         Physics::Sim => {
-            let sim = sim_harness::Sim::new(&scenario, sim_harness::SimConfig::default()).context("building the simulator")?;
+            let sim = sim_harness::Sim::new(&world.scenario, sim_harness::SimConfig::default()).context("building the simulator")?;
             fly(SimVehicle::new(sim), params, cfg, stop, extra)?
         }
+        #[cfg(not(feature = "sim"))]
+        Physics::Sim => bail!("this sitl was built without the `sim` feature: use --physics kinematic"),
         Physics::Kinematic => {
-            let s = scenario.spawn;
-            fly(KinematicVehicle::new([s.north_m, s.east_m, 0.0], s.yaw_rad), params, cfg, stop, extra)?
+            let (ne, yaw) = world.spawn;
+            fly(KinematicVehicle::new([ne[0], ne[1], 0.0], yaw), params, cfg, stop, extra)?
         }
     };
-    let png = out.join("trajectory.png");
-    write_topdown(&scenario, &result.trajectory_ne, &png)?;
+    world.write_topdown(&result.trajectory_ne, &out.join("trajectory.png"))?;
     eprintln!(
         "sitl: {:.1} s simulated in {:.1} s, {:.1} m flown, {} collision(s); wrote {}",
         result.summary.duration_s,
@@ -205,6 +222,40 @@ fn fly<V: Vehicle>(vehicle: V, params: Params, cfg: RunConfig, stop: Arc<AtomicB
     run(Core::new(vehicle, ap, lockstep), cfg, stop, extra)
 }
 
-fn write_topdown(scenario: &sim_harness::Scenario, traj: &[(f32, f32)], path: &std::path::Path) -> Result<()> {
-    sim_harness::topdown::write_png(scenario, traj, path).with_context(|| format!("writing {}", path.display()))
+/// The world a run flies in: the scenario (with the simulator) and the spawn pose.
+struct World {
+    /// (north, east) m and yaw rad of the spawn.
+    spawn: ([f32; 2], f32),
+    #[cfg(feature = "sim")]
+    scenario: sim_harness::Scenario,
+}
+
+impl World {
+    #[cfg(feature = "sim")]
+    fn load(a: &RunArgs) -> Result<World> {
+        let scenario = match &a.scenario {
+            Some(p) => sim_harness::Scenario::load(p).with_context(|| format!("loading --scenario {}", p.display()))?,
+            None => {
+                let fam: sim_harness::Family = a.family.parse().with_context(|| format!("--family {}", a.family))?;
+                sim_harness::Scenario::generate(fam, a.seed)
+            }
+        };
+        let s = scenario.spawn;
+        Ok(World { spawn: ([s.north_m, s.east_m], s.yaw_rad), scenario })
+    }
+
+    #[cfg(not(feature = "sim"))]
+    fn load(_a: &RunArgs) -> Result<World> {
+        Ok(World { spawn: ([0.0, 0.0], 0.0) })
+    }
+
+    #[cfg(feature = "sim")]
+    fn write_topdown(&self, traj: &[(f32, f32)], path: &std::path::Path) -> Result<()> {
+        sim_harness::topdown::write_png(&self.scenario, traj, path).with_context(|| format!("writing {}", path.display()))
+    }
+
+    #[cfg(not(feature = "sim"))]
+    fn write_topdown(&self, _traj: &[(f32, f32)], _path: &std::path::Path) -> Result<()> {
+        Ok(())
+    }
 }

@@ -195,6 +195,7 @@ impl<V: Vehicle> Shell<V> {
     fn run_lockstep(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
         // Frozen at t = 0 until the first setpoint (so runs start identically); HEARTBEAT on
         // the wall clock meanwhile so clients can find us, frame 0 to new camera clients.
+        self.core.autopilot.disable_stream(2); // SYSTEM_TIME is the frame marker here
         let mut next_hb = Instant::now();
         let mut cam_seen = 0;
         loop {

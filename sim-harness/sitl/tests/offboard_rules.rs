@@ -229,3 +229,63 @@ fn takeoff_hold_land_disarm_without_offboard() {
     h.run(8.0, None);
     assert!(!h.core.autopilot.commander.armed());
 }
+
+/// A kinematic vehicle that "hits something" once it is 5 m north of the spawn.
+struct Crashy(KinematicVehicle);
+
+impl sitl::vehicle::Vehicle for Crashy {
+    fn snapshot(&self) -> sitl::vehicle::VehicleSnapshot {
+        self.0.snapshot()
+    }
+    fn command(&mut self, cmd: sitl::vehicle::VehicleCommand) {
+        self.0.command(cmd)
+    }
+    fn advance_to(&mut self, t_s: f64) {
+        self.0.advance_to(t_s)
+    }
+    fn crash(&self) -> Option<sitl::vehicle::CrashInfo> {
+        let s = self.0.snapshot();
+        (s.position_ned_m[0] > 5.0).then_some(sitl::vehicle::CrashInfo { position_ned_m: s.position_ned_m, speed_mps: 2.0 })
+    }
+    fn nearest_obstacle_m(&self) -> f32 {
+        (6.0 - self.0.snapshot().position_ned_m[0]).max(0.0)
+    }
+    fn camera_size(&self) -> (usize, usize) {
+        self.0.camera_size()
+    }
+    fn render_rgb(&mut self, rgb: &mut [u8]) {
+        self.0.render_rgb(rgb)
+    }
+}
+
+#[test]
+fn a_crash_disarms_reports_on_all_links_and_blocks_rearming() {
+    let ap = Autopilot::new([0.0; 3], GeoOrigin::default(), Params::default());
+    let mut core = Core::new(Crashy(KinematicVehicle::new([0.0; 3], 0.0)), ap, true);
+    let climb = rx(velocity(MavFrame::MAV_FRAME_LOCAL_NED, 1479, [0.0, 0.0, -1.5], 0.0));
+    let fwd = rx(velocity(MavFrame::MAV_FRAME_LOCAL_NED, 1479, [2.0, 0.0, 0.0], 0.0));
+    let mut all = Vec::new();
+    for i in 0..600 {
+        core.handle(LinkId::Offboard, if i < 150 { &climb } else { &fwd });
+        if i == 70 {
+            core.handle(LinkId::Offboard, &rx(set_offboard()));
+            core.handle(LinkId::Offboard, &rx(arm()));
+        }
+        core.tick();
+        all.extend(core.autopilot.drain_outbox());
+    }
+    assert!(!core.autopilot.commander.armed());
+    assert_eq!(core.summary.collisions, 1);
+    let crash_texts: Vec<_> = all
+        .iter()
+        .filter(|o| matches!(&o.msg, MavMessage::STATUSTEXT(s) if s.text.starts_with(b"Crash")))
+        .collect();
+    assert_eq!(crash_texts.len(), 1, "one crash report");
+    assert_eq!(crash_texts[0].dest, Dest::All);
+    core.handle(LinkId::Gcs, &rx(arm()));
+    let acks: Vec<_> = core.autopilot.drain_outbox().into_iter().filter_map(|o| match o.msg {
+        MavMessage::COMMAND_ACK(a) => Some((o.dest, a.result)),
+        _ => None,
+    }).collect();
+    assert_eq!(acks, vec![(Dest::Link(LinkId::Gcs), MavResult::MAV_RESULT_DENIED)]);
+}
