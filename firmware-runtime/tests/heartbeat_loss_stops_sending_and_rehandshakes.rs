@@ -54,3 +54,24 @@ fn heartbeat_loss_stops_sending_and_rehandshakes() {
     assert_eq!(&phases[..4], &[Phase::StreamSetpoints, Phase::RequestOffboard, Phase::Arm, Phase::Takeoff], "{phases:?}");
     assert!(commands.contains(&AutopilotCommand::SetOffboard) && commands.contains(&AutopilotCommand::Arm));
 }
+
+/// With the frame clock, a lockstep SITL may run faster than real time while its heartbeats
+/// come on the wall clock: 3 s of sim time without a heartbeat is not a loss while the wall
+/// clock says the autopilot spoke 0.1 s ago, and vice versa.
+#[test]
+fn frame_clock_needs_silence_on_both_clocks() {
+    let mut ctl = Controller::new(flight_config());
+    let mut ap = SimAutopilot::default();
+    let t = fly_to_avoid(&mut ctl, &mut ap);
+    ctl.set_wall_time(100.0);
+    step(&mut ctl, &mut ap, t, true);
+    ap.alive = false;
+    // 10 s of sim time pass in 0.5 s of wall time: still up.
+    ctl.set_wall_time(100.5);
+    assert!(step(&mut ctl, &mut ap, t + 10.0, true).setpoint.is_some());
+    assert_eq!(ctl.phase(), Phase::Avoid);
+    // Wall time also passes the timeout: lost.
+    ctl.set_wall_time(103.2);
+    assert!(step(&mut ctl, &mut ap, t + 10.1, true).setpoint.is_none());
+    assert_eq!(ctl.phase(), Phase::WaitHeartbeat);
+}

@@ -124,6 +124,8 @@ pub struct Controller {
     phase_since_s: f64,
     autopilot: Option<AutopilotHeartbeat>,
     last_heartbeat_s: f64,
+    wall_s: Option<f64>,
+    last_heartbeat_wall_s: f64,
     last_command_s: f64,
     last_own_heartbeat_s: f64,
     down_m: Option<f32>,
@@ -147,6 +149,8 @@ impl Controller {
             phase_since_s: 0.0,
             autopilot: None,
             last_heartbeat_s: f64::NEG_INFINITY,
+            wall_s: None,
+            last_heartbeat_wall_s: f64::NEG_INFINITY,
             last_command_s: f64::NEG_INFINITY,
             last_own_heartbeat_s: f64::NEG_INFINITY,
             down_m: None,
@@ -203,8 +207,19 @@ impl Controller {
         }
     }
 
+    /// With the frame clock, also give the wall-clock time (s since start): the link then
+    /// counts as lost only when the heartbeat has been silent for the timeout on *both* clocks,
+    /// so a SITL running faster or slower than real time cannot fake a loss. Without this
+    /// call only tick time is used (the wall clock case, where both are the same).
+    pub fn set_wall_time(&mut self, wall_s: f64) {
+        self.wall_s = Some(wall_s);
+    }
+
     fn link_up(&self, now_s: f64) -> bool {
-        self.autopilot.is_some() && now_s - self.last_heartbeat_s <= self.cfg.heartbeat_timeout_s
+        let timeout = self.cfg.heartbeat_timeout_s;
+        let silent_tick = now_s - self.last_heartbeat_s > timeout;
+        let silent_wall = self.wall_s.is_none_or(|w| w - self.last_heartbeat_wall_s > timeout);
+        self.autopilot.is_some() && !(silent_tick && silent_wall)
     }
 
     /// An operator request (from MAVLink or the process). Land before arming simply ends.
@@ -225,6 +240,9 @@ impl Controller {
                 AutopilotEvent::Heartbeat(hb) => {
                     self.autopilot = Some(hb);
                     self.last_heartbeat_s = now_s;
+                    if let Some(wall_s) = self.wall_s {
+                        self.last_heartbeat_wall_s = wall_s;
+                    }
                 }
                 AutopilotEvent::LocalPositionZ { down_m } if down_m.is_finite() => self.down_m = Some(down_m),
                 AutopilotEvent::Yaw { yaw_rad } if yaw_rad.is_finite() => self.yaw_rad = Some(yaw_rad),

@@ -6,7 +6,8 @@
 //! 2. **Time.** Frame clock: the frame's sim time (extrapolated by wall time while frames are
 //!    missing); wall clock: seconds since start. Monotonic either way.
 //! 3. **Link in.** Drain received MAVLink into [`Controller::observe`] (heartbeats, altitude,
-//!    yaw, acks, operator commands): phase transitions and heartbeat-loss failsafe.
+//!    yaw, acks, operator commands): phase transitions and heartbeat-loss failsafe (with the
+//!    frame clock a loss needs 3 s of silence in both sim and wall time).
 //! 4. **Perception.** On a decision tick (every `decision_every_ticks` = 0.4 s of the avoid
 //!    phase) hand the current frame's slot to the inference thread; its features go into the
 //!    window; once the window is full the window goes back for the policy; the argmax action
@@ -149,6 +150,9 @@ impl Ticker {
         // 3. Link in.
         self.events.clear();
         io.link.poll(&mut self.events);
+        if self.mode == ClockMode::Frame {
+            ctl.set_wall_time((tick_start - self.start).as_secs_f64());
+        }
         ctl.observe(now_s, &self.events);
         if new_frame.is_some() {
             ctl.note_frame(now_s);
