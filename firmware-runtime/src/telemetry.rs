@@ -143,6 +143,24 @@ pub struct LatencyReport {
     pub overruns: u64,
 }
 
+impl std::fmt::Display for LatencyReport {
+    /// A table: one row per stage, µs.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "{:<11} {:>7} {:>10} {:>10} {:>10} {:>10}", "stage", "count", "mean_us", "p50_us", "p99_us", "max_us")?;
+        for (name, s) in [
+            ("frame_wait", &self.frame_wait),
+            ("preprocess", &self.preprocess),
+            ("encode", &self.encode),
+            ("policy", &self.policy),
+            ("send", &self.send),
+            ("tick", &self.tick),
+        ] {
+            writeln!(f, "{:<11} {:>7} {:>10.0} {:>10.0} {:>10.0} {:>10}", name, s.count, s.mean_us, s.p50_us, s.p99_us, s.max_us)?;
+        }
+        write!(f, "ticks {}, overruns {}", self.ticks, self.overruns)
+    }
+}
+
 impl StageLatencies {
     /// Summaries of every stage plus loop counters.
     pub fn report(&self, ticks: u64, overruns: u64) -> LatencyReport {

@@ -101,7 +101,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             .context("installing the Ctrl-C handler")?;
             let summary = runtime::fly(&config, Box::new(backend), &signals, duration_s)?;
             let json = serde_json::to_string_pretty(&summary)?;
-            eprintln!("{json}");
+            eprintln!("{}\ncounters: {:?}\nfinal phase: {:?}", summary.latency, summary.counters, summary.final_phase);
             let out = &config.telemetry.latency_json;
             if !out.as_os_str().is_empty() {
                 std::fs::write(out, &json).with_context(|| format!("writing {}", out.display()))?;

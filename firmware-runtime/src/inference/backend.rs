@@ -26,6 +26,12 @@ pub trait Backend: Send {
 /// Model loading, checking and running errors, each naming the file and the fix.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
+    /// The model file does not exist.
+    #[error("{path}: model not found (trained models ship in <workspace>/onnx-models; for untrained test models run `.venv/bin/python -m train export --init random --seed 0 --out DIR` and set FLIGHTD_MODELS=DIR or models.dir)")]
+    Missing {
+        /// The path looked for.
+        path: PathBuf,
+    },
     /// The ONNX file could not be read or optimised by tract.
     #[error("{path}: cannot load ONNX model: {detail} (export it with `.venv/bin/python -m train export --out DIR`)")]
     Load {

@@ -106,6 +106,9 @@ pub fn reference_dir(model: &Path) -> PathBuf {
 
 /// Read the card beside `model`.
 pub fn load(model: &Path) -> Result<ModelCard, ModelError> {
+    if !model.exists() {
+        return Err(ModelError::Missing { path: model.to_path_buf() });
+    }
     let path = card_path(model);
     let text = std::fs::read_to_string(&path).map_err(|e| ModelError::Card { path: path.clone(), detail: e.to_string() })?;
     serde_json::from_str(&text).map_err(|e| ModelError::Card { path, detail: e.to_string() })
