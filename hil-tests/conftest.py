@@ -168,6 +168,13 @@ class Client:
         elif t == "STATUSTEXT":
             self.texts.append(m.text)
 
+    def drain(self) -> None:
+        """Reads whatever is queued, without waiting (keeps a second link's socket from overflowing)."""
+        m = self.conn.recv_match(blocking=False)
+        while m is not None:
+            self._record(m)
+            m = self.conn.recv_match(blocking=False)
+
     def pump(self, seconds: float) -> None:
         self.pump_until(lambda: False, seconds, None)
 

@@ -74,15 +74,19 @@ def test_crash_disarms_and_reports_on_both_links(start_sitl, open_field):
     s = start_sitl("--scenario", str(open_field))
     c = Client.connect(s.offboard_port)
     gcs = Client.connect(s.gcs_port)
+
+    def both(cond):  # pump the offboard link, keep reading the GCS link
+        return lambda: (gcs.drain(), cond())[1]
+
     c.setpoint = (FRAME_LOCAL_NED, 0.0, 0.0, 0.0, 0.0)
-    c.pump(1.5)
+    c.pump_until(both(lambda: False), 1.5, None)
     assert c.set_mode(6) == mav.MAV_RESULT_ACCEPTED
     assert c.arm() == mav.MAV_RESULT_ACCEPTED
     c.setpoint = (FRAME_LOCAL_NED, 0.0, 0.0, -1.5, 0.0)
-    c.pump_until(lambda: c.pos is not None and c.pos.z < -3.0, 10, "climb")
+    c.pump_until(both(lambda: c.pos is not None and c.pos.z < -3.0), 10, "climb")
     c.setpoint = (FRAME_LOCAL_NED, 4.0, 0.0, 0.0, 0.0)  # straight at the pole 25 m north
-    c.pump_until(lambda: any("Crash" in t for t in c.texts), 20, "crash STATUSTEXT")
-    c.pump_until(lambda: not c.armed, 3, "disarmed after the crash")
+    c.pump_until(both(lambda: any("Crash" in t for t in c.texts)), 20, "crash STATUSTEXT")
+    c.pump_until(both(lambda: not c.armed), 3, "disarmed after the crash")
     gcs.pump_until(lambda: any("Crash" in t for t in gcs.texts), 3, "crash STATUSTEXT on the GCS link")
     assert c.arm() == mav.MAV_RESULT_DENIED
     s.stop()
