@@ -50,4 +50,4 @@ def test_two_lockstep_runs_write_identical_logs(start_sitl, tmp_path):
     for k in ("duration_s", "distance_m", "collisions", "min_obstacle_distance_m", "time_in_offboard_s"):
         assert sa[k] == sb[k], k
     assert sa["time_in_offboard_s"] > 5.0
-    assert (a.out / "trajectory.png").exists() or True  # written once sim_harness::topdown lands
+    assert (a.out / "trajectory.png").exists()

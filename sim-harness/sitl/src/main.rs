@@ -157,7 +157,7 @@ fn run_cmd(a: RunArgs) -> Result<()> {
         let v: f32 = value.parse().with_context(|| format!("--param {p}: {value} is not a number"))?;
         params.set(name, v).with_context(|| format!("--param {p}"))?;
     }
-    if a.camera_hz == 0 || TICK_HZ % a.camera_hz != 0 {
+    if a.camera_hz == 0 || !TICK_HZ.is_multiple_of(a.camera_hz) {
         bail!("--camera-hz {}: must divide {TICK_HZ} (60, 30, 20, 15, 12, 10, ...)", a.camera_hz);
     }
     let world = World::load(&a)?;
