@@ -40,3 +40,9 @@ fn empty_config_is_the_sitl_default() {
     assert_eq!(c.link.endpoint, "udpin:0.0.0.0:14540");
     assert_eq!(c.decision_every_ticks(), 6);
 }
+
+#[test]
+fn example_config_is_the_defaults() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("flightd.example.toml");
+    assert_eq!(Config::load(&path).unwrap(), Config::default(), "flightd.example.toml drifted from Config::default()");
+}

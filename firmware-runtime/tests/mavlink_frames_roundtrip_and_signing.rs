@@ -31,10 +31,7 @@ fn frames_split_anywhere_and_batched_are_decoded() {
 
 #[test]
 fn operator_land_addressed_to_us_becomes_an_event() {
-    let mut data = COMMAND_LONG_DATA::default();
-    data.command = MavCmd::MAV_CMD_NAV_LAND;
-    data.target_system = 1;
-    data.target_component = 191;
+    let mut data = COMMAND_LONG_DATA { command: MavCmd::MAV_CMD_NAV_LAND, target_system: 1, target_component: 191, ..Default::default() };
     let msg = MavMessage::COMMAND_LONG(data.clone());
     assert_eq!(codec::event_of(255, 190, &msg, (1, 191)), Some(AutopilotEvent::Operator(OperatorCommand::Land)));
     data.target_component = 1; // for the autopilot, not us

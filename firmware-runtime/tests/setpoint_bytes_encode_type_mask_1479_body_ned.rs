@@ -5,7 +5,10 @@
 //! coordinate_frame) and writes them to `tests/vectors/` as a known-good vector for the
 //! pymavlink decoder test.
 
-use firmware_runtime::control::ports::{FramedSetpoint, SetpointFrame};
+mod common;
+
+use firmware_runtime::control::flight::Controller;
+use firmware_runtime::control::ports::{AutopilotEvent, FramedSetpoint, SetpointFrame};
 use firmware_runtime::control::setpoint::VelocitySetpoint;
 use firmware_runtime::link::codec::{self, FrameParser, Sender};
 use mavlink::dialects::common::{MavFrame, MavMessage};
@@ -74,4 +77,22 @@ fn local_ned_setpoint_is_rotated_by_yaw_and_uses_frame_1() {
     let MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) = codec::setpoint_message((1, 1), &sp, 0) else { panic!() };
     assert_eq!(d.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED);
     assert_eq!(d.coordinate_frame as u8, 1);
+}
+
+#[test]
+fn local_ned_controller_rotates_forward_by_yaw() {
+    let mut cfg = common::flight_config();
+    cfg.setpoint_frame = SetpointFrame::LocalNed;
+    let mut ctl = Controller::new(cfg);
+    let mut ap = common::SimAutopilot::default();
+    let t = common::fly_to_avoid(&mut ctl, &mut ap);
+    let mut events = ap.events();
+    events.push(AutopilotEvent::Yaw { yaw_rad: std::f32::consts::FRAC_PI_2 }); // heading east
+    ctl.observe(t, &events);
+    ctl.note_frame(t);
+    while ctl.on_features(&[0.5; 256]).is_none() {}
+    ctl.on_q(&[1.0, 0.0, 0.0, 0.0, 0.0]);
+    let sp = ctl.outputs(t).setpoint.unwrap();
+    assert_eq!(sp.frame, SetpointFrame::LocalNed);
+    assert!(sp.velocity_mps[0].abs() < 1e-5 && (sp.velocity_mps[1] - 2.0).abs() < 1e-5, "{:?}", sp.velocity_mps);
 }

@@ -321,7 +321,7 @@ impl Controller {
     /// phase) and the camera is live: the shell should encode the current frame now.
     pub fn decision_due(&self, now_s: f64) -> bool {
         self.phase == Phase::Avoid
-            && self.avoid_ticks % u64::from(self.cfg.decision_every_ticks.max(1)) == 0
+            && self.avoid_ticks.is_multiple_of(u64::from(self.cfg.decision_every_ticks.max(1)))
             && !self.camera_stalled(now_s)
     }
 
@@ -407,10 +407,16 @@ impl Controller {
                 body,
             },
             SetpointFrame::LocalNed => {
-                let Some(yaw) = self.yaw_rad else {
-                    self.hover = Some(HoverReason::NoYaw);
-                    let hover = VelocitySetpoint::HOVER;
-                    return FramedSetpoint { frame: SetpointFrame::LocalNed, velocity_mps: [0.0; 3], yaw_rate_rps: 0.0, body: hover };
+                let horizontal = body.forward_mps != 0.0 || body.right_mps != 0.0;
+                let yaw = match self.yaw_rad {
+                    Some(yaw) => yaw,
+                    // Vertical-only setpoints (hover, climb) need no heading.
+                    None if !horizontal => 0.0,
+                    None => {
+                        self.hover = Some(HoverReason::NoYaw);
+                        let hover = VelocitySetpoint::HOVER;
+                        return FramedSetpoint { frame: SetpointFrame::LocalNed, velocity_mps: [0.0; 3], yaw_rate_rps: 0.0, body: hover };
+                    }
                 };
                 let rotation = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), yaw);
                 let ned = rotation * nalgebra::Vector3::new(body.forward_mps, body.right_mps, body.down_mps);

@@ -156,6 +156,7 @@ pub trait FramePort {
 
 /// Result of one inference job, with the time each stage took on the inference thread.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(clippy::large_enum_variant)] // inline on purpose: boxing would allocate per result
 pub enum InferenceOutput {
     /// Encoder output for the frame that was submitted.
     Features {

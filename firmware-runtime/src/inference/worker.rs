@@ -14,6 +14,7 @@ use crate::control::setpoint::QValues;
 use crate::control::window::{Features, WindowTensor};
 
 #[derive(Clone, Copy)]
+#[allow(clippy::large_enum_variant)] // inline on purpose: boxing would allocate per job
 enum Job {
     Encode { slot: usize, frame_id: u64 },
     Policy(WindowTensor),

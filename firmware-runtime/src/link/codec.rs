@@ -97,18 +97,19 @@ pub fn command_message(target: (u8, u8), command: AutopilotCommand) -> MavMessag
         AutopilotCommand::Arm => (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0),
         AutopilotCommand::Land => (MavCmd::MAV_CMD_NAV_LAND, 0.0, 0.0),
     };
-    let mut data = COMMAND_LONG_DATA::default();
-    data.command = cmd;
-    data.param1 = p1;
-    data.param2 = p2;
-    if command == AutopilotCommand::Land {
-        data.param5 = f32::NAN; // latitude: current
-        data.param6 = f32::NAN; // longitude: current
-        data.param7 = f32::NAN; // altitude: current ground
-    }
-    data.target_system = target.0;
-    data.target_component = target.1;
-    MavMessage::COMMAND_LONG(data)
+    // NAV_LAND: NaN latitude/longitude/altitude = land where you are.
+    let here = if command == AutopilotCommand::Land { f32::NAN } else { 0.0 };
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: cmd,
+        param1: p1,
+        param2: p2,
+        param5: here,
+        param6: here,
+        param7: here,
+        target_system: target.0,
+        target_component: target.1,
+        ..Default::default()
+    })
 }
 
 /// Turn a received message into an event for the state machine (autopilot messages, and
