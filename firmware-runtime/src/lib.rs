@@ -14,9 +14,12 @@
 //! (so consecutive window entries are 0.4 s apart, as in training) and, once the window holds 5,
 //! the policy picks an action. The action is held for the next 6 ticks and its setpoint is
 //! re-sent on every tick (15 Hz, well above PX4's 2 Hz offboard minimum). Other loop rates are
-//! accepted only if rate x 0.4 s is a whole number of ticks. Until the window is full (the first
-//! 1.6 s of the avoid phase) the vehicle hovers. The model cards are checked for
-//! `decision_interval_s == 0.4` and `window == 5` at start-up.
+//! accepted only if rate x 0.4 s is a whole number of ticks. As in training (`window_fill` in
+//! the policy card), the first feature vector of the avoid phase fills the whole window with
+//! copies of itself, so the first decision is taken on the first decision tick; until then
+//! (and until the first result is back) the vehicle hovers. The model cards are checked for
+//! `decision_interval_s == 0.4` and `window == 5` at start-up, and the ONNX file against the
+//! card's `onnx.sha256` when present.
 //!
 //! # Crate map (what may depend on what)
 //! - [`control`]: pure decisions — feature window, policy output -> setpoint, flight state

@@ -75,3 +75,18 @@ fn backend_load_refuses_edited_card_on_disk() {
     let text = err.to_string();
     assert!(text.contains("action_table") && text.contains("avoid_policy.card.json"), "{text}");
 }
+
+/// A card whose recorded ONNX hash is not the file beside it is refused.
+#[test]
+fn card_beside_a_different_model_refused() {
+    let models = common::test_models();
+    let policy = models.join("avoid_policy.onnx");
+    let mut c = card_of(&policy);
+    if c.onnx.get("sha256").is_none() {
+        eprintln!("card has no onnx.sha256; nothing to check");
+        return;
+    }
+    card::check_file_hash(&policy, &c).expect("exported hash matches");
+    c.onnx["sha256"] = serde_json::json!("00".repeat(32));
+    assert!(refused_field(card::check_file_hash(&policy, &c)).contains("onnx.sha256"));
+}

@@ -24,3 +24,18 @@ fn feature_window_keeps_last_five_oldest_first() {
     w.clear();
     assert!(w.is_empty());
 }
+
+/// Training fills the window with copies of the first vector (`window_fill` in the policy
+/// card); the runtime does the same, so the first decision sees what training's first did.
+#[test]
+fn first_vector_fills_the_window_as_in_training() {
+    let mut w = FeatureWindow::new();
+    let mut out: WindowTensor = [[0.0; 256]; 5];
+    w.push_padded(&[7.0; 256]);
+    assert!(w.copy_oldest_first(&mut out));
+    assert!(out.iter().all(|row| row[0] == 7.0));
+    w.push_padded(&[8.0; 256]);
+    assert!(w.copy_oldest_first(&mut out));
+    let firsts: Vec<f32> = out.iter().map(|row| row[0]).collect();
+    assert_eq!(firsts, vec![7.0, 7.0, 7.0, 7.0, 8.0]);
+}

@@ -75,7 +75,7 @@ pub enum Phase {
 /// Why the avoid phase is hovering instead of flying the policy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum HoverReason {
-    /// Fewer than WINDOW feature vectors since the avoid phase started.
+    /// No decision yet since the avoid phase started (or since the camera came back).
     WindowFilling,
     /// No camera frame for longer than the stall timeout.
     CameraStall,
@@ -129,6 +129,7 @@ pub struct Controller {
     last_command_s: f64,
     last_own_heartbeat_s: f64,
     down_m: Option<f32>,
+    takeoff_start_down_m: Option<f32>,
     yaw_rad: Option<f32>,
     last_frame_s: Option<f64>,
     window: FeatureWindow,
@@ -154,6 +155,7 @@ impl Controller {
             last_command_s: f64::NEG_INFINITY,
             last_own_heartbeat_s: f64::NEG_INFINITY,
             down_m: None,
+            takeoff_start_down_m: None,
             yaw_rad: None,
             last_frame_s: None,
             window: FeatureWindow::new(),
@@ -197,6 +199,9 @@ impl Controller {
             self.phase = phase;
             self.phase_since_s = now_s;
             self.last_command_s = f64::NEG_INFINITY;
+            if phase == Phase::Takeoff {
+                self.takeoff_start_down_m = self.down_m;
+            }
             if phase == Phase::Avoid {
                 self.avoid_ticks = 0;
                 self.window.clear();
@@ -282,12 +287,15 @@ impl Controller {
                 self.enter(now_s, Phase::Done)
             }
             Phase::Takeoff => {
-                let target = -self.cfg.takeoff_altitude_m * 0.95;
-                let reached = match self.down_m {
-                    Some(down) => down <= target,
-                    None => {
-                        in_phase_s >= f64::from(self.cfg.takeoff_altitude_m / self.cfg.climb_rate_mps) + 1.0
-                    }
+                // Height above where the climb started (LOCAL_POSITION_NED z is relative to the
+                // EKF/world origin, not to the ground under the vehicle).
+                let climb = -self.cfg.takeoff_altitude_m * 0.95;
+                if self.takeoff_start_down_m.is_none() {
+                    self.takeoff_start_down_m = self.down_m;
+                }
+                let reached = match (self.down_m, self.takeoff_start_down_m) {
+                    (Some(down), Some(start)) => down - start <= climb,
+                    _ => in_phase_s >= f64::from(self.cfg.takeoff_altitude_m / self.cfg.climb_rate_mps) + 1.0,
                 };
                 if reached {
                     self.enter(now_s, Phase::Avoid);
@@ -341,7 +349,7 @@ impl Controller {
         if self.phase != Phase::Avoid {
             return None;
         }
-        self.window.push(features);
+        self.window.push_padded(features);
         if self.window.copy_oldest_first(&mut self.policy_input) {
             Some(&self.policy_input)
         } else {

@@ -31,6 +31,18 @@ impl FeatureWindow {
         self.0.write(*features);
     }
 
+    /// Push as in training (`window_fill` in the policy card): the first vector after a
+    /// [`Self::clear`] fills the whole window with copies of itself, later ones slide in.
+    pub fn push_padded(&mut self, features: &Features) {
+        if self.is_empty() {
+            for _ in 0..WINDOW {
+                self.0.write(*features);
+            }
+        } else {
+            self.0.write(*features);
+        }
+    }
+
     /// Number of vectors held, 0..=[`WINDOW`].
     pub fn len(&self) -> usize {
         self.0.len()

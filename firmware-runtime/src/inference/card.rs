@@ -86,6 +86,9 @@ pub struct ModelCard {
     /// Feature vectors per decision.
     #[serde(default)]
     pub window: Option<usize>,
+    /// ONNX file facts (`sha256` of the file is checked when present).
+    #[serde(default)]
+    pub onnx: serde_json::Value,
     /// Training provenance (free form).
     #[serde(default)]
     pub training: serde_json::Value,
@@ -148,6 +151,19 @@ fn check_decision_constants(path: &Path, card: &ModelCard, required: bool) -> Re
         Some(WINDOW) => {}
         None if !required => {}
         other => return Err(mismatch(path, "window", other, WINDOW)),
+    }
+    Ok(())
+}
+
+/// If the card records `onnx.sha256`, check that `model` is that file (a card next to a
+/// different model would check the wrong thing).
+pub fn check_file_hash(model: &Path, card: &ModelCard) -> Result<(), ModelError> {
+    use sha2::Digest;
+    let Some(want) = card.onnx.get("sha256").and_then(|v| v.as_str()) else { return Ok(()) };
+    let bytes = std::fs::read(model).map_err(|e| ModelError::Load { path: model.to_path_buf(), detail: e.to_string() })?;
+    let got: String = sha2::Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+    if !got.eq_ignore_ascii_case(want) {
+        return Err(mismatch(&card_path(model), "onnx.sha256", got, want));
     }
     Ok(())
 }

@@ -131,6 +131,8 @@ impl TractBackend {
         let norm = card::check_encoder(encoder, &encoder_card)?;
         let policy_card = card::load(policy)?;
         card::check_avoid_policy(policy, &policy_card)?;
+        card::check_file_hash(encoder, &encoder_card)?;
+        card::check_file_hash(policy, &policy_card)?;
         let encoder = TractModel::load(
             encoder,
             &[("image", vec![1, 3, IMAGE_HEIGHT, IMAGE_WIDTH])],

@@ -44,6 +44,7 @@ pub fn verify_model(model: &Path) -> Result<VerifyReport, ModelError> {
         ModelKind::AvoidPolicy => card::check_avoid_policy(model, &card)?,
         ModelKind::Planner => {}
     }
+    card::check_file_hash(model, &card)?;
     let ref_dir = card::reference_dir(model);
     if !ref_dir.is_dir() {
         return Err(ModelError::Reference { path: ref_dir, detail: "reference folder missing".into() });
