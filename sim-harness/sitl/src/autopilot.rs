@@ -345,7 +345,7 @@ impl Autopilot {
             MavCmd::MAV_CMD_DO_SET_MODE => {
                 let base = p[0] as i64;
                 let r = if base & 1 == 0 {
-                    self.status_text(Severity::Critical, "DO_SET_MODE: only custom (PX4) modes are supported");
+                    self.status_text(Severity::Critical, "DO_SET_MODE: only PX4 custom modes");
                     Err(Denied { result: DenyResult::Denied, text: String::new() })
                 } else {
                     match FlightMode::from_px4(p[1] as u8, p[2] as u8) {

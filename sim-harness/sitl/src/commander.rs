@@ -225,7 +225,7 @@ impl Commander {
                 return Ok(());
             }
             if self.crashed.is_some() {
-                return Err(self.deny(DenyResult::Denied, "Arming denied: vehicle crashed, restart the simulation"));
+                return Err(self.deny(DenyResult::Denied, "Arming denied: crashed, restart the sim"));
             }
             if self.mode.needs_rc() {
                 return Err(self.deny(DenyResult::Denied, "Arming denied: manual control lost (no RC in SITL)"));
@@ -246,7 +246,7 @@ impl Commander {
                 return Ok(());
             }
             if !snap.landed && !force {
-                return Err(self.deny(DenyResult::Denied, "Disarming denied: not landed (force with param2=21196)"));
+                return Err(self.deny(DenyResult::Denied, "Disarm denied: in air (force: param2=21196)"));
             }
             self.disarm("Disarmed by external command");
             Ok(())
@@ -271,17 +271,14 @@ impl Commander {
             return Err(self.deny(DenyResult::Denied, "Mode change denied: vehicle crashed"));
         }
         if mode.needs_rc() {
-            let t = format!("Switching to {} denied: no RC in SITL", mode.name());
+            let t = format!("{} denied: no RC in SITL", mode.name());
             return Err(self.deny(DenyResult::Denied, &t));
         }
         if mode == FlightMode::Mission {
-            return Err(self.deny(DenyResult::Denied, "Switching to MISSION denied: no mission uploaded"));
+            return Err(self.deny(DenyResult::Denied, "MISSION denied: no mission uploaded"));
         }
         if mode == FlightMode::Offboard && !self.stream.ok_for_offboard(now) {
-            let t = format!(
-                "Switching to OFFBOARD denied: stream setpoints at >= 2 Hz for {STREAM_MIN_S} s first (streamed {:.2} s)",
-                self.stream.streaming_for(now)
-            );
+            let t = format!("OFFBOARD denied: setpoints streamed {:.2}/{STREAM_MIN_S} s", self.stream.streaming_for(now));
             return Err(self.deny(DenyResult::TemporarilyRejected, &t));
         }
         self.failsafe = None;
@@ -317,7 +314,7 @@ impl Commander {
         let p = info.position_ned_m;
         self.say(
             Severity::Emergency,
-            format!("Crash: hit obstacle at {:.1},{:.1},{:.1} m, {:.1} m/s. Disarmed", p[0], p[1], p[2], info.speed_mps),
+            format!("Crash: obstacle at {:.1},{:.1},{:.1} m, disarmed", p[0], p[1], p[2]),
         );
     }
 
@@ -343,7 +340,7 @@ impl Commander {
             self.offboard_s += dt;
         }
         self.check_offboard_loss(now, snap, params);
-        self.run_failsafe(now, snap, params);
+        self.run_failsafe(now, params);
         self.land_detector(now, snap, params);
         let cmd = if self.armed { self.mode_command(now, snap, params) } else { VehicleCommand::Idle };
         self.last_command = cmd;
@@ -364,14 +361,14 @@ impl Commander {
             self.failsafe = Some(Failsafe { since_s: now, action_done: false });
             self.say(
                 Severity::Critical,
-                format!("Failsafe: offboard setpoints lost for {age:.1} s (COM_OF_LOSS_T {timeout:.1}), holding"),
+                format!("Failsafe: offboard lost {age:.1} s, holding"),
             );
         } else {
             self.say(Severity::Warning, "Offboard setpoints lost, switching to Hold");
         }
     }
 
-    fn run_failsafe(&mut self, now: f64, snap: &VehicleSnapshot, params: &Params) {
+    fn run_failsafe(&mut self, now: f64, params: &Params) {
         let Some(fs) = self.failsafe else { return };
         if fs.action_done || now - fs.since_s < f64::from(params.get(names::COM_FAIL_ACT_T)) {
             return;
@@ -381,7 +378,7 @@ impl Commander {
         let (next, name) = match action {
             0 => (Some(FlightMode::Posctl), "Position"),
             1 => (Some(FlightMode::Altctl), "Altitude"),
-            2 => (Some(FlightMode::Hold), "Stabilized (no RC: Hold)"),
+            2 => (Some(FlightMode::Hold), "Stabilized=Hold"),
             3 => (Some(FlightMode::Rtl), "Return"),
             4 => (Some(FlightMode::Land), "Land"),
             5 => (Some(FlightMode::Hold), "Hold"),
@@ -392,10 +389,7 @@ impl Commander {
         match next {
             Some(m) if m != self.mode => self.enter(m),
             Some(_) => {}
-            None => {
-                let _ = snap;
-                self.disarm("Disarmed by failsafe");
-            }
+            None => self.disarm("Disarmed by failsafe"),
         }
     }
 
@@ -422,7 +416,7 @@ impl Commander {
         } else {
             let t = f64::from(params.get(names::COM_DISARM_PRFLT));
             if t >= 0.0 && now - self.armed_at_s >= t {
-                self.disarm("Disarmed: no takeoff after arming (COM_DISARM_PRFLT)");
+                self.disarm("Disarmed: no takeoff (COM_DISARM_PRFLT)");
             }
         }
     }

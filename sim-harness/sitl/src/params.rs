@@ -47,11 +47,11 @@ pub struct Param {
 /// Why a PARAM_SET was refused. The table is left unchanged.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ParamError {
-    #[error("unknown parameter {0:?} (PARAM_REQUEST_LIST lists the {1} known ones)")]
+    #[error("unknown param {0:?} ({1} known)")]
     Unknown(String, usize),
-    #[error("{name}: {value} is outside [{min}, {max}]")]
+    #[error("{name}: {value} outside [{min}, {max}]")]
     Range { name: &'static str, value: f32, min: f32, max: f32 },
-    #[error("{0}: value is NaN or infinite")]
+    #[error("{0}: NaN/inf")]
     NotFinite(&'static str),
 }
 

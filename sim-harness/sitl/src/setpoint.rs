@@ -100,13 +100,13 @@ pub struct Setpoint {
 /// Why a setpoint was ignored.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SetpointError {
-    #[error("frame {0} unsupported (use 1 LOCAL_NED or 8 BODY_NED)")]
+    #[error("frame {0} unsupported (1 or 8)")]
     Frame(u8),
-    #[error("type_mask {0} unsupported (velocity+yaw rate is 1479)")]
+    #[error("mask {0} unsupported (try 1479)")]
     Mask(u16),
-    #[error("setpoint has NaN/inf in a used field")]
+    #[error("NaN/inf in a used field")]
     NotFinite,
-    #[error("setpoint out of range (|v|>{ABSURD_SPEED_MPS} m/s or |p|>{ABSURD_POSITION_M} m)")]
+    #[error("absurd value (|v|>100, |p|>1e4)")]
     Absurd,
 }
 
