@@ -51,3 +51,15 @@ def test_takeoff_hold_land_with_commands(start_sitl, open_field):
     assert c.command(mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_ACCEPTED
     c.pump_until(lambda: not c.armed, 25, "landed and disarmed")
     assert c.msgs["EXTENDED_SYS_STATE"].landed_state in (mav.MAV_LANDED_STATE_ON_GROUND, mav.MAV_LANDED_STATE_LANDING)
+
+
+def test_pymavlink_mode_helpers_speak_px4_modes(start_sitl, open_field):
+    """MAVProxy-style tooling: pymavlink's PX4 mode table and set_mode() work."""
+    s = start_sitl("--scenario", str(open_field))
+    c = Client.connect(s.gcs_port)
+    assert mavutil.mode_string_v10(c.hb) == "LOITER"
+    c.conn.set_mode_px4("LAND", None, None)
+    c.pump_until(lambda: mavutil.mode_string_v10(c.hb) == "LAND", 3, "LAND via pymavlink set_mode_px4")
+    c.conn.set_mode_px4("MANUAL", None, None)  # no RC in SITL: refused
+    c.pump_until(lambda: any("MANUAL denied" in t for t in c.texts), 3, "MANUAL refused")
+    assert mavutil.mode_string_v10(c.hb) == "LAND"

@@ -289,3 +289,30 @@ fn a_crash_disarms_reports_on_all_links_and_blocks_rearming() {
     }).collect();
     assert_eq!(acks, vec![(Dest::Link(LinkId::Gcs), MavResult::MAV_RESULT_DENIED)]);
 }
+
+#[test]
+fn com_of_loss_t_sets_the_loss_timeout_and_return_goes_home_and_lands() {
+    let mut params = Params::default();
+    params.set(names::COM_OF_LOSS_T, 0.3).unwrap();
+    params.set(names::COM_OBL_RC_ACT, 3.0).unwrap();
+    params.set(names::COM_FAIL_ACT_T, 0.5).unwrap();
+    let mut h = Harness::new(params);
+    let climb = velocity(MavFrame::MAV_FRAME_LOCAL_NED, 1479, [0.0, 0.0, -1.5], 0.0);
+    h.run(1.2, Some(&climb));
+    h.send(set_offboard());
+    h.send(arm());
+    h.run(2.0, Some(&climb));
+    let away = velocity(MavFrame::MAV_FRAME_LOCAL_NED, 1479, [2.0, 2.0, 0.0], 0.0);
+    h.run(4.0, Some(&away));
+    assert!(h.pos()[0] > 6.0);
+    h.run(0.25, None);
+    assert_eq!(h.mode(), FlightMode::Offboard);
+    h.run(0.15, None);
+    assert_eq!(h.mode(), FlightMode::Hold, "COM_OF_LOSS_T 0.3 s");
+    h.run(0.6, None);
+    assert_eq!(h.mode(), FlightMode::Rtl);
+    h.run(30.0, None);
+    let p = h.pos();
+    assert!(p[0].hypot(p[1]) < 1.5, "returned home: {p:?}");
+    assert!(!h.core.autopilot.commander.armed(), "landed and disarmed");
+}
