@@ -29,6 +29,7 @@
 //! climb_rate_mps = 1.0               # take-off climb speed, m/s, [0.1, 3]
 //! avoid_duration_s = 120.0           # avoid-phase length, s; 0 = until a land/hold command
 //! end_action = "land"                # "land" | "hold"
+//! inference_wait_s = 0.05            # longest a tick waits for encoder/policy results, s, [0, 5]
 //!
 //! [failsafe]
 //! camera_stall_timeout_s = 0.5       # frame age beyond which the vehicle hovers, s, (0, 10]
@@ -167,6 +168,11 @@ pub struct ControlConfig {
     pub avoid_duration_s: f64,
     /// `land` or `hold` at the end of the avoid phase. Default `land`.
     pub end_action: EndAction,
+    /// Longest a tick waits for the encoder/policy before sending the held setpoint, s,
+    /// [0, 5]. Default 0.05 (80 % of a 15 Hz period). For lockstep runs that must not depend
+    /// on machine speed, set it above encoder + policy latency and give the SITL a longer
+    /// `--lockstep-timeout-ms`.
+    pub inference_wait_s: f64,
 }
 
 impl Default for ControlConfig {
@@ -179,6 +185,7 @@ impl Default for ControlConfig {
             climb_rate_mps: 1.0,
             avoid_duration_s: 120.0,
             end_action: EndAction::Land,
+            inference_wait_s: 0.05,
         }
     }
 }
@@ -306,6 +313,7 @@ impl Config {
         check("control.takeoff_altitude_m", c.takeoff_altitude_m, in_range(f64::from(c.takeoff_altitude_m), 0.5, 50.0, false), "[0.5, 50] m")?;
         check("control.climb_rate_mps", c.climb_rate_mps, in_range(f64::from(c.climb_rate_mps), 0.1, 3.0, false), "[0.1, 3] m/s")?;
         check("control.avoid_duration_s", c.avoid_duration_s, in_range(c.avoid_duration_s, 0.0, 86_400.0, false), "[0, 86400] s (0 = until commanded)")?;
+        check("control.inference_wait_s", c.inference_wait_s, in_range(c.inference_wait_s, 0.0, 5.0, false), "[0, 5] s")?;
         let f = &self.failsafe;
         check("failsafe.camera_stall_timeout_s", f.camera_stall_timeout_s, in_range(f.camera_stall_timeout_s, 0.0, 10.0, true), "(0, 10] s")?;
         check("failsafe.heartbeat_timeout_s", f.heartbeat_timeout_s, in_range(f.heartbeat_timeout_s, 1.0, 30.0, false), "[1, 30] s")?;

@@ -23,6 +23,9 @@ use crate::telemetry::LatencyReport;
 /// Why a flight could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
+    /// The configuration is invalid (checked again here for configs built in code).
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
     /// A model or its card is wrong.
     #[error(transparent)]
     Model(#[from] ModelError),
@@ -88,6 +91,7 @@ pub fn open_camera(config: &Config) -> Result<Box<dyn FrameSource>, CameraError>
 /// Fly: `backend` must already be loaded and checked. Returns when the flight is over
 /// (phase Done), on `signals.exit`, or after `max_duration_s` of tick time.
 pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, max_duration_s: Option<f64>) -> Result<FlightSummary, RuntimeError> {
+    config.validate()?;
     let signing = match &config.link.signing_key_file {
         Some(path) => Some(link::signing(link::read_signing_key(path)?)),
         None => None,
@@ -103,7 +107,8 @@ pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, max_du
     let mut frames = PoolReader::new(pool.clone());
 
     let mut controller = Controller::new(config.flight());
-    let mut ticker = Ticker::new(config.control.clock, config.control.loop_rate_hz);
+    let mut ticker = Ticker::new(config.control.clock, config.control.loop_rate_hz)
+        .with_inference_wait(std::time::Duration::from_secs_f64(config.control.inference_wait_s));
     tracing::info!(
         endpoint = %config.link.endpoint,
         clock = ?config.control.clock,

@@ -11,7 +11,7 @@
 //! 4. **Perception.** On a decision tick (every `decision_every_ticks` = 0.4 s of the avoid
 //!    phase) hand the current frame's slot to the inference thread; its features go into the
 //!    window; once the window is full the window goes back for the policy; the argmax action
-//!    is held until the next decision. Results later than 80 % of a period are applied on the
+//!    is held until the next decision. Results later than `control.inference_wait_s` (default 0.05 s) are applied on the
 //!    tick they arrive.
 //! 5. **Link out.** [`Controller::outputs`]: the setpoint (re-sent every tick), a retried
 //!    command, our 1 Hz heartbeat; serialised on the stack and sent.
@@ -65,6 +65,7 @@ pub struct TickReport {
 pub struct Ticker {
     mode: ClockMode,
     period: Duration,
+    inference_wait: Duration,
     start: Instant,
     next_deadline: Instant,
     last_now_s: f64,
@@ -85,12 +86,15 @@ pub struct Ticker {
 
 impl Ticker {
     /// A loop at `rate_hz` ticks per second (wall clock; the frame clock uses it for timeouts).
+    /// A rate outside 1..=1000 Hz is clamped into it.
     pub fn new(mode: ClockMode, rate_hz: f64) -> Self {
+        let rate_hz = if rate_hz.is_finite() { rate_hz.clamp(1.0, 1000.0) } else { 15.0 };
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         let start = Instant::now();
         Self {
             mode,
             period,
+            inference_wait: period.mul_f32(0.8),
             start,
             next_deadline: start + period,
             last_now_s: 0.0,
@@ -103,6 +107,12 @@ impl Ticker {
             overruns: 0,
             send_errors: 0,
         }
+    }
+
+    /// Set the longest a tick waits for inference results (default 80 % of a period).
+    pub fn with_inference_wait(mut self, wait: Duration) -> Self {
+        self.inference_wait = wait;
+        self
     }
 
     /// Tick time of the last tick, s.
@@ -130,7 +140,7 @@ impl Ticker {
         }
         let tick_start = Instant::now();
         self.latencies.frame_wait.record(tick_start - wait_start);
-        let deadline = tick_start + self.period.mul_f32(0.8);
+        let deadline = tick_start + self.inference_wait;
 
         // 2. Time.
         let raw_now_s = match (self.mode, new_frame, self.last_frame_sim_s) {

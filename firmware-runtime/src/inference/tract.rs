@@ -164,7 +164,7 @@ impl Backend for TractBackend {
         let preprocess_us = micros(t0);
         let t1 = Instant::now();
         let outputs = self.encoder.run(&[&self.image])?;
-        let features = &outputs[self.features_ix];
+        let features = outputs.get(self.features_ix).map_or(&[][..], Vec::as_slice);
         if features.len() != FEATURES {
             return Err(ModelError::Shape { path: self.encoder.path.clone(), role: "output", name: "features".into(), got: vec![features.len()], want: vec![1, FEATURES] });
         }
@@ -177,7 +177,7 @@ impl Backend for TractBackend {
             dst.copy_from_slice(row);
         }
         let outputs = self.policy.run(&[&self.window])?;
-        let values = &outputs[self.q_ix];
+        let values = outputs.get(self.q_ix).map_or(&[][..], Vec::as_slice);
         if values.len() != AVOID_ACTIONS_N {
             return Err(ModelError::Shape { path: self.policy.path.clone(), role: "output", name: "q".into(), got: vec![values.len()], want: vec![1, AVOID_ACTIONS_N] });
         }
