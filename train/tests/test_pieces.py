@@ -80,7 +80,7 @@ def test_delta_codec_reconstructs_planner_maps():
     codec = DeltaCodec()
     stored = codec.encode(frames)
     assert np.array_equal(codec.decode(stored, np.array([5, 0, 3])), frames[[5, 0, 3]])
-    assert codec.nbytes(stored) < frames.nbytes / 4
+    assert codec.nbytes(stored) < frames.nbytes / 20
 
 
 def test_double_dqn_target_uses_online_argmax_and_target_values():

@@ -29,34 +29,37 @@ class FeatureCodec:
 
 
 class DeltaCodec:
-    """Stores an episode of maps as its first frame plus sparse per-step differences.
+    """Stores an episode of maps as its first frame (sparse) plus sparse per-step differences.
 
-    Planner observations (3x120x160 float32, 230 kB) change in a few pixels per step (the
-    position channel), so an episode costs about one frame instead of one frame per step.
-    Values are kept as float16.
+    Planner observations (3x120x160 float32, 230 kB) are mostly zeros and change in a few pixels
+    per step (the position disc), so an episode costs a few kB plus ~0.2 kB per step instead of
+    230 kB per step. Values are kept as float16.
     """
 
     def encode(self, obs: np.ndarray) -> dict[str, Any]:
         obs = np.asarray(obs, dtype=np.float16)
-        base = obs[0]
         flat = obs.reshape(len(obs), -1)
-        bflat = base.reshape(-1)
+        base = flat[0]
+        nz = np.flatnonzero(base).astype(np.int32)
         diffs = []
         for frame in flat:
-            idx = np.flatnonzero(frame != bflat).astype(np.int32)
+            idx = np.flatnonzero(frame != base).astype(np.int32)
             diffs.append((idx, frame[idx]))
-        return {"base": base, "diffs": diffs}
+        return {"shape": obs.shape[1:], "base_idx": nz, "base_val": base[nz], "diffs": diffs}
 
     def decode(self, stored: dict[str, Any], idx: np.ndarray) -> np.ndarray:
-        base = stored["base"]
-        out = np.broadcast_to(base.astype(np.float32).reshape(-1), (len(idx), base.size)).copy()
+        shape = stored["shape"]
+        size = int(np.prod(shape))
+        base = np.zeros(size, np.float32)
+        base[stored["base_idx"]] = stored["base_val"]
+        out = np.broadcast_to(base, (len(idx), size)).copy()
         for row, k in enumerate(np.asarray(idx)):
             i, v = stored["diffs"][int(k)]
             out[row, i] = v
-        return out.reshape((len(idx),) + base.shape)
+        return out.reshape((len(idx),) + tuple(shape))
 
     def nbytes(self, stored: dict[str, Any]) -> int:
-        return int(stored["base"].nbytes + sum(i.nbytes + v.nbytes for i, v in stored["diffs"]))
+        return int(stored["base_idx"].nbytes + stored["base_val"].nbytes + sum(i.nbytes + v.nbytes for i, v in stored["diffs"]))
 
 
 @dataclass
