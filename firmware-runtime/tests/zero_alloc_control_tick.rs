@@ -23,7 +23,9 @@ use firmware_runtime::control::tick::{ClockMode, TickIo, Ticker};
 use firmware_runtime::control::window::{Features, WindowTensor};
 use firmware_runtime::inference::backend::{Backend, EncodeTimes, ModelError};
 use firmware_runtime::inference::worker::InferenceWorker;
-use firmware_runtime::link::codec::{self, Sender};
+use firmware_runtime::link::codec::{self, FrameParser, Sender};
+use firmware_runtime::link::{MavLink, UdpTransport};
+use firmware_runtime::link::endpoint::Endpoint;
 use mavlink::MAVLinkV2MessageRaw;
 
 struct CountingAlloc;
@@ -122,6 +124,108 @@ impl Backend for FakeBackend {
         q[(window[4][0] * 255.0) as usize % 5] = 1.0;
         Ok(())
     }
+}
+
+fn spawn_camera(pool: Arc<FramePool>, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let mut id = 0u64;
+        while !stop.load(Ordering::Relaxed) {
+            if let Some(slot) = pool.begin_write() {
+                pool.pixels(slot).fill((id % 251) as u8);
+                pool.publish(slot, id, id * 66_667);
+                id += 1;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    })
+}
+
+/// Run warm-up then `ticks` counted ticks; returns (allocations, decisions in the counted part).
+fn count_steady_state<A: AutopilotPort>(link: &mut A, pool: &Arc<FramePool>, ticks: u64) -> (u64, u64, Phase) {
+    let mut inference = InferenceWorker::spawn(Box::new(FakeBackend), pool.clone()).unwrap();
+    let mut frames = PoolReader::new(pool.clone());
+    let mut config = Config::default();
+    config.control.avoid_duration_s = 0.0;
+    let mut ctl = Controller::new(config.flight());
+    let mut ticker = Ticker::new(ClockMode::Frame, 15.0);
+    for _ in 0..3000 {
+        ticker.tick(&mut ctl, &mut TickIo { link: &mut *link, frames: &mut frames, inference: &mut inference });
+        if ctl.phase() == Phase::Avoid && ctl.counters().decisions >= 5 {
+            break;
+        }
+    }
+    assert_eq!(ctl.phase(), Phase::Avoid, "warm-up did not reach the avoid phase");
+    let before = ctl.counters().decisions;
+    ALLOCATIONS.with(|n| n.set(0));
+    COUNTING.with(|on| on.set(true));
+    for _ in 0..ticks {
+        ticker.tick(&mut ctl, &mut TickIo { link: &mut *link, frames: &mut frames, inference: &mut inference });
+    }
+    COUNTING.with(|on| on.set(false));
+    (ALLOCATIONS.with(Cell::get), ctl.counters().decisions - before, ctl.phase())
+}
+
+/// The same with the real MAVLink link over loopback UDP (stack framing, fixed parser buffer)
+/// against a PX4-like responder thread.
+#[test]
+fn zero_alloc_control_tick_real_udp_link() {
+    let autopilot = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let endpoint = Endpoint::UdpOut(autopilot.local_addr().unwrap());
+    let mut link = MavLink::new(UdpTransport::open(&endpoint).unwrap(), 1, 191, None);
+    let stop = Arc::new(AtomicBool::new(false));
+    let pool = Arc::new(FramePool::new());
+    let camera = spawn_camera(pool.clone(), stop.clone());
+    let responder = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            use mavlink::dialects::common::*;
+            autopilot.set_read_timeout(Some(Duration::from_millis(5))).unwrap();
+            let (mut base, mut custom, mut z, mut peer) = (1u8, 3u32 << 16, 0f32, None);
+            let mut parser = FrameParser::new();
+            let mut sender = Sender { system_id: 1, component_id: 1, sequence: 0 };
+            let mut buf = [0u8; 2048];
+            let mut setpoints = 0u64;
+            while !stop.load(Ordering::Relaxed) {
+                if let Ok((n, from)) = autopilot.recv_from(&mut buf) {
+                    peer = Some(from);
+                    parser.reset();
+                    parser.push(&buf[..n], None, &mut |_, _, msg| match msg {
+                        MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => {
+                            setpoints += 1;
+                            z += d.vz / 15.0;
+                        }
+                        MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE && setpoints > 15 => custom = 6 << 16,
+                        MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => base |= 128,
+                        _ => {}
+                    });
+                }
+                let Some(peer) = peer else { continue };
+                let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                    custom_mode: custom,
+                    mavtype: MavType::MAV_TYPE_QUADROTOR,
+                    autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                    base_mode: MavModeFlag::from_bits_truncate(base),
+                    system_status: MavState::MAV_STATE_ACTIVE,
+                    mavlink_version: 3,
+                });
+                let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { z, ..Default::default() });
+                let att = MavMessage::ATTITUDE(ATTITUDE_DATA { yaw: 0.3, ..Default::default() });
+                for msg in [hb, pos, att] {
+                    let mut raw = MAVLinkV2MessageRaw::new();
+                    let _ = autopilot.send_to(sender.encode(&mut raw, &msg, None), peer);
+                }
+            }
+        })
+    };
+    const TICKS: u64 = 1000;
+    let (allocations, decisions, phase) = count_steady_state(&mut link, &pool, TICKS);
+    stop.store(true, Ordering::Relaxed);
+    camera.join().unwrap();
+    responder.join().unwrap();
+    assert_eq!(phase, Phase::Avoid);
+    assert!(decisions >= TICKS / 6 - 5, "only {decisions} decisions");
+    assert!(link.parse_stats().frames > 100, "received {:?}", link.parse_stats());
+    assert_eq!(allocations, 0, "{allocations} allocations on the control thread in {TICKS} ticks with the UDP link");
 }
 
 #[test]
