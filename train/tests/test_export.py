@@ -115,7 +115,8 @@ def test_cards_carry_the_runtime_contract(exported, name):
         assert [a["yaw_rate_rps"] for a in card["action_table"]] == [0.0, 0.25, -0.25, 0.5, -0.5]
         assert all(a["forward_mps"] == 2.0 for a in card["action_table"])
     else:
-        headings = card["action_table"]
+        assert "action_table" not in card  # the runtime parses action_table as Table 4 rows
+        headings = card["headings"]
         assert [h["heading_deg"] for h in headings] == [30.0 * k for k in range(12)]
         assert headings[0]["d_row_px"] == pytest.approx(-7.0) and headings[3]["d_col_px"] == pytest.approx(7.0)
 

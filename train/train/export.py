@@ -357,7 +357,8 @@ def build_planner(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpe
         extra_card={
             "algo": algo,
             "recurrent": net.recurrent,
-            "action_table": [dict(index=i, **h) for i, h in enumerate(spec.plan_headings())],
+            # Not "action_table": the runtime reads that key as avoidance actions (forward_mps, yaw_rate_rps).
+            "headings": [dict(index=i, **h) for i, h in enumerate(spec.plan_headings())],
             "action_frame": "heading 0 = north (-row), clockwise in 30-degree steps (3 = east), step 7 px",
             "map_channels": ["obstacles", "goal", "position"],
             "decision_interval_s": spec.DECISION_INTERVAL_S,
