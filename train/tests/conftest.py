@@ -50,11 +50,11 @@ def require_quadsim() -> None:
         pytest.fail(f"{SETUP_HINT} (import error: {error})", pytrace=False)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def quadsim_required() -> None:
     require_quadsim()
 
 
-import fake_envs  # noqa: E402  (tests/ is on sys.path under pytest's rootdir-relative import mode)
+import fake_envs  # noqa: E402  (pytest's default "prepend" import mode puts tests/ on sys.path)
 
 fake_envs.register()

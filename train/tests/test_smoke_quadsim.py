@@ -9,12 +9,9 @@ import json
 import numpy as np
 import pytest
 
-from conftest import require_quadsim
-
 
 @pytest.fixture(scope="module")
-def sim(tmp_path_factory):
-    require_quadsim()
+def sim(tmp_path_factory, quadsim_required):
     return tmp_path_factory.mktemp("sim")
 
 
