@@ -9,7 +9,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 py=.venv/bin/python
 # torch from PyPI; the other packages as pinned loosely in train/pyproject.toml.
-$py -m pip install -q --disable-pip-version-check maturin pytest pymavlink
+$py -m pip install -q --disable-pip-version-check maturin pytest pymavlink mavsdk
 # compat mode puts train/ on sys.path through a .pth file, so `python -m train` works from the
 # repository root too (the default editable finder loses to the train/ folder there).
 $py -m pip install -q --disable-pip-version-check -e train --config-settings editable_mode=compat

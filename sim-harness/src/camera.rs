@@ -93,6 +93,7 @@ struct ColHit {
 }
 
 const MAX_HITS: usize = 24;
+const FOG_LUT: usize = 2048;
 
 /// A renderer with its buffers allocated once.
 pub struct Camera {
@@ -102,7 +103,11 @@ pub struct Camera {
     col_secant: Vec<f32>,
     /// Per row: upward slope of the ray per unit forward distance.
     row_slope: Vec<f32>,
-    candidates: Vec<u32>,
+    /// Obstacles in view this frame: index and the column range their bounding disc spans.
+    candidates: Vec<(u32, u16, u16)>,
+    focal_px: f32,
+    /// exp(-d / fog) sampled every `max_range / FOG_LUT` m.
+    fog_lut: Vec<f32>,
     hits: Vec<ColHit>,
     light: Lighting,
 }
@@ -140,7 +145,18 @@ impl Camera {
         let col_angle: Vec<f32> = (0..w).map(|c| ((c as f32 + 0.5 - cx) / f).atan()).collect();
         let col_secant = col_angle.iter().map(|a| 1.0 / a.cos()).collect();
         let row_slope = (0..h).map(|r| (cy - (r as f32 + 0.5)) / f).collect();
-        Ok(Camera { light: Lighting::default_for(&cfg), cfg, col_angle, col_secant, row_slope, candidates: Vec::with_capacity(1024), hits: vec![ColHit::default(); MAX_HITS] })
+        let light = Lighting::default_for(&cfg);
+        let mut cam = Camera { light, cfg, col_angle, col_secant, row_slope, candidates: Vec::with_capacity(1024), focal_px: f, fog_lut: vec![0.0; FOG_LUT + 1], hits: vec![ColHit::default(); MAX_HITS] };
+        cam.fill_fog_lut();
+        Ok(cam)
+    }
+
+    fn fill_fog_lut(&mut self) {
+        let step = self.cfg.max_range_m / FOG_LUT as f32;
+        let fog = self.light.fog_m;
+        for (i, v) in self.fog_lut.iter_mut().enumerate() {
+            *v = (-(i as f32 * step) / fog).exp();
+        }
     }
 
     /// Draws sun direction, ambient light, fog, colour gains and ground palette from `seed`
@@ -164,6 +180,7 @@ impl Camera {
         let haze = 0.85 + 0.3 * r(8);
         l.sky_horizon = [200.0 * haze, 215.0 * haze, 230.0_f32.min(230.0 * haze)];
         self.light = l;
+        self.fill_fog_lut();
     }
 
     /// Settings in force.
@@ -211,6 +228,8 @@ impl Camera {
         let max_r = self.cfg.max_range_m;
         // Cull to the view wedge and range.
         self.candidates.clear();
+        let (f, cxp) = (self.focal_px, 0.5 * w as f32);
+        let last_col = (w - 1) as f32;
         for (i, o) in scenario.obstacles.iter().enumerate() {
             let (cx, cy) = o.footprint.centre();
             let (dx, dy) = (cx - ox, cy - oy);
@@ -219,24 +238,33 @@ impl Camera {
             if d - br > max_r {
                 continue;
             }
-            if d > br {
+            let (mut c0, mut c1) = (0.0f32, last_col);
+            if d > br * 1.02 + 0.05 {
                 let bearing = dy.atan2(dx) - pose.yaw_rad;
                 let rel = (bearing + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
-                if rel.abs() > half_fov + (br / d).asin() + 0.02 {
+                let half = ((br + 0.05) / d).min(1.0).asin() + 0.01;
+                if rel.abs() > half_fov + half {
                     continue;
                 }
+                let lo = (rel - half).max(-half_fov);
+                let hi = (rel + half).min(half_fov);
+                c0 = (f * lo.tan() + cxp - 0.5).floor().clamp(0.0, last_col);
+                c1 = (f * hi.tan() + cxp - 0.5).ceil().clamp(0.0, last_col);
             }
-            self.candidates.push(i as u32);
+            self.candidates.push((i as u32, c0 as u16, c1 as u16));
         }
         let l = self.light;
-        let fog_k = 1.0 / l.fog_m;
+        let lut_k = FOG_LUT as f32 / max_r;
         for c in 0..w {
             let ang = pose.yaw_rad + self.col_angle[c];
             let (dy, dx) = ang.sin_cos();
             let sec = self.col_secant[c];
             // Gather the column's hits, nearest first (insertion into a fixed buffer).
             let mut n = 0usize;
-            for &i in &self.candidates {
+            for &(i, c0, c1) in &self.candidates {
+                if (c as u16) < c0 || (c as u16) > c1 {
+                    continue;
+                }
                 let o = &scenario.obstacles[i as usize];
                 if let Some(hh) = o.footprint.ray_hit(ox, oy, dx, dy) {
                     if hh.t > max_r {
@@ -313,7 +341,7 @@ impl Camera {
                     d[idx] = dist.min(max_r);
                 }
                 if let Some(img) = rgb.as_deref_mut() {
-                    let fog = if dist.is_finite() { (-dist * fog_k).exp() } else { 1.0 };
+                    let fog = if dist.is_finite() { self.fog_lut[((dist * lut_k) as usize).min(FOG_LUT)] } else { 1.0 };
                     let is_sky = dist.is_infinite();
                     for ch in 0..3 {
                         let v = if is_sky { colour[ch] } else { (colour[ch] * l.gain[ch]) * fog + l.sky_horizon[ch] * (1.0 - fog) };
