@@ -23,6 +23,32 @@ pub struct TractModel {
     output_names: Vec<String>,
 }
 
+/// Fold `Cast(Const)` into a constant. `train export` stores large weights as float16 behind a
+/// Cast to float32; tract's own constant folding skips casts whose output exceeds 4 MiB, which
+/// would re-cast the 16 MiB LSTM weights on every policy run (~6x slower on this machine).
+fn fold_weight_casts(model: &mut TypedModel) -> TractResult<usize> {
+    use tract_onnx::tract_core::ops::cast::Cast;
+    let mut folded = 0;
+    loop {
+        let mut found = None;
+        for node in model.nodes() {
+            let Some(cast) = node.op_as::<Cast>() else { continue };
+            if node.inputs.len() != 1 {
+                continue;
+            }
+            let Some(konst) = model.outlet_fact(node.inputs[0])?.konst.clone() else { continue };
+            found = Some((node.id, node.name.clone(), konst.cast_to_dt(cast.to)?.into_owned()));
+            break;
+        }
+        let Some((id, name, value)) = found else { return Ok(folded) };
+        let mut patch = TypedModelPatch::default();
+        let wire = patch.add_const(format!("{name}.folded"), value)?;
+        patch.shunt_outside(model, OutletId::new(id, 0), wire)?;
+        patch.apply(model)?;
+        folded += 1;
+    }
+}
+
 fn load_err(path: &Path, e: impl std::fmt::Display) -> ModelError {
     ModelError::Load { path: path.to_path_buf(), detail: format!("{e:#}") }
 }
@@ -51,7 +77,9 @@ impl TractModel {
                 return Err(ModelError::Shape { path: path.to_path_buf(), role: "input", name: name.to_string(), got: vec![], want: shape.clone() });
             }
         }
-        let typed = model.into_typed().map_err(|e| load_err(path, e))?;
+        let mut typed = model.into_typed().map_err(|e| load_err(path, e))?;
+        let folded = fold_weight_casts(&mut typed).map_err(|e| load_err(path, e))?;
+        tracing::debug!(path = %path.display(), folded, "weight casts folded");
         let mut output_names = Vec::new();
         for (ix, outlet) in typed.output_outlets().map_err(|e| load_err(path, e))?.iter().enumerate() {
             let name = typed.outlet_label(*outlet).map(str::to_string).unwrap_or_else(|| typed.node(outlet.node).name.clone());

@@ -1,6 +1,6 @@
 //! MAVLink in/out shell: transports (UDP in/out, serial), MAVLink 2 framing on the stack, and
 //! optional MAVLink 2 signing. [`MavLink`] implements the control loop's
-//! [`AutopilotPort`](crate::control::ports::AutopilotPort).
+//! [`AutopilotPort`].
 
 pub mod codec;
 pub mod endpoint;
