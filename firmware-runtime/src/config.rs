@@ -25,7 +25,7 @@
 //! clock = "wall"                     # "wall" (fixed rate) | "frame" (tick per frame, lockstep SITL)
 //! loop_rate_hz = 15.0                # ticks per second; rate x 0.4 s must be a whole number of ticks
 //! cruise_speed_mps = 2.0             # forward speed of every Table 4 action, m/s, (0, 5]
-//! takeoff_altitude_m = 2.5           # climb to this height above take-off before avoiding, m, [0.5, 50]
+//! takeoff_altitude_m = 1.5           # climb to this height above take-off before avoiding, m, [0.5, 50]; 1.5 = the altitude QuadAvoid-v0 trains at
 //! climb_rate_mps = 1.0               # take-off climb speed, m/s, [0.1, 3]
 //! avoid_duration_s = 120.0           # avoid-phase length, s; 0 = until a land/hold command
 //! end_action = "land"                # "land" | "hold"
@@ -181,7 +181,7 @@ impl Default for ControlConfig {
             clock: ClockMode::Wall,
             loop_rate_hz: 15.0,
             cruise_speed_mps: 2.0,
-            takeoff_altitude_m: 2.5,
+            takeoff_altitude_m: 1.5,
             climb_rate_mps: 1.0,
             avoid_duration_s: 120.0,
             end_action: EndAction::Land,
