@@ -85,9 +85,9 @@ def test_flightd_in_lockstep_takes_off_and_streams_15hz_for_60s_of_sim_time(star
     assert s["max_altitude_above_home_m"] > 1.2, s
     assert abs(rate - 15.0) <= 0.75, f"setpoint rate {rate:.2f} Hz in sim time; {s}"
     # Every setpoint the autopilot took was velocity + yaw rate in BODY_NED at Table 4 speed
-    # once avoiding (the flight log records the command the controller tracked).
+    # while avoiding, before the hold at the end (the flight log records the tracked command).
     with (sitl.out / "flight_log.csv").open() as f:
-        rows = [r for r in csv.DictReader(f) if r["mode"] == "OFFBOARD" and float(r["t_s"]) > 15.0]
+        rows = [r for r in csv.DictReader(f) if r["mode"] == "OFFBOARD" and 15.0 < float(r["t_s"]) < 60.0]
     assert rows and all(r["cmd"] == "vel_body" for r in rows)
     assert {round(float(r["cmd_a"]), 3) for r in rows} == {2.0}
     assert {round(float(r["cmd_yaw"]), 3) for r in rows} <= {0.0, 0.25, -0.25, 0.5, -0.5}
