@@ -10,5 +10,6 @@
 pub mod avoid;
 pub mod geometry;
 pub mod plan;
+pub mod qcam;
 pub mod raster;
 pub mod reward;

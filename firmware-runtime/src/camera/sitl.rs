@@ -11,43 +11,16 @@ use std::time::Duration;
 use super::{CameraError, FrameSource, SourceFrame};
 use nav_core::avoid::{IMAGE_HEIGHT, IMAGE_WIDTH};
 
-/// Header length, bytes.
-pub const HEADER_LEN: usize = 32;
-
-/// A parsed frame header.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct FrameHeader {
-    /// Frame counter.
-    pub frame_id: u64,
-    /// Sim time, µs.
-    pub sim_time_us: u64,
-    /// Width, px.
-    pub width: u16,
-    /// Height, px.
-    pub height: u16,
-    /// Payload length, bytes.
-    pub payload_len: u32,
-}
+pub use nav_core::qcam::{FrameHeader, HEADER_LEN};
+use nav_core::qcam::PIXEL_FORMAT_RGB8;
 
 /// Parse and validate a header (magic, version, RGB8, 320x240, payload = w*h*3).
 pub fn parse_header(what: &str, h: &[u8; HEADER_LEN]) -> Result<FrameHeader, CameraError> {
     let bad = |detail: String| CameraError::BadHeader { what: what.to_string(), detail };
-    if &h[0..4] != b"QCAM" {
-        return Err(bad(format!("magic {:?}", &h[0..4])));
+    let header = FrameHeader::decode(h).map_err(|e| bad(e.to_string()))?;
+    if header.pixel_format != PIXEL_FORMAT_RGB8 {
+        return Err(bad(format!("pixel_format {} (only 1 = RGB8 is supported)", header.pixel_format)));
     }
-    let u16_at = |i: usize| u16::from_le_bytes([h[i], h[i + 1]]);
-    let u64_at = |i: usize| u64::from_le_bytes(h[i..i + 8].try_into().unwrap_or([0; 8]));
-    let (version, format) = (u16_at(4), u16_at(6));
-    if version != 1 || format != 1 {
-        return Err(bad(format!("version {version}, pixel_format {format}")));
-    }
-    let header = FrameHeader {
-        frame_id: u64_at(8),
-        sim_time_us: u64_at(16),
-        width: u16_at(24),
-        height: u16_at(26),
-        payload_len: u32::from_le_bytes([h[28], h[29], h[30], h[31]]),
-    };
     if usize::from(header.width) != IMAGE_WIDTH || usize::from(header.height) != IMAGE_HEIGHT {
         return Err(CameraError::Size { what: what.to_string(), width: header.width.into(), height: header.height.into() });
     }

@@ -24,76 +24,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 
-pub const MAGIC: [u8; 4] = *b"QCAM";
-pub const VERSION: u16 = 1;
-pub const PIXEL_FORMAT_RGB8: u16 = 1;
-pub const HEADER_LEN: usize = 32;
-
-/// The per-frame header.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct FrameHeader {
-    pub frame_id: u64,
-    pub sim_time_us: u64,
-    pub width: u16,
-    pub height: u16,
-    pub pixel_format: u16,
-    pub payload_len: u32,
-}
-
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum HeaderError {
-    #[error("bad magic {0:?} (want b\"QCAM\")")]
-    Magic([u8; 4]),
-    #[error("camera stream version {0}, this reader knows 1")]
-    Version(u16),
-}
-
-impl FrameHeader {
-    pub fn rgb8(frame_id: u64, sim_time_us: u64, width: u16, height: u16) -> Self {
-        FrameHeader {
-            frame_id,
-            sim_time_us,
-            width,
-            height,
-            pixel_format: PIXEL_FORMAT_RGB8,
-            payload_len: u32::from(width) * u32::from(height) * 3,
-        }
-    }
-
-    pub fn encode(&self) -> [u8; HEADER_LEN] {
-        let mut b = [0u8; HEADER_LEN];
-        b[0..4].copy_from_slice(&MAGIC);
-        b[4..6].copy_from_slice(&VERSION.to_le_bytes());
-        b[6..8].copy_from_slice(&self.pixel_format.to_le_bytes());
-        b[8..16].copy_from_slice(&self.frame_id.to_le_bytes());
-        b[16..24].copy_from_slice(&self.sim_time_us.to_le_bytes());
-        b[24..26].copy_from_slice(&self.width.to_le_bytes());
-        b[26..28].copy_from_slice(&self.height.to_le_bytes());
-        b[28..32].copy_from_slice(&self.payload_len.to_le_bytes());
-        b
-    }
-
-    pub fn decode(b: &[u8; HEADER_LEN]) -> Result<Self, HeaderError> {
-        let magic = [b[0], b[1], b[2], b[3]];
-        if magic != MAGIC {
-            return Err(HeaderError::Magic(magic));
-        }
-        let u16_at = |i: usize| u16::from_le_bytes([b[i], b[i + 1]]);
-        let u64_at = |i: usize| u64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
-        let version = u16_at(4);
-        if version != VERSION {
-            return Err(HeaderError::Version(version));
-        }
-        Ok(FrameHeader {
-            pixel_format: u16_at(6),
-            frame_id: u64_at(8),
-            sim_time_us: u64_at(16),
-            width: u16_at(24),
-            height: u16_at(26),
-            payload_len: u32::from_le_bytes([b[28], b[29], b[30], b[31]]),
-        })
-    }
-}
+pub use nav_core::qcam::{FrameHeader, HeaderError, HEADER_LEN, MAGIC, PIXEL_FORMAT_RGB8, VERSION};
 
 struct Client {
     tx: SyncSender<Arc<Vec<u8>>>,
@@ -176,24 +107,5 @@ impl CameraServer {
         });
         self.frames_sent += sent;
         self.frames_dropped += dropped;
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn header_is_32_bytes_little_endian_and_round_trips() {
-        let h = FrameHeader::rgb8(0x0102, 66_666, 320, 240);
-        let b = h.encode();
-        assert_eq!(&b[0..4], b"QCAM");
-        assert_eq!(&b[4..8], &[1, 0, 1, 0]);
-        assert_eq!(&b[8..10], &[2, 1]);
-        assert_eq!(u32::from_le_bytes([b[28], b[29], b[30], b[31]]), 320 * 240 * 3);
-        assert_eq!(FrameHeader::decode(&b), Ok(h));
-        let mut bad = b;
-        bad[0] = b'X';
-        assert!(FrameHeader::decode(&bad).is_err());
     }
 }
