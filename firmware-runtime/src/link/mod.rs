@@ -25,6 +25,10 @@ pub trait Transport {
     fn recv(&mut self, buf: &mut [u8]) -> Result<Option<usize>, LinkError>;
     /// True when each `recv` returns whole datagrams (the parser is reset between them).
     fn datagrams(&self) -> bool;
+    /// The last datagram carried a valid MAVLink message for us: its sender becomes the peer
+    /// (`udpin`). Garbage, bad-CRC or wrongly signed datagrams never move the peer, so a
+    /// flood or a stray sender cannot divert the setpoint stream.
+    fn confirm_peer(&mut self) {}
 }
 
 /// Opening a link failed.
@@ -48,10 +52,12 @@ pub enum OpenError {
     },
 }
 
-/// UDP: `udpin` binds and answers the last sender; `udpout` sends to a fixed address.
+/// UDP: `udpin` binds and answers the last sender of a valid MAVLink message; `udpout` sends
+/// to a fixed address.
 pub struct UdpTransport {
     socket: UdpSocket,
     peer: Option<SocketAddr>,
+    last_from: Option<SocketAddr>,
     learn_peer: bool,
 }
 
@@ -67,7 +73,7 @@ impl UdpTransport {
             Endpoint::Serial { .. } => return Err(std::io::Error::new(ErrorKind::InvalidInput, "not a UDP endpoint")),
         };
         socket.set_nonblocking(true)?;
-        Ok(Self { socket, peer, learn_peer })
+        Ok(Self { socket, peer, last_from: None, learn_peer })
     }
 
     /// Local address (useful when bound to port 0).
@@ -88,9 +94,7 @@ impl Transport for UdpTransport {
     fn recv(&mut self, buf: &mut [u8]) -> Result<Option<usize>, LinkError> {
         match self.socket.recv_from(buf) {
             Ok((n, from)) => {
-                if self.learn_peer {
-                    self.peer = Some(from);
-                }
+                self.last_from = Some(from);
                 Ok(Some(n))
             }
             Err(e) if e.kind() == ErrorKind::WouldBlock => Ok(None),
@@ -101,6 +105,12 @@ impl Transport for UdpTransport {
 
     fn datagrams(&self) -> bool {
         true
+    }
+
+    fn confirm_peer(&mut self) {
+        if self.learn_peer && self.last_from.is_some() {
+            self.peer = self.last_from;
+        }
     }
 }
 
@@ -171,6 +181,11 @@ impl Transport for AnyTransport {
     }
     fn datagrams(&self) -> bool {
         matches!(self, Self::Udp(_))
+    }
+    fn confirm_peer(&mut self) {
+        if let Self::Udp(t) = self {
+            t.confirm_peer();
+        }
     }
 }
 
@@ -244,7 +259,9 @@ impl<T: Transport> MavLink<T> {
 impl<T: Transport> AutopilotPort for MavLink<T> {
     fn poll(&mut self, events: &mut EventBuf) {
         let me = (self.sender.system_id, self.sender.component_id);
-        for _ in 0..64 {
+        // Drain the socket each tick (bounded): a flood of junk must not crowd the autopilot's
+        // datagrams out of the kernel buffer. ~1 µs per datagram, so 4096 is ~4 ms at worst.
+        for _ in 0..4096 {
             let n = match self.transport.recv(&mut self.rx) {
                 Ok(Some(n)) => n,
                 Ok(None) => break,
@@ -257,13 +274,18 @@ impl<T: Transport> AutopilotPort for MavLink<T> {
                 self.parser.reset();
             }
             let dropped = &mut self.dropped_events;
+            let mut valid = false;
             self.parser.push(&self.rx[..n], self.signing.as_ref(), &mut |sysid, compid, msg| {
                 if let Some(event) = codec::event_of(sysid, compid, msg, me) {
+                    valid = true;
                     if events.push(event).is_err() {
                         *dropped += 1;
                     }
                 }
             });
+            if valid {
+                self.transport.confirm_peer();
+            }
         }
     }
 
