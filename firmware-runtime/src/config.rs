@@ -29,6 +29,7 @@
 //! climb_rate_mps = 1.0               # take-off climb speed, m/s, [0.1, 3]
 //! avoid_duration_s = 120.0           # avoid-phase length, s; 0 = until a land/hold command
 //! end_action = "land"                # "land" | "hold"
+//! after_flight = "exit"              # "exit" | "restart" (SITL soaks only: wait for the next autopilot and fly again)
 //! inference_wait_s = 0.05            # longest a tick waits for encoder/policy results, s, [0, 5]
 //!
 //! [failsafe]
@@ -47,6 +48,16 @@ use nav_core::avoid::DECISION_INTERVAL_S;
 use serde::Deserialize;
 
 use crate::control::flight::{EndAction, FlightConfig};
+
+/// What `flightd fly` does when a flight is over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AfterFlight {
+    /// Return from `fly` (the process exits).
+    Exit,
+    /// Wait for an autopilot heartbeat again and fly a new flight (SITL soak only).
+    Restart,
+}
 use crate::control::ports::SetpointFrame;
 use crate::control::tick::ClockMode;
 use crate::link::endpoint::Endpoint;
@@ -160,7 +171,7 @@ pub struct ControlConfig {
     pub loop_rate_hz: f64,
     /// Forward speed of the avoidance actions, m/s, (0, 5]. Default 2.0 (Table 4).
     pub cruise_speed_mps: f32,
-    /// Take-off height, m, [0.5, 50]. Default 2.5.
+    /// Take-off height, m, [0.5, 50]. Default 1.5 (the altitude QuadAvoid-v0 trains at).
     pub takeoff_altitude_m: f32,
     /// Take-off climb speed, m/s, [0.1, 3]. Default 1.0.
     pub climb_rate_mps: f32,
@@ -168,6 +179,11 @@ pub struct ControlConfig {
     pub avoid_duration_s: f64,
     /// `land` or `hold` at the end of the avoid phase. Default `land`.
     pub end_action: EndAction,
+    /// What to do when a flight is over (landed, or the autopilot disarmed or left OFFBOARD):
+    /// `exit` (default), or `restart`: go back to waiting for an autopilot and fly again. Only
+    /// for SITL soaks that re-spawn the vehicle; never on a real vehicle, where it would
+    /// re-arm and take off after a landing.
+    pub after_flight: AfterFlight,
     /// Longest a tick waits for the encoder/policy before sending the held setpoint, s,
     /// [0, 5]. Default 0.05 (80 % of a 15 Hz period). For lockstep runs that must not depend
     /// on machine speed, set it above encoder + policy latency and give the SITL a longer
@@ -185,6 +201,7 @@ impl Default for ControlConfig {
             climb_rate_mps: 1.0,
             avoid_duration_s: 120.0,
             end_action: EndAction::Land,
+            after_flight: AfterFlight::Exit,
             inference_wait_s: 0.05,
         }
     }

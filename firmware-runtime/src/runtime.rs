@@ -128,6 +128,11 @@ pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, max_du
         }
         let report = ticker.tick(&mut controller, &mut TickIo { link: &mut mavlink, frames: &mut frames, inference: &mut inference });
         if report.phase == Phase::Done {
+            if config.control.after_flight == crate::config::AfterFlight::Restart && !signals.exit.load(Ordering::Relaxed) {
+                tracing::info!("flight over: waiting for the next autopilot (after_flight = restart)");
+                controller.restart(report.now_s);
+                continue;
+            }
             tracing::info!("flight over");
             break;
         }

@@ -193,6 +193,15 @@ impl Controller {
         self.window.len()
     }
 
+    /// After a finished flight: forget the autopilot and the window and wait for a heartbeat
+    /// as at start-up (`after_flight = "restart"`, SITL soaks).
+    pub fn restart(&mut self, now_s: f64) {
+        self.autopilot = None;
+        self.window.clear();
+        self.takeoff_start_down_m = None;
+        self.enter(now_s, Phase::WaitHeartbeat);
+    }
+
     fn enter(&mut self, now_s: f64, phase: Phase) {
         if phase != self.phase {
             tracing::info!(from = ?self.phase, to = ?phase, t_s = now_s, "phase");
