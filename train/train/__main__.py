@@ -19,6 +19,7 @@ COMMANDS = {
     "eval-plan": ("train.eval_plan", "evaluate a planner on held-out maps (Table 6)"),
     "export": ("train.export", "export encoder, avoidance policy and planner to ONNX with cards and references"),
     "bench": ("train.bench", "time encoder, contrastive step and Q-updates on this machine"),
+    "latency": ("train.latency", "flightd (tract) vs onnxruntime vs PyTorch inference latency, one table, one run"),
 }
 
 

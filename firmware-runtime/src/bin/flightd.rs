@@ -4,6 +4,7 @@
 //! flightd fly [--config FILE] [--duration-s S]   # defaults fly the SITL
 //! flightd verify-model PATH.onnx                 # reference inputs through tract, |diff| <= 1e-4
 //! flightd check-config FILE                      # parse + validate, print the effective config
+//! flightd bench [--iterations N] [--models DIR] [--json]   # encoder, policy, full tick latency
 //! ```
 
 use std::path::PathBuf;
@@ -14,8 +15,34 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 use firmware_runtime::config::Config;
+use firmware_runtime::control::ports::{FramedSetpoint, SetpointFrame};
+use firmware_runtime::control::setpoint::select;
+use firmware_runtime::control::window::{Features, WindowTensor};
+use firmware_runtime::inference::backend::Backend;
+use firmware_runtime::inference::tract::TractBackend;
+use firmware_runtime::link::codec::{self, Sender};
 use firmware_runtime::inference::verify::{verify_model, TOLERANCE};
 use firmware_runtime::runtime::{self, Signals};
+
+/// Counts heap allocations (all threads) so `bench` can report allocations per run.
+struct CountingAlloc;
+static ALLOCS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+// SAFETY: forwards to the system allocator; only adds a relaxed counter increment.
+unsafe impl std::alloc::GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, l: std::alloc::Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { std::alloc::System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: std::alloc::Layout) {
+        unsafe { std::alloc::System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: std::alloc::Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { std::alloc::System.realloc(p, l, n) }
+    }
+}
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 #[derive(Parser)]
 #[command(name = "flightd", version, about = "Companion-computer runtime: camera -> encoder + D3RQN -> MAVLink velocity setpoints")]
@@ -40,6 +67,23 @@ enum Command {
     VerifyModel {
         /// The .onnx file; its .card.json and .ref/ must lie beside it.
         path: PathBuf,
+    },
+    /// Latency of the encoder, the policy and the full tick (preprocess + encode + policy +
+    /// setpoint serialisation) with tract, on this machine. With --json the last line is one
+    /// JSON object: {"encoder"|"policy"|"tick": {p50_ms, p99_ms, max_ms, allocs_per_run}, ...}.
+    Bench {
+        /// Timed runs per stage (after 3 warm-up runs).
+        #[arg(long, default_value_t = 50)]
+        iterations: usize,
+        /// Model folder (encoder.onnx, avoid_policy.onnx); default: as `fly` (FLIGHTD_MODELS or onnx-models/).
+        #[arg(long)]
+        models: Option<PathBuf>,
+        /// Threads for inference. tract runs single-threaded in this build: only 1 is accepted.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Print the JSON object as the last line.
+        #[arg(long)]
+        json: bool,
     },
     /// Parse and validate a config file, print the effective configuration.
     CheckConfig {
@@ -78,6 +122,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Bench { iterations, models, threads, json } => bench(iterations, models, threads, json),
         Command::CheckConfig { path } => {
             let config = Config::load(&path)?;
             let (encoder, policy) = config.model_paths();
@@ -110,4 +155,81 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+#[derive(serde::Serialize)]
+struct StageStats {
+    p50_ms: f64,
+    p99_ms: f64,
+    max_ms: f64,
+    allocs_per_run: f64,
+}
+
+fn stats(mut ms: Vec<f64>, allocs: u64) -> StageStats {
+    let n = ms.len().max(1);
+    ms.sort_by(f64::total_cmp);
+    let at = |p: f64| ms.get(((ms.len().saturating_sub(1)) as f64 * p).round() as usize).copied().unwrap_or(f64::NAN);
+    StageStats { p50_ms: at(0.5), p99_ms: at(0.99), max_ms: at(1.0), allocs_per_run: allocs as f64 / n as f64 }
+}
+
+fn time_stage(iterations: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<StageStats> {
+    for _ in 0..3 {
+        f()?;
+    }
+    let mut ms = Vec::with_capacity(iterations);
+    let a0 = ALLOCS.load(Ordering::Relaxed);
+    for _ in 0..iterations {
+        let t = std::time::Instant::now();
+        f()?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3); // within capacity: no allocation counted
+    }
+    let allocs = ALLOCS.load(Ordering::Relaxed) - a0;
+    Ok(stats(ms, allocs))
+}
+
+fn bench(iterations: usize, models: Option<PathBuf>, threads: usize, json: bool) -> anyhow::Result<()> {
+    if threads != 1 {
+        anyhow::bail!("--threads {threads}: this build runs tract single-threaded; only --threads 1 is supported");
+    }
+    let mut config = Config::default();
+    if let Some(dir) = models {
+        config.models.dir = Some(dir);
+    }
+    let (encoder, policy) = config.model_paths();
+    let mut backend = TractBackend::load(&encoder, &policy).with_context(|| format!("loading {} and {}", encoder.display(), policy.display()))?;
+    // A deterministic textured frame (the cost does not depend on content).
+    let rgb: Vec<u8> = (0..320 * 240 * 3).map(|i: usize| ((i * 2_654_435_761) >> 13) as u8).collect();
+    let mut features: Features = [0.0; 256];
+    let mut window: WindowTensor = [[0.5; 256]; 5];
+    let mut q = [0.0f32; 5];
+    let enc = time_stage(iterations, || {
+        backend.encode(&rgb, &mut features).map(|_| ()).map_err(anyhow::Error::from)
+    })?;
+    let pol = time_stage(iterations, || backend.policy(&window, &mut q).map_err(anyhow::Error::from))?;
+    let mut sender = Sender { system_id: 1, component_id: 191, sequence: 0 };
+    let mut raw = mavlink::MAVLinkV2MessageRaw::new();
+    let mut sent_bytes = 0usize;
+    let tick = time_stage(iterations, || {
+        backend.encode(&rgb, &mut features)?;
+        window.rotate_left(1);
+        window[4] = features;
+        backend.policy(&window, &mut q)?;
+        let (_, body) = select(&q, 2.0)?;
+        let sp = FramedSetpoint { frame: SetpointFrame::BodyNed, velocity_mps: [body.forward_mps, body.right_mps, body.down_mps], yaw_rate_rps: body.yaw_rate_rps, body };
+        sent_bytes += sender.encode(&mut raw, &codec::setpoint_message((1, 1), &sp, 0), None).len();
+        Ok(())
+    })?;
+    let report = serde_json::json!({
+        "encoder": enc, "policy": pol, "tick": tick,
+        "threads": threads, "iterations": iterations, "backend": "tract-onnx 0.23",
+        "models": config.models.dir.as_ref().map(|d| d.display().to_string()),
+        "setpoint_bytes": sent_bytes / (iterations + 3),
+    });
+    if !json {
+        for (name, s) in [("encoder", &report["encoder"]), ("policy", &report["policy"]), ("tick", &report["tick"])] {
+            println!("{name:8} p50 {:8.3} ms  p99 {:8.3} ms  max {:8.3} ms  allocs/run {:8.1}", s["p50_ms"].as_f64().unwrap_or(f64::NAN), s["p99_ms"].as_f64().unwrap_or(f64::NAN), s["max_ms"].as_f64().unwrap_or(f64::NAN), s["allocs_per_run"].as_f64().unwrap_or(f64::NAN));
+        }
+    }
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(())
 }
