@@ -79,6 +79,8 @@ def test_flightd_in_lockstep_takes_off_and_streams_15hz_for_60s_of_sim_time(star
     out = (tmp_path / "flightd.log").read_text(errors="replace")
     s = sitl.summary()
     rate = s["extra"]["input"]["setpoints_accepted"] / s["duration_s"]
+    print(f"lockstep: {s['extra']['input']['setpoints_accepted']} setpoints in {s['duration_s']:.2f} s of sim time = {rate:.3f} Hz; "
+          f"offboard {s['time_in_offboard_s']:.1f} s, wall {s['wall_s']:.1f} s, max altitude {s['max_altitude_above_home_m']:.2f} m")
     assert s["duration_s"] >= 69.9, s
     assert s["time_in_offboard_s"] >= 60.0, (s, out[-3000:])
     assert s["collisions"] == 0
