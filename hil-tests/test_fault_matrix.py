@@ -246,23 +246,30 @@ def test_row3_autopilot_restart_rehandshakes_and_flies_again(rig):
 def test_row4_garbage_and_random_flood_do_not_falter_the_15hz_stream(rig):
     r = rig()
     r.wait_avoiding()
-    time.sleep(2.0)
+    time.sleep(1.0)
+    t_base = time.monotonic()
+    time.sleep(3.0)
+    base = r.udp.since(t_base)
+    base_rate = len(base) / 3.0
     g = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rng = random.Random(7)
     stx = bytes([0xFD, 9, 0, 0, 0, 1, 1, 0, 0, 0]) + bytes(11)  # a MAVLink 2 HEARTBEAT frame with a bad CRC
     t0 = time.monotonic()
     sent = 0
     while time.monotonic() - t0 < 5.0:
-        for _ in range(50):
+        # ~2,000 datagrams/s (about 130 per 15 Hz tick): a flood for flightd, while leaving the
+        # flooder (Python) enough of this 2-core machine that flightd is not simply starved.
+        for _ in range(20):
             n = rng.randrange(1, 300)
-            g.sendto(stx if rng.random() < 0.3 else bytes(rng.randrange(256) for _ in range(n)), ("127.0.0.1", r.fd_port))
+            g.sendto(stx if rng.random() < 0.3 else rng.randbytes(n), ("127.0.0.1", r.fd_port))
             sent += 1
-        time.sleep(0.005)
+        time.sleep(0.01)
     g.close()
     sp = [s for s in r.udp.since(t0) if s[0] <= t0 + 5.0]
     rate = len(sp) / 5.0
     gaps = [b[0] - a[0] for a, b in zip(sp, sp[1:])]
-    assert abs(rate - 15.0) <= 0.75, f"{rate:.2f} Hz during a flood of {sent} datagrams"
+    print(f"flood: {sent} datagrams in 5 s; setpoints {rate:.2f} Hz during, {base_rate:.2f} Hz before; longest gap {max(gaps):.3f} s")
+    assert abs(rate - 15.0) <= 0.75, f"{rate:.2f} Hz during a flood of {sent} datagrams (before: {base_rate:.2f} Hz)"
     assert max(gaps) < 0.2, f"longest gap {max(gaps):.3f} s"
     assert r.fd.poll() is None
     assert r.watch.custom_mode == PX4_OFFBOARD
