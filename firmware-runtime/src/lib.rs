@@ -44,5 +44,6 @@ pub mod config;
 pub mod control;
 pub mod inference;
 pub mod link;
+pub mod plan;
 pub mod runtime;
 pub mod telemetry;

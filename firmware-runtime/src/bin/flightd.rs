@@ -85,6 +85,10 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Global path planning on a known map (paper 3.2): rasterise the known obstacles with the
+    /// shared rasteriser, run the planner D3RQN with tract, print the waypoints (local NED, m)
+    /// as JSON and write a PNG. Unreachable or invalid start/goal: clear error, exit 1.
+    Plan(firmware_runtime::plan::PlanArgs),
     /// Parse and validate a config file, print the effective configuration.
     CheckConfig {
         /// The TOML file.
@@ -123,6 +127,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Bench { iterations, models, threads, json } => bench(iterations, models, threads, json),
+        Command::Plan(args) => Ok(firmware_runtime::plan::run(&args)?),
         Command::CheckConfig { path } => {
             let config = Config::load(&path)?;
             let (encoder, policy) = config.model_paths();
