@@ -170,3 +170,19 @@ def test_double_dqn_converges_to_the_bellman_fixed_point():
     assert q[0, 1].item() == pytest.approx(1.0, abs=0.02)
     assert q[0, 0].item() == pytest.approx(0.495, abs=0.02)
     assert q[1].tolist() == pytest.approx([0.5, 0.5], abs=0.02)
+
+
+def test_margin_loss_is_zero_only_when_the_expert_action_leads_by_the_margin():
+    import torch
+
+    from train.dqn import margin_loss
+
+    q = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.5, 0.0], [3.0, 0.0, 0.0]])
+    expert = torch.tensor([0, 1, -1])
+    loss, agree = margin_loss(q, expert, margin=0.8)
+    # sample 0 leads by 1.0 >= 0.8: 0; sample 1 leads by 0.5 < 0.8: 0.3; sample 2 has no expert
+    assert loss.item() == pytest.approx((0.0 + 0.3) / 2)
+    assert agree.item() == 1.0
+    loss, agree = margin_loss(q, torch.tensor([1, 0, 2]), margin=0.8)
+    assert loss.item() == pytest.approx(((1.8 - 0.0) + (0.8 + 0.5 - 0.0) + (3.8 - 0.0)) / 3)
+    assert agree.item() == 0.0

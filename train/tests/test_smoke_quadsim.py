@@ -65,3 +65,32 @@ def test_plan_and_eval_plan_with_astar_and_rrt_on_the_simulator(sim, capsys):
         assert set(last) == {"sr30", "sr50", "sr100", "avg_steps", "astar_ratio"}
         if policy == "astar":
             assert last["sr100"] == 1.0 and last["astar_ratio"] == pytest.approx(1.0)
+
+
+def test_plan_with_astar_expert_labels_each_step_with_the_optimal_heading(sim, capsys):
+    """The DQfD variant (--expert astar): the expert action stored for each step is the first
+    heading of A* from that state, so replaying the labels from the start reaches the goal in
+    the A* optimum; and eval-plan --merge puts every policy in one Table 6."""
+    from train import envs, eval_plan, plan, simenv
+
+    env = simenv.make("QuadPlan-v0")
+    obs, info = env.reset(seed=7)
+    steps = 0
+    while True:
+        a = plan.astar_expert(env, info)
+        assert 0 <= a < 12
+        obs, r, term, trunc, info = env.step(a)
+        steps += 1
+        if term or trunc:
+            break
+    assert info["success"] and steps == info["astar_steps"]
+
+    runs = sim / "runs-expert"
+    tiny = ["--total-steps", "80", "--learning-starts", "20", "--batch-size", "4", "--log-every", "20", "--checkpoint-every", "80"]
+    assert plan.main(["--run-root", str(runs), "--expert", "astar", "--expert-weight", "1.0", "--expert-act-start", "1.0", *tiny]) == 0
+    ckpt = runs / "plan__d3rqn__s1" / "checkpoint.pt"
+    assert eval_plan.main(["--policy", "astar", "--episodes", "2", "--out", str(sim / "m-astar")]) == 0
+    capsys.readouterr()
+    assert eval_plan.main(["--checkpoint", str(ckpt), "--episodes", "2", "--out", str(sim / "m-net"), "--merge", str(sim / "m-astar" / "results.json")]) == 0
+    table = (sim / "m-net" / "table.md").read_text()
+    assert "| A* | ours |" in table and "| D3RQN | ours |" in table

@@ -25,6 +25,29 @@ class UpdateStats:
     q_mean: float
     target_mean: float
     grad_norm: float
+    margin_loss: float = 0.0
+    """the demonstration term J_E (0 without an expert)"""
+    expert_agreement: float = float("nan")
+    """fraction of expert-labelled samples whose greedy action is the expert's"""
+
+
+def margin_loss(q: torch.Tensor, expert: torch.Tensor, margin: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """DQfD's large-margin demonstration loss (Hester et al. 2018, eq. 2):
+    ``J_E = max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)`` with ``l = margin`` for ``a != a_E``, 0
+    otherwise, averaged over samples with an expert action (``expert >= 0``). Pushes the expert's
+    action to be greedy by ``margin`` while the TD loss keeps Q a value estimate.
+
+    Returns (loss, agreement) where agreement is the fraction of those samples already greedy."""
+    has = expert >= 0
+    if not bool(has.any()):
+        zero = q.sum() * 0.0
+        return zero, torch.tensor(float("nan"))
+    qe, ae = q[has], expert[has]
+    bonus = torch.full_like(qe, margin)
+    bonus.scatter_(1, ae[:, None], 0.0)
+    loss = ((qe + bonus).max(dim=1).values - qe.gather(1, ae[:, None]).squeeze(1)).mean()
+    agree = (qe.argmax(dim=1) == ae).float().mean()
+    return loss, agree
 
 
 def epsilon_at(step: int, start: float, end: float, decay_steps: int) -> float:
@@ -53,7 +76,16 @@ class DoubleDQN:
     """Online/target pair with Adam; ``update`` does one gradient step on a replay batch."""
 
     def __init__(
-        self, net: QNet, lr: float, gamma: float, target_update: int, max_grad_norm: float, loss: str = "mse", device: str = "cpu"
+        self,
+        net: QNet,
+        lr: float,
+        gamma: float,
+        target_update: int,
+        max_grad_norm: float,
+        loss: str = "mse",
+        device: str = "cpu",
+        margin_weight: float = 0.0,
+        margin: float = 0.8,
     ) -> None:
         if loss not in ("mse", "huber"):
             raise ValueError(f"loss must be mse or huber, got {loss!r}")
@@ -67,6 +99,8 @@ class DoubleDQN:
         self.target_update = target_update
         self.max_grad_norm = max_grad_norm
         self.loss_kind = loss
+        self.margin_weight = margin_weight
+        self.margin = margin
         self.updates = 0
 
     def td_target(self, batch: Batch) -> torch.Tensor:
@@ -84,8 +118,13 @@ class DoubleDQN:
         obs = torch.as_tensor(batch.obs, dtype=torch.float32, device=self.device)
         actions = torch.as_tensor(batch.actions, dtype=torch.int64, device=self.device)
         target = self.td_target(batch)
-        q = self.online(obs).gather(1, actions[:, None]).squeeze(1)
+        q_all = self.online(obs)
+        q = q_all.gather(1, actions[:, None]).squeeze(1)
         loss = F.mse_loss(q, target) if self.loss_kind == "mse" else F.smooth_l1_loss(q, target)
+        je, agree = torch.zeros(()), torch.tensor(float("nan"))
+        if self.margin_weight > 0.0 and batch.expert is not None:
+            je, agree = margin_loss(q_all, torch.as_tensor(batch.expert, dtype=torch.int64, device=self.device), self.margin)
+            loss = loss + self.margin_weight * je
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.online.parameters(), self.max_grad_norm)
@@ -93,7 +132,7 @@ class DoubleDQN:
         self.updates += 1
         if self.updates % self.target_update == 0:
             self.sync_target()
-        return UpdateStats(float(loss.item()), float(q.mean().item()), float(target.mean().item()), float(grad_norm))
+        return UpdateStats(float(loss.item()), float(q.mean().item()), float(target.mean().item()), float(grad_norm), float(je.item()), float(agree.item()))
 
     def sync_target(self) -> None:
         self.target.load_state_dict(self.online.state_dict())

@@ -13,6 +13,7 @@ rows), ``results.json``, ``paths.png`` (Fig. 10 style) and, for a trained run,
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Sequence
@@ -57,6 +58,9 @@ class EvalPlanConfig:
     """print {"sr30","sr50","sr100","avg_steps","astar_ratio"} as JSON on the last line"""
     threads: int = 1
     """torch CPU threads"""
+    merge: str = ""
+    """comma-separated results.json files of other eval-plan runs whose rows join table.md
+    (one Table 6 with every policy)"""
 
 
 def _rc(p) -> tuple[int, int]:
@@ -101,6 +105,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
     label = ckpt["algo"].upper() if ckpt else {"random": "Random", "astar": "A*", "rrt": "RRT"}[cfg.policy]
     env = simenv.make(cfg.env_id)
     window = Window(spec.WINDOW)
+    plan_s: list[float] = []
     steps_to_goal: list[int | None] = []
     ratios: list[float] = []
     drawn = []
@@ -108,12 +113,16 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         obs, info = env.reset(seed=seed_start + k)
         first_obs, astar_steps = obs, info.get("astar_steps")
         path = [_rc(info["position_px"])]
+        t0 = time.perf_counter()
         plan = _classical(cfg.policy, env, obs, info, cfg.seed + k) if cfg.policy in ("astar", "rrt") else None
+        plan_s.append(time.perf_counter() - t0)
         window.reset(np.asarray(obs, np.float32))
-        reached, steps = None, 0
+        reached, steps, net_s = None, 0, 0.0
         while steps < MAX_STEPS:
             if cfg.policy == "checkpoint":
+                t0 = time.perf_counter()
                 a = greedy_action(net, window.array())
+                net_s += time.perf_counter() - t0
             elif cfg.policy == "random":
                 a = int(rng.integers(spec.PLAN_N_ACTIONS))
             else:
@@ -129,6 +138,8 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
                 break
             if terminated or truncated:
                 break
+        if cfg.policy == "checkpoint":
+            plan_s[-1] = net_s
         steps_to_goal.append(reached)
         if reached is not None and astar_steps:
             ratios.append(reached / float(astar_steps))
@@ -143,13 +154,16 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         **{f"sr{n}": sum(1 for s in ok if s <= n) / cfg.episodes for n in SR_AT},
         "avg_steps": float(np.mean(ok)) if ok else None,
         "astar_ratio": float(np.mean(ratios)) if ratios else None,
+        "plan_ms_median": float(1000.0 * np.median(plan_s)) if cfg.policy != "random" else None,
+        "plan_ms_backend": {"checkpoint": "torch (1 thread)", "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
         "checkpoint": str(cfg.checkpoint) if ckpt else None,
         "training_steps": ckpt.get("step") if ckpt else None,
     }
     run = Path(ckpt["run_dir"]) if ckpt and ckpt.get("run_dir") else None
     out = Path(cfg.out) if cfg.out else (run / "eval" if run else Path("runs") / f"eval-plan__{cfg.policy}")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "table.md").write_text(table_6([result]))
+    others = [json.loads(Path(p.strip()).read_text()) for p in cfg.merge.split(",") if p.strip()]
+    (out / "table.md").write_text(table_6(others + [result]))
     result["paths_png"] = str(paths_png(drawn, out / "paths.png", label)) if drawn else None
     if run is not None:
         curves = {label: run / "curve.csv", **{Path(r).name: Path(r) / "curve.csv" for r in cfg.compare.split(",") if r.strip()}}

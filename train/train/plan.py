@@ -15,7 +15,7 @@ from typing import Literal, Sequence
 import numpy as np
 
 from train import config as cfglib
-from train import networks, qlearn
+from train import networks, qlearn, simenv
 from train.replay import DeltaCodec
 
 
@@ -31,6 +31,9 @@ class PlanConfig(qlearn.QLearnConfig):
     """gradient steps between target-network syncs (Table 5)"""
     buffer_size: int = 200_000
     """replay capacity in transitions"""
+    expert: Literal["none", "astar"] = "none"
+    """astar: label every visited state with the A* action from it (quadsim's A* on the known
+    map), for --expert-weight (DQfD margin loss) and --expert-act-start; none: Algorithm 1 only"""
 
 
 class _MapObserver:
@@ -48,6 +51,17 @@ class _MapObserver:
         return 1000.0 * self.seconds / max(self.calls, 1)
 
 
+def astar_expert(env, info) -> int:
+    """The first heading of the A* path from the current position (-1 if none): the optimal
+    action on the same 12-heading lattice the env steps on."""
+    qs = simenv.quadsim()
+    occ = np.ascontiguousarray(env.unwrapped.occupancy(), dtype=np.uint8)
+    pos = (float(info["position_px"][0]), float(info["position_px"][1]))
+    goal = (float(info["goal_px"][0]), float(info["goal_px"][1]))
+    path = qs.astar(occ, pos, goal)
+    return int(path[0]) if path else -1
+
+
 def train(cfg: PlanConfig) -> dict:
     qlearn.seed_run(cfg)
     observer = _MapObserver()
@@ -62,6 +76,7 @@ def train(cfg: PlanConfig) -> dict:
         extra_checkpoint=dict,
         episode_info=lambda info: {"astar_steps": info.get("astar_steps", "")},
         observe_ms=observer.mean_ms,
+        expert=astar_expert if cfg.expert == "astar" else None,
     )
     return qlearn.run(cfg, task)
 

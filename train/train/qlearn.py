@@ -82,6 +82,14 @@ class QLearnConfig:
     """torch CPU threads"""
     device: str = "cpu"
     """torch device for the networks (cpu, cuda)"""
+    expert_weight: float = 0.0
+    """weight lambda of the DQfD large-margin loss on expert actions (0: plain Algorithms 1/2);
+    needs a task with an expert (the planner's A*)"""
+    expert_margin: float = 0.8
+    """margin l of the demonstration loss (DQfD's value)"""
+    expert_act_start: float = 0.0
+    """probability of executing the expert's action instead of the epsilon-greedy one at step 0;
+    decays linearly to 0 over eps_decay_steps (0: the agent always acts itself)"""
 
 
 @dataclass
@@ -101,6 +109,9 @@ class Task:
     episode_info: Callable[[dict[str, Any]], dict[str, Any]]
     """extra learning-curve columns from the final info of an episode"""
     observe_ms: Callable[[], float] = lambda: 0.0
+    expert: Callable[[Any, dict[str, Any]], int] | None = None
+    """(env, info) -> the expert's action at the current state, -1 if it has none (DAgger-style
+    labels on the states the agent itself visits)"""
 
 
 def run(cfg: QLearnConfig, task: Task) -> dict[str, Any]:
@@ -108,7 +119,12 @@ def run(cfg: QLearnConfig, task: Task) -> dict[str, Any]:
 
     rng = np.random.default_rng(cfg.seed)
     out = run_dir(cfg.run_root, task.run_name)
-    learner = DoubleDQN(task.net, cfg.lr, cfg.gamma, cfg.target_update, cfg.max_grad_norm, cfg.loss, cfg.device)
+    if cfg.expert_weight > 0.0 and task.expert is None:
+        raise ValueError(f"--expert-weight {cfg.expert_weight}: the {task.kind} task has no expert; use 0")
+    use_expert = task.expert is not None and (cfg.expert_weight > 0.0 or cfg.expert_act_start > 0.0)
+    learner = DoubleDQN(
+        task.net, cfg.lr, cfg.gamma, cfg.target_update, cfg.max_grad_norm, cfg.loss, cfg.device, cfg.expert_weight, cfg.expert_margin
+    )
     replay = EpisodeReplay(cfg.buffer_size, cfg.window, task.codec)
     step, episode, wall = 0, 0, 0.0
     ckpt_path, replay_path = out / "checkpoint.pt", out / "replay.pt"
@@ -159,11 +175,17 @@ def run(cfg: QLearnConfig, task: Task) -> dict[str, Any]:
         obs, info = env.reset(seed=simenv.train_seed(cfg.seed, episode))
         x = task.observe(obs)
         window.reset(x)
-        seq, actions, rewards, terms = [x], [], [], []
+        seq, actions, rewards, terms, experts = [x], [], [], [], []
         ep_return, done, terminated, truncated = 0.0, False, False, False
         while not done and step < cfg.total_steps:
             eps = epsilon_at(step, cfg.eps_start, cfg.eps_end, cfg.eps_decay_steps)
-            a = epsilon_greedy(learner.online, window.array(), eps, rng)
+            a_expert = task.expert(env, info) if use_expert else -1
+            p_expert = epsilon_at(step, cfg.expert_act_start, 0.0, cfg.eps_decay_steps)
+            if a_expert >= 0 and rng.random() < p_expert:
+                a = a_expert
+            else:
+                a = epsilon_greedy(learner.online, window.array(), eps, rng)
+            experts.append(a_expert)
             obs, r, terminated, truncated, info = env.step(a)
             x = task.observe(obs)
             window.push(x)
@@ -192,12 +214,15 @@ def run(cfg: QLearnConfig, task: Task) -> dict[str, Any]:
                     writer.add_scalar("losses/q_mean", last.q_mean, step)
                     writer.add_scalar("losses/target_mean", last.target_mean, step)
                     writer.add_scalar("losses/grad_norm", last.grad_norm, step)
+                    if use_expert:
+                        writer.add_scalar("losses/margin_loss", last.margin_loss, step)
+                        writer.add_scalar("charts/expert_agreement", last.expert_agreement, step)
                 bar.set_postfix(sps=f"{sps:.1f}", ups=f"{ups:.1f}", eps=f"{eps:.2f}")
             if step % cfg.checkpoint_every == 0:
                 wall = time.perf_counter() - t_start
                 save()
         if done:
-            replay.push(np.stack(seq), actions, rewards, terms)
+            replay.push(np.stack(seq), actions, rewards, terms, experts if use_expert else None)
             success = bool(info.get("success", False))
             writer.add_scalar("charts/episodic_return", ep_return, step)
             writer.add_scalar("charts/episodic_length", len(actions), step)

@@ -70,6 +70,8 @@ class Episode:
     rewards: np.ndarray
     terminated: np.ndarray
     """True where the transition ended the episode without bootstrapping (collision, goal)"""
+    expert: np.ndarray | None = None
+    """per step, the expert's action at that state (-1: none), for the demonstration loss"""
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -84,6 +86,8 @@ class Batch:
     actions: np.ndarray
     rewards: np.ndarray
     terminated: np.ndarray
+    expert: np.ndarray | None = None
+    """the expert's action at Omega_t's last state, -1 where none (None: no expert in the run)"""
 
 
 def window_indices(t: np.ndarray, window: int) -> np.ndarray:
@@ -107,14 +111,18 @@ class EpisodeReplay:
     def __len__(self) -> int:
         return self.transitions
 
-    def push(self, obs: np.ndarray, actions, rewards, terminated) -> None:
-        """Add one episode: ``obs`` has one more entry than ``actions``."""
+    def push(self, obs: np.ndarray, actions, rewards, terminated, expert=None) -> None:
+        """Add one episode: ``obs`` has one more entry than ``actions``; ``expert`` (optional)
+        one expert action per step, -1 where the expert had none."""
         actions = np.asarray(actions, np.int64)
         if len(actions) == 0:
             return
         if len(obs) != len(actions) + 1:
             raise ValueError(f"an episode of {len(actions)} actions needs {len(actions) + 1} observations, got {len(obs)}")
-        ep = Episode(self.codec.encode(obs), actions, np.asarray(rewards, np.float32), np.asarray(terminated, bool))
+        if expert is not None and len(expert) != len(actions):
+            raise ValueError(f"an episode of {len(actions)} actions needs {len(actions)} expert actions, got {len(expert)}")
+        exp = None if expert is None else np.asarray(expert, np.int64)
+        ep = Episode(self.codec.encode(obs), actions, np.asarray(rewards, np.float32), np.asarray(terminated, bool), exp)
         self.episodes.append(ep)
         self.transitions += len(ep)
         while self.transitions > self.capacity and len(self.episodes) > 1:
@@ -128,7 +136,8 @@ class EpisodeReplay:
         ends = np.cumsum(lengths)
         ep_idx = np.searchsorted(ends, flat, side="right")
         t = flat - (ends[ep_idx] - lengths[ep_idx])
-        seqs, acts, rews, terms = [], [], [], []
+        seqs, acts, rews, terms, exps = [], [], [], [], []
+        any_expert = False
         for e, ti in zip(ep_idx, t):
             ep = self.episodes[int(e)]
             idx = window_indices(np.array([ti]), self.window)[0]
@@ -136,8 +145,12 @@ class EpisodeReplay:
             acts.append(ep.actions[ti])
             rews.append(ep.rewards[ti])
             terms.append(ep.terminated[ti])
+            ex = getattr(ep, "expert", None)
+            any_expert |= ex is not None
+            exps.append(-1 if ex is None else int(ex[ti]))
         seq = np.stack(seqs)
-        return Batch(seq[:, :-1], seq[:, 1:], np.array(acts), np.array(rews, np.float32), np.array(terms, bool))
+        expert = np.array(exps, np.int64) if any_expert else None
+        return Batch(seq[:, :-1], seq[:, 1:], np.array(acts), np.array(rews, np.float32), np.array(terms, bool), expert)
 
     def nbytes(self) -> int:
         return sum(self.codec.nbytes(e.obs) for e in self.episodes)

@@ -53,15 +53,26 @@ def table_9(ours: dict, families: Sequence[str]) -> str:
 
 
 def table_6(ours: Sequence[dict]) -> str:
-    lines = ["| Policy | Source | SR (30 Steps) | SR (50 Steps) | SR (100 Steps) | AS | A* ratio | Maps |", "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| Policy | Source | SR (30 Steps) | SR (50 Steps) | SR (100 Steps) | AS | A* ratio | Plan time per path | Maps |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, a, b, c, d in PAPER_TABLE_6:
-        lines.append(f"| {name} | paper | {a:.3f} | {b:.3f} | {c:.3f} | {_fmt(d, 2)} | - | - |")
+        lines.append(f"| {name} | paper | {a:.3f} | {b:.3f} | {c:.3f} | {_fmt(d, 2)} | - | - | - |")
     for row in ours:
         lines.append(
             f"| {row['policy']} | ours | {row['sr30']:.3f} | {row['sr50']:.3f} | {row['sr100']:.3f} | "
-            f"{_fmt(row['avg_steps'], 2)} | {_fmt(row['astar_ratio'], 3)} | {row['episodes']} |"
+            f"{_fmt(row['avg_steps'], 2)} | {_fmt(row['astar_ratio'], 3)} | {_plan_time(row)} | {row['episodes']} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _plan_time(row: dict) -> str:
+    ms = row.get("plan_ms_median")
+    if ms is None:
+        return "-"
+    backend = row.get("plan_ms_backend")
+    return f"{ms:.2f} ms ({backend})" if backend else f"{ms:.2f} ms"
 
 
 def _smooth(y: np.ndarray, k: int) -> np.ndarray:
