@@ -172,17 +172,18 @@ def test_double_dqn_converges_to_the_bellman_fixed_point():
     assert q[1].tolist() == pytest.approx([0.5, 0.5], abs=0.02)
 
 
-def test_margin_loss_is_zero_only_when_the_expert_action_leads_by_the_margin():
+def test_margin_loss_is_zero_only_when_an_expert_action_leads_by_the_margin():
     import torch
 
     from train.dqn import margin_loss
 
-    q = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.5, 0.0], [3.0, 0.0, 0.0]])
-    expert = torch.tensor([0, 1, -1])
-    loss, agree = margin_loss(q, expert, margin=0.8)
-    # sample 0 leads by 1.0 >= 0.8: 0; sample 1 leads by 0.5 < 0.8: 0.3; sample 2 has no expert
-    assert loss.item() == pytest.approx((0.0 + 0.3) / 2)
+    q = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.5, 0.0], [3.0, 0.0, 0.0], [0.2, 0.1, 1.0]])
+    opt = torch.tensor([[True, False, False], [False, True, False], [False, False, False], [True, False, True]])
+    loss, agree = margin_loss(q, opt, margin=0.8)
+    # row 0 leads by 1.0 >= 0.8: 0; row 1 leads by 0.5: 0.3; row 2 has no expert; row 3: a tie
+    # set {0, 2} whose best (1.0) leads the non-expert action 1 by 0.9: 0
+    assert loss.item() == pytest.approx((0.0 + 0.3 + 0.0) / 3)
     assert agree.item() == 1.0
-    loss, agree = margin_loss(q, torch.tensor([1, 0, 2]), margin=0.8)
-    assert loss.item() == pytest.approx(((1.8 - 0.0) + (0.8 + 0.5 - 0.0) + (3.8 - 0.0)) / 3)
+    loss, agree = margin_loss(q, torch.tensor([[False, True, False], [True, False, False], [False, False, True], [False, True, False]]), margin=0.8)
+    assert loss.item() == pytest.approx((1.8 + 1.3 + 3.8 + (1.8 - 0.1)) / 4)
     assert agree.item() == 0.0

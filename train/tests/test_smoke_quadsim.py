@@ -68,17 +68,19 @@ def test_plan_and_eval_plan_with_astar_and_rrt_on_the_simulator(sim, capsys):
 
 
 def test_plan_with_astar_expert_labels_each_step_with_the_optimal_heading(sim, capsys):
-    """The DQfD variant (--expert astar): the expert action stored for each step is the first
-    heading of A* from that state, so replaying the labels from the start reaches the goal in
-    the A* optimum; and eval-plan --merge puts every policy in one Table 6."""
+    """The DQfD variant (--expert astar): the expert's headings at each state are those whose
+    A* cost to go is least, so following any of them from the start reaches the goal in the
+    A* optimum; and eval-plan --merge puts every policy in one Table 6."""
     from train import envs, eval_plan, plan, simenv
 
     env = simenv.make("QuadPlan-v0")
     obs, info = env.reset(seed=7)
     steps = 0
+    first = plan.astar_expert(env, info)
+    assert first.shape == (12,) and first.min() == info["astar_steps"]
     while True:
-        a = plan.astar_expert(env, info)
-        assert 0 <= a < 12
+        costs = plan.astar_expert(env, info)
+        a = int(np.flatnonzero(costs == costs.min())[-1])
         obs, r, term, trunc, info = env.step(a)
         steps += 1
         if term or trunc:

@@ -31,22 +31,24 @@ class UpdateStats:
     """fraction of expert-labelled samples whose greedy action is the expert's"""
 
 
-def margin_loss(q: torch.Tensor, expert: torch.Tensor, margin: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """DQfD's large-margin demonstration loss (Hester et al. 2018, eq. 2):
-    ``J_E = max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)`` with ``l = margin`` for ``a != a_E``, 0
-    otherwise, averaged over samples with an expert action (``expert >= 0``). Pushes the expert's
-    action to be greedy by ``margin`` while the TD loss keeps Q a value estimate.
+def margin_loss(q: torch.Tensor, optimal: torch.Tensor, margin: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """DQfD's large-margin demonstration loss (Hester et al. 2018, eq. 2) with ties allowed:
+    ``J_E = max_a [Q(s, a) + l(a)] - max_{a in E} Q(s, a)``, where ``E`` is the set of expert
+    actions at ``s`` (``optimal[b, a]`` True; several headings are often equally short) and
+    ``l(a) = margin`` for ``a`` outside ``E``, 0 inside. Averaged over samples with a non-empty
+    ``E``. It pushes an expert action to be greedy by ``margin`` while the TD loss keeps Q a value
+    estimate.
 
-    Returns (loss, agreement) where agreement is the fraction of those samples already greedy."""
-    has = expert >= 0
+    Returns (loss, agreement): agreement is the fraction of those samples whose greedy action
+    is already in ``E``."""
+    has = optimal.any(dim=1)
     if not bool(has.any()):
-        zero = q.sum() * 0.0
-        return zero, torch.tensor(float("nan"))
-    qe, ae = q[has], expert[has]
-    bonus = torch.full_like(qe, margin)
-    bonus.scatter_(1, ae[:, None], 0.0)
-    loss = ((qe + bonus).max(dim=1).values - qe.gather(1, ae[:, None]).squeeze(1)).mean()
-    agree = (qe.argmax(dim=1) == ae).float().mean()
+        return q.sum() * 0.0, torch.tensor(float("nan"))
+    qe, opt = q[has], optimal[has]
+    bonus = (~opt).to(qe.dtype) * margin
+    best_expert = qe.masked_fill(~opt, float("-inf")).max(dim=1).values
+    loss = ((qe + bonus).max(dim=1).values - best_expert).mean()
+    agree = opt.gather(1, qe.argmax(dim=1, keepdim=True)).float().mean()
     return loss, agree
 
 
@@ -123,7 +125,7 @@ class DoubleDQN:
         loss = F.mse_loss(q, target) if self.loss_kind == "mse" else F.smooth_l1_loss(q, target)
         je, agree = torch.zeros(()), torch.tensor(float("nan"))
         if self.margin_weight > 0.0 and batch.expert is not None:
-            je, agree = margin_loss(q_all, torch.as_tensor(batch.expert, dtype=torch.int64, device=self.device), self.margin)
+            je, agree = margin_loss(q_all, torch.as_tensor(batch.expert, dtype=torch.bool, device=self.device), self.margin)
             loss = loss + self.margin_weight * je
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()

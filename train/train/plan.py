@@ -32,8 +32,9 @@ class PlanConfig(qlearn.QLearnConfig):
     buffer_size: int = 200_000
     """replay capacity in transitions"""
     expert: Literal["none", "astar"] = "none"
-    """astar: label every visited state with the A* action from it (quadsim's A* on the known
-    map), for --expert-weight (DQfD margin loss) and --expert-act-start; none: Algorithm 1 only"""
+    """astar: label every visited state with its optimal headings (A* cost to go after each
+    heading, quadsim.heading_costs on the known map), for --expert-weight (DQfD margin loss)
+    and --expert-act-start; none: Algorithm 1 only"""
 
 
 class _MapObserver:
@@ -51,15 +52,16 @@ class _MapObserver:
         return 1000.0 * self.seconds / max(self.calls, 1)
 
 
-def astar_expert(env, info) -> int:
-    """The first heading of the A* path from the current position (-1 if none): the optimal
-    action on the same 12-heading lattice the env steps on."""
+def astar_expert(env, info) -> np.ndarray:
+    """Per heading, the steps to the goal when it is taken first and A* is followed after it
+    (quadsim's ``heading_costs`` on the known map; inf where the heading collides or strands
+    the vehicle). The minimisers are the optimal actions on the lattice the env steps on;
+    several headings often tie, so the expert is a set, not one action."""
     qs = simenv.quadsim()
     occ = np.ascontiguousarray(env.unwrapped.occupancy(), dtype=np.uint8)
     pos = (float(info["position_px"][0]), float(info["position_px"][1]))
     goal = (float(info["goal_px"][0]), float(info["goal_px"][1]))
-    path = qs.astar(occ, pos, goal)
-    return int(path[0]) if path else -1
+    return np.array([np.inf if c is None else float(c) for c in qs.heading_costs(occ, pos, goal)])
 
 
 def train(cfg: PlanConfig) -> dict:

@@ -109,9 +109,10 @@ class Task:
     episode_info: Callable[[dict[str, Any]], dict[str, Any]]
     """extra learning-curve columns from the final info of an episode"""
     observe_ms: Callable[[], float] = lambda: 0.0
-    expert: Callable[[Any, dict[str, Any]], int] | None = None
-    """(env, info) -> the expert's action at the current state, -1 if it has none (DAgger-style
-    labels on the states the agent itself visits)"""
+    expert: Callable[[Any, dict[str, Any]], np.ndarray] | None = None
+    """(env, info) -> per action, the expert's cost to go (steps) after taking it at the current
+    state, inf where hopeless: the minimisers are the expert actions (DAgger-style labels on
+    the states the agent itself visits)"""
 
 
 def run(cfg: QLearnConfig, task: Task) -> dict[str, Any]:
@@ -179,13 +180,17 @@ def run(cfg: QLearnConfig, task: Task) -> dict[str, Any]:
         ep_return, done, terminated, truncated = 0.0, False, False, False
         while not done and step < cfg.total_steps:
             eps = epsilon_at(step, cfg.eps_start, cfg.eps_end, cfg.eps_decay_steps)
-            a_expert = task.expert(env, info) if use_expert else -1
+            optimal = np.zeros(task.net.n_actions, bool)
+            if use_expert:
+                costs = np.asarray(task.expert(env, info), np.float64)
+                if np.isfinite(costs).any():
+                    optimal = costs == costs.min()
             p_expert = epsilon_at(step, cfg.expert_act_start, 0.0, cfg.eps_decay_steps)
-            if a_expert >= 0 and rng.random() < p_expert:
-                a = a_expert
+            if optimal.any() and rng.random() < p_expert:
+                a = int(rng.choice(np.flatnonzero(optimal)))
             else:
                 a = epsilon_greedy(learner.online, window.array(), eps, rng)
-            experts.append(a_expert)
+            experts.append(optimal)
             obs, r, terminated, truncated, info = env.step(a)
             x = task.observe(obs)
             window.push(x)

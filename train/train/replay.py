@@ -71,7 +71,8 @@ class Episode:
     terminated: np.ndarray
     """True where the transition ended the episode without bootstrapping (collision, goal)"""
     expert: np.ndarray | None = None
-    """per step, the expert's action at that state (-1: none), for the demonstration loss"""
+    """[steps, n_actions] bool: per step, the set of expert (optimal) actions at that state
+    (all False: the expert had none), for the demonstration loss"""
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -87,7 +88,7 @@ class Batch:
     rewards: np.ndarray
     terminated: np.ndarray
     expert: np.ndarray | None = None
-    """the expert's action at Omega_t's last state, -1 where none (None: no expert in the run)"""
+    """[B, n_actions] bool, the expert actions at Omega_t's last state (None: no expert in the run)"""
 
 
 def window_indices(t: np.ndarray, window: int) -> np.ndarray:
@@ -113,7 +114,7 @@ class EpisodeReplay:
 
     def push(self, obs: np.ndarray, actions, rewards, terminated, expert=None) -> None:
         """Add one episode: ``obs`` has one more entry than ``actions``; ``expert`` (optional)
-        one expert action per step, -1 where the expert had none."""
+        per step a bool mask of the expert's actions, all False where it had none."""
         actions = np.asarray(actions, np.int64)
         if len(actions) == 0:
             return
@@ -121,7 +122,7 @@ class EpisodeReplay:
             raise ValueError(f"an episode of {len(actions)} actions needs {len(actions) + 1} observations, got {len(obs)}")
         if expert is not None and len(expert) != len(actions):
             raise ValueError(f"an episode of {len(actions)} actions needs {len(actions)} expert actions, got {len(expert)}")
-        exp = None if expert is None else np.asarray(expert, np.int64)
+        exp = None if expert is None else np.asarray(expert, bool)
         ep = Episode(self.codec.encode(obs), actions, np.asarray(rewards, np.float32), np.asarray(terminated, bool), exp)
         self.episodes.append(ep)
         self.transitions += len(ep)
@@ -137,7 +138,6 @@ class EpisodeReplay:
         ep_idx = np.searchsorted(ends, flat, side="right")
         t = flat - (ends[ep_idx] - lengths[ep_idx])
         seqs, acts, rews, terms, exps = [], [], [], [], []
-        any_expert = False
         for e, ti in zip(ep_idx, t):
             ep = self.episodes[int(e)]
             idx = window_indices(np.array([ti]), self.window)[0]
@@ -145,11 +145,14 @@ class EpisodeReplay:
             acts.append(ep.actions[ti])
             rews.append(ep.rewards[ti])
             terms.append(ep.terminated[ti])
-            ex = getattr(ep, "expert", None)
-            any_expert |= ex is not None
-            exps.append(-1 if ex is None else int(ex[ti]))
+            exps.append(getattr(ep, "expert", None))
+            if exps[-1] is not None:
+                exps[-1] = exps[-1][ti]
         seq = np.stack(seqs)
-        expert = np.array(exps, np.int64) if any_expert else None
+        expert = None
+        if any(e is not None for e in exps):
+            width = next(len(e) for e in exps if e is not None)
+            expert = np.stack([np.zeros(width, bool) if e is None else e for e in exps])
         return Batch(seq[:, :-1], seq[:, 1:], np.array(acts), np.array(rews, np.float32), np.array(terms, bool), expert)
 
     def nbytes(self) -> int:

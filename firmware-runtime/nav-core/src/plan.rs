@@ -48,6 +48,23 @@ pub fn plan_step(map: &GridMap, pos: (f32, f32), goal: (f32, f32), k: usize) -> 
     PlanStep { next, outcome, reward: plan_reward(outcome, d_curr, d_next, STEP_PX) }
 }
 
+/// Steps to the goal when heading `k` is taken first and A* is followed after it, for each of
+/// the 12 headings (`None`: that heading collides, leaves the map, or strands the vehicle).
+/// The minimum is the A* optimum from `pos`; the differences say how much worse each other
+/// heading is, which several headings can share (ties), unlike a single A* action.
+pub fn heading_costs(map: &GridMap, pos: (f32, f32), goal: (f32, f32)) -> [Option<u32>; HEADINGS] {
+    let mut out = [None; HEADINGS];
+    for (k, cost) in out.iter_mut().enumerate() {
+        let s = plan_step(map, pos, goal, k);
+        *cost = match s.outcome {
+            PlanOutcome::Reached => Some(1),
+            PlanOutcome::Collided => None,
+            PlanOutcome::Moved => astar(map, s.next, goal).ok().map(|p| 1 + p.steps() as u32),
+        };
+    }
+    out
+}
+
 /// A lattice path: the headings taken and the positions visited (start first), px.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LatticePath {
@@ -269,5 +286,22 @@ mod tests {
         for w in r.positions.windows(2) {
             assert!(map.segment_free(w[0], w[1]));
         }
+    }
+
+    #[test]
+    fn heading_costs_minimum_is_the_astar_optimum_and_blocked_headings_are_none() {
+        let mut map = GridMap::new();
+        map.fill_rect_px(20, 78, 120, 84);
+        let (start, goal) = ((100.0, 73.0), (100.0, 120.0));
+        let costs = heading_costs(&map, start, goal);
+        let best = costs.iter().flatten().min().copied().unwrap();
+        assert_eq!(best as usize, astar(&map, start, goal).unwrap().steps());
+        // heading 3 (east) runs into the wall 5 px away
+        assert_eq!(costs[3], None);
+        // on an empty map, straight at the goal is optimal and turning away costs more
+        let free = GridMap::new();
+        let c = heading_costs(&free, (60.0, 10.0), (60.0, 150.0));
+        assert_eq!(c[3], Some(20));
+        assert!(c[9].unwrap() > c[3].unwrap());
     }
 }

@@ -3,8 +3,8 @@
 //! 1. **Frame wait.** Frame clock: block until the next camera frame (lockstep SITL sends one
 //!    per 1/15 s of sim time after each setpoint), at most two periods. Wall clock: sleep to
 //!    the next 1/rate deadline, keeping the newest frame that arrived meanwhile.
-//! 2. **Time.** Frame clock: the frame's sim time (extrapolated by wall time while frames are
-//!    missing); wall clock: seconds since start. Monotonic either way.
+//! 2. **Time.** Frame clock: the frame's sim time (0 before the first frame; extrapolated by
+//!    wall time while frames are missing); wall clock: seconds since start. Monotonic either way.
 //! 3. **Link in.** Drain received MAVLink into [`Controller::observe`] (heartbeats, altitude,
 //!    yaw, acks, operator commands): phase transitions and heartbeat-loss failsafe (with the
 //!    frame clock a loss needs 3 s of silence in both sim and wall time).
@@ -147,7 +147,10 @@ impl Ticker {
             (ClockMode::Wall, _, _) => (tick_start - self.start).as_secs_f64(),
             (ClockMode::Frame, Some(frame), _) => frame.sim_time_us as f64 * 1e-6,
             (ClockMode::Frame, None, Some(sim_s)) => sim_s + (tick_start - self.last_frame_wall).as_secs_f64(),
-            (ClockMode::Frame, None, None) => (tick_start - self.start).as_secs_f64(),
+            // No frame yet: sim time has not started. Holding it at 0 (rather than letting
+            // wall time stand in) keeps lockstep runs deterministic: a wall-clock start-up
+            // delay would otherwise become a floor under the first frames' sim times.
+            (ClockMode::Frame, None, None) => 0.0,
         };
         let now_s = raw_now_s.max(self.last_now_s);
         self.last_now_s = now_s;

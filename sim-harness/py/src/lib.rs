@@ -146,6 +146,14 @@ fn astar(occupancy: PyReadonlyArray2<'_, u8>, start: (f32, f32), goal: (f32, f32
     Ok(nav_core::plan::astar(&g, start, goal).ok().map(|p| p.actions))
 }
 
+/// Per heading, steps to the goal when it is taken first and A* is followed after it (None:
+/// the heading collides or strands the vehicle); see `nav_core::plan::heading_costs`.
+#[pyfunction]
+fn heading_costs(occupancy: PyReadonlyArray2<'_, u8>, position: (f32, f32), goal: (f32, f32)) -> PyResult<Vec<Option<u32>>> {
+    let g = grid(&occupancy)?;
+    Ok(nav_core::plan::heading_costs(&g, position, goal).to_vec())
+}
+
 /// RRT heading sequence on the same lattice, or None if it found no path in its budget.
 #[pyfunction]
 #[pyo3(signature = (occupancy, start, goal, seed=0, max_iterations=5000, goal_bias=0.1))]
@@ -185,6 +193,7 @@ fn quadsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PlanEnv>()?;
     m.add_function(wrap_pyfunction!(astar, m)?)?;
     m.add_function(wrap_pyfunction!(rrt, m)?)?;
+    m.add_function(wrap_pyfunction!(heading_costs, m)?)?;
     m.add_function(wrap_pyfunction!(scenario_json, m)?)?;
     m.add_function(wrap_pyfunction!(render_spawn_view, m)?)?;
     m.add("EVAL_SEED_START", EVAL_SEED_START)?;
