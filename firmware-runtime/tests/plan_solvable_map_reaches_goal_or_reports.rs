@@ -210,17 +210,13 @@ fn plan_network_runs_on_a_window_of_five_maps() {
     assert!(wrong.is_err(), "a wrong-sized window is an error, not a panic");
 }
 
+/// Needs the shipped planner: ignored (listed by `cargo test`, run with `-- --ignored`) until
+/// `onnx-models/planner.onnx` exists, then a failure if it is missing.
 #[test]
+#[ignore = "needs onnx-models/planner.onnx, which is not shipped yet"]
 fn plan_trained_model_reaches_goal_on_a_simple_map() {
     let model = firmware_runtime::config::workspace_root().join("onnx-models/planner.onnx");
-    if !model.exists() {
-        eprintln!(
-            "NOT CHECKED: {} does not exist yet (no trained planner shipped), so reaching the goal with a trained model was not tested; \
-             the untrained test model's behaviour is checked by plan_solvable_map_reaches_goal_or_reports",
-            model.display()
-        );
-        return;
-    }
+    assert!(model.exists(), "{} missing: export the trained planner with `python -m train export --init checkpoint ...`", model.display());
     let dir = scratch("trained");
     let mut grid = GridMap::new();
     grid.fill_rect_px(10, 70, 30, 90);
