@@ -4,7 +4,7 @@
 //! flightd fly [--config FILE] [--duration-s S]   # defaults fly the SITL
 //! flightd verify-model PATH.onnx                 # reference inputs through tract, |diff| <= 1e-4
 //! flightd check-config FILE                      # parse + validate, print the effective config
-//! flightd bench [--iterations N] [--models DIR] [--json]   # encoder, policy, full tick latency
+//! flightd bench [--threads N] [--iterations N] [--models DIR] [--json]   # encoder, policy, full tick latency
 //! ```
 
 use std::path::PathBuf;
@@ -19,7 +19,7 @@ use firmware_runtime::control::ports::{FramedSetpoint, SetpointFrame};
 use firmware_runtime::control::setpoint::select;
 use firmware_runtime::control::window::{Features, WindowTensor};
 use firmware_runtime::inference::backend::Backend;
-use firmware_runtime::inference::tract::TractBackend;
+use firmware_runtime::inference::tract::{TractBackend, TractOptions};
 use firmware_runtime::link::codec::{self, Sender};
 use firmware_runtime::inference::verify::{verify_model, TOLERANCE};
 use firmware_runtime::runtime::{self, Signals};
@@ -78,9 +78,17 @@ enum Command {
         /// Model folder (encoder.onnx, avoid_policy.onnx); default: as `fly` (FLIGHTD_MODELS or onnx-models/).
         #[arg(long)]
         models: Option<PathBuf>,
-        /// Threads for inference. tract runs single-threaded in this build: only 1 is accepted.
+        /// Threads per inference run (1: the calling thread; N > 1: a pool of N threads that
+        /// tract's matrix products and the direct convolutions split across).
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// Convolution path: `direct` (the AVX2 direct kernel, default) or `tract` (tract's own
+        /// im2col + matrix product, the path before it), for same-run comparisons.
+        #[arg(long, value_enum, default_value_t = ConvPath::Direct)]
+        conv: ConvPath,
+        /// Also print where each run's time goes, per graph node, to stderr.
+        #[arg(long)]
+        profile: bool,
         /// Print the JSON object as the last line.
         #[arg(long)]
         json: bool,
@@ -94,6 +102,23 @@ enum Command {
         /// The TOML file.
         path: PathBuf,
     },
+}
+
+/// Which convolution implementation `bench` loads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum ConvPath {
+    Direct,
+    Tract,
+}
+
+/// What `bench` runs.
+struct BenchArgs {
+    iterations: usize,
+    models: Option<PathBuf>,
+    threads: usize,
+    conv: ConvPath,
+    profile: bool,
+    json: bool,
 }
 
 fn load_config(path: Option<&PathBuf>) -> anyhow::Result<Config> {
@@ -126,7 +151,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Bench { iterations, models, threads, json } => bench(iterations, models, threads, json),
+        Command::Bench { iterations, models, threads, conv, profile, json } => bench(&BenchArgs { iterations, models, threads, conv, profile, json }),
         Command::Plan(args) => Ok(firmware_runtime::plan::run(&args)?),
         Command::CheckConfig { path } => {
             let config = Config::load(&path)?;
@@ -192,16 +217,16 @@ fn time_stage(iterations: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> a
     Ok(stats(ms, allocs))
 }
 
-fn bench(iterations: usize, models: Option<PathBuf>, threads: usize, json: bool) -> anyhow::Result<()> {
-    if threads != 1 {
-        anyhow::bail!("--threads {threads}: this build runs tract single-threaded; only --threads 1 is supported");
-    }
+fn bench(args: &BenchArgs) -> anyhow::Result<()> {
+    let &BenchArgs { iterations, threads, conv, profile, json, .. } = args;
     let mut config = Config::default();
-    if let Some(dir) = models {
-        config.models.dir = Some(dir);
+    if let Some(dir) = &args.models {
+        config.models.dir = Some(dir.clone());
     }
     let (encoder, policy) = config.model_paths();
-    let mut backend = TractBackend::load(&encoder, &policy).with_context(|| format!("loading {} and {}", encoder.display(), policy.display()))?;
+    let options = TractOptions { threads, direct_conv: conv == ConvPath::Direct };
+    let mut backend =
+        TractBackend::load_with(&encoder, &policy, &options).with_context(|| format!("loading {} and {}", encoder.display(), policy.display()))?;
     // A deterministic textured frame (the cost does not depend on content).
     let rgb: Vec<u8> = (0..320 * 240 * 3).map(|i: usize| ((i * 2_654_435_761) >> 13) as u8).collect();
     let mut features: Features = [0.0; 256];
@@ -224,9 +249,22 @@ fn bench(iterations: usize, models: Option<PathBuf>, threads: usize, json: bool)
         sent_bytes += sender.encode(&mut raw, &codec::setpoint_message((1, 1), &sp, 0), None).len();
         Ok(())
     })?;
+    if profile {
+        let (enc_model, pol_model) = backend.models_mut();
+        for (name, model) in [("encoder", enc_model), ("policy", pol_model)] {
+            let nodes = model.profile(iterations.clamp(1, 10))?;
+            let total: f64 = nodes.iter().map(|n| n.ms).sum();
+            eprintln!("{name}: {total:.3} ms per run in nodes, slowest first");
+            for n in nodes.iter().take(16) {
+                eprintln!("  {:8.3} ms {:5.1}%  {:18} {}", n.ms, 100.0 * n.ms / total.max(1e-9), n.op, n.name);
+            }
+        }
+    }
     let report = serde_json::json!({
         "encoder": enc, "policy": pol, "tick": tick,
         "threads": threads, "iterations": iterations, "backend": "tract-onnx 0.23",
+        "conv": match conv { ConvPath::Direct => "direct", ConvPath::Tract => "tract" },
+        "direct_convs": backend.encoder_direct_convs(),
         "models": config.models.dir.as_ref().map(|d| d.display().to_string()),
         "setpoint_bytes": sent_bytes / (iterations + 3),
     });

@@ -3,6 +3,7 @@
 
 pub mod backend;
 pub mod card;
+pub mod direct_conv;
 pub mod npy;
 pub mod preprocess;
 pub mod tract;

@@ -1,18 +1,56 @@
 //! The tract-onnx backend: loads the ONNX graphs, checks their real input/output shapes, and
 //! runs them on the inference thread (tract allocates per run; that is why it lives there).
+//!
+//! How a graph is prepared ([`TractOptions`]): fp16 weight casts folded, the graph decluttered,
+//! every convolution the direct kernel handles replaced by [`DirectConvOp`] (bias and ReLU
+//! fused; see [`super::direct_conv`]), then tract's `into_optimized()`. With `threads > 1` the
+//! plan gets a rayon pool of that many threads (`tract-linalg/multithread-mm`): tract splits its
+//! matrix products over it and the direct convolution its output channels.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use tract_onnx::prelude::*;
+use tract_onnx::tract_core::tract_linalg::multithread::Executor;
 
 use nav_core::avoid::{AVOID_ACTIONS_N, FEATURES, IMAGE_HEIGHT, IMAGE_WIDTH, WINDOW};
 
 use super::backend::{Backend, EncodeTimes, ModelError};
 use super::card;
+use super::direct_conv;
 use super::preprocess::{rgb8_to_nchw, Normalisation};
 use crate::control::setpoint::QValues;
 use crate::control::window::{Features, WindowTensor};
+
+/// How tract prepares and runs a graph.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TractOptions {
+    /// Threads per run: 1 runs on the calling thread; N > 1 gives the plan a pool of N threads.
+    pub threads: usize,
+    /// Run the convolutions with [`direct_conv`] (x86_64 with AVX2 + FMA; elsewhere, or when
+    /// false, tract's own lazy im2col + matrix product).
+    pub direct_conv: bool,
+}
+
+impl Default for TractOptions {
+    fn default() -> Self {
+        Self { threads: 1, direct_conv: true }
+    }
+}
+
+/// Mean time of one node of a run ([`TractModel::profile`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct NodeProfile {
+    /// Node name (from the ONNX graph, with tract's suffixes).
+    pub name: String,
+    /// Operator.
+    pub op: String,
+    /// Mean time per run, ms.
+    pub ms: f64,
+}
+
+/// Most threads [`TractOptions::threads`] accepts.
+pub const MAX_THREADS: usize = 64;
 
 /// One optimised ONNX graph with its tensor names.
 pub struct TractModel {
@@ -21,6 +59,10 @@ pub struct TractModel {
     input_names: Vec<String>,
     input_shapes: Vec<Vec<usize>>,
     output_names: Vec<String>,
+    /// One tensor per input, refilled in place on every run (no allocation, when tract has
+    /// dropped its references by the end of the previous run).
+    inputs: Vec<Arc<Tensor>>,
+    direct_convs: usize,
 }
 
 /// Fold `Cast(Const)` into a constant. `train export` stores large weights as float16 behind a
@@ -55,8 +97,16 @@ fn load_err(path: &Path, e: impl std::fmt::Display) -> ModelError {
 
 impl TractModel {
     /// Load `path`, fixing each named input to the given shape (f32), and check that every
-    /// `(name, shape)` in `outputs` exists with that concrete shape.
+    /// `(name, shape)` in `outputs` exists with that concrete shape. Default options.
     pub fn load(path: &Path, inputs: &[(&str, Vec<usize>)], outputs: &[(&str, Vec<usize>)]) -> Result<Self, ModelError> {
+        Self::load_with(path, inputs, outputs, &TractOptions::default())
+    }
+
+    /// [`TractModel::load`] with `options`.
+    pub fn load_with(path: &Path, inputs: &[(&str, Vec<usize>)], outputs: &[(&str, Vec<usize>)], options: &TractOptions) -> Result<Self, ModelError> {
+        if options.threads == 0 || options.threads > MAX_THREADS {
+            return Err(load_err(path, format!("threads = {}: use 1 to {MAX_THREADS}", options.threads)));
+        }
         let mut model = tract_onnx::onnx().model_for_path(path).map_err(|e| load_err(path, e))?;
         let input_names: Vec<String> = model
             .input_outlets()
@@ -97,12 +147,23 @@ impl TractModel {
                 return Err(ModelError::Shape { path: path.to_path_buf(), role: "output", name: name.to_string(), got: vec![], want: want.clone() });
             }
         }
-        let plan = typed
-            .into_optimized()
-            .and_then(|m| m.into_runnable())
-            .map_err(|e| load_err(path, e))?;
+        let mut direct_convs = 0;
+        if options.direct_conv {
+            typed = typed.into_decluttered().map_err(|e| load_err(path, e))?;
+            direct_convs = direct_conv::rewrite_convs(&mut typed).map_err(|e| load_err(path, e))?;
+            tracing::debug!(path = %path.display(), direct_convs, "convolutions on the direct kernel");
+        }
+        let optimized = typed.into_optimized().map_err(|e| load_err(path, e))?;
+        let run_options = RunOptions { executor: (options.threads > 1).then(|| Executor::multithread_with_name(options.threads, "tract")), ..RunOptions::default() };
+        let plan = TypedSimplePlan::new_with_options(optimized, &run_options).map_err(|e| load_err(path, e))?;
         let state = plan.spawn().map_err(|e| load_err(path, e))?;
-        Ok(Self { path: path.to_path_buf(), state, input_names, input_shapes, output_names })
+        let inputs = input_shapes.iter().map(|shape| Tensor::zero::<f32>(shape).map(Arc::new)).collect::<TractResult<_>>().map_err(|e| load_err(path, e))?;
+        Ok(Self { path: path.to_path_buf(), state, input_names, input_shapes, output_names, inputs, direct_convs })
+    }
+
+    /// How many convolutions run on [`direct_conv`].
+    pub fn direct_convs(&self) -> usize {
+        self.direct_convs
     }
 
     /// Graph input names, in graph order.
@@ -120,23 +181,78 @@ impl TractModel {
         self.output_names.iter().position(|n| n == name)
     }
 
+    fn run_err(&self, e: impl std::fmt::Display) -> ModelError {
+        ModelError::Run { path: self.path.clone(), detail: format!("{e:#}") }
+    }
+
+    /// Run with the inputs filled in place by `fill(input index, buffer)` (graph order, C order,
+    /// shapes as loaded); returns tract's output values.
+    fn run_values(&mut self, fill: impl Fn(usize, &mut [f32])) -> Result<TVec<TValue>, ModelError> {
+        let mut values: TVec<TValue> = tvec![];
+        for ix in 0..self.inputs.len() {
+            // Unshared again once the previous run's values are dropped, so this writes into
+            // the same buffer instead of allocating a new tensor.
+            let tensor = Arc::make_mut(&mut self.inputs[ix]);
+            let mut view = tensor.try_as_plain_ram_mut().map_err(|e| ModelError::Run { path: self.path.clone(), detail: format!("{e:#}") })?;
+            let data = view.as_slice_mut::<f32>().map_err(|e| ModelError::Run { path: self.path.clone(), detail: format!("{e:#}") })?;
+            fill(ix, data);
+            values.push(self.inputs[ix].clone().into_tvalue());
+        }
+        self.state.run(values).map_err(|e| self.run_err(e))
+    }
+
+    /// Run and copy output `output` (flat, C order) into `out`, which must have its size.
+    fn run_into(&mut self, fill: impl Fn(usize, &mut [f32]), output: usize, name: &str, out: &mut [f32]) -> Result<(), ModelError> {
+        let outputs = self.run_values(fill)?;
+        let value = outputs.get(output).ok_or_else(|| self.run_err(format!("no output #{output}")))?;
+        let plain = value.try_as_plain_ram().map_err(|e| self.run_err(e))?;
+        let got = plain.as_slice::<f32>().map_err(|e| self.run_err(e))?;
+        if got.len() != out.len() {
+            return Err(ModelError::Shape { path: self.path.clone(), role: "output", name: name.into(), got: vec![got.len()], want: vec![out.len()] });
+        }
+        out.copy_from_slice(got);
+        Ok(())
+    }
+
+    /// Mean time per node over `runs` runs on the inputs of the last run (zeros before any),
+    /// slowest first: where the time of a run goes.
+    pub fn profile(&mut self, runs: usize) -> Result<Vec<NodeProfile>, ModelError> {
+        let mut total = vec![std::time::Duration::ZERO; self.state.model().nodes().len()];
+        for _ in 0..runs.max(1) {
+            let values: TVec<TValue> = self.inputs.iter().map(|t| t.clone().into_tvalue()).collect();
+            self.state
+                .run_plan_with_eval(values, |ctx, state, node, inputs| {
+                    let t = Instant::now();
+                    let out = tract_onnx::tract_core::plan::eval(ctx, state, node, inputs);
+                    total[node.id] += t.elapsed();
+                    out
+                })
+                .map_err(|e| self.run_err(e))?;
+        }
+        let model = self.state.model();
+        let mut nodes: Vec<NodeProfile> = total
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| !t.is_zero())
+            .map(|(id, t)| NodeProfile { name: model.node(id).name.clone(), op: model.node(id).op.name().to_string(), ms: t.as_secs_f64() * 1e3 / runs.max(1) as f64 })
+            .collect();
+        nodes.sort_by(|a, b| b.ms.total_cmp(&a.ms));
+        Ok(nodes)
+    }
+
     /// Run with one f32 buffer per input (graph order, C order, shapes as loaded); returns
     /// every output as a flat f32 vector.
     pub fn run(&mut self, inputs: &[&[f32]]) -> Result<Vec<Vec<f32>>, ModelError> {
-        let run_err = |e: TractError| ModelError::Run { path: self.path.clone(), detail: format!("{e:#}") };
-        let mut values: TVec<TValue> = tvec![];
-        for (data, shape) in inputs.iter().zip(&self.input_shapes) {
-            values.push(Tensor::from_shape(shape, data).map_err(run_err)?.into());
+        if inputs.len() != self.inputs.len() {
+            return Err(self.run_err(format!("{} inputs given, the graph has {}", inputs.len(), self.inputs.len())));
         }
-        let outputs = self.state.run(values).map_err(|e| ModelError::Run { path: self.path.clone(), detail: format!("{e:#}") })?;
-        outputs
-            .iter()
-            .map(|v| {
-                v.try_as_plain_ram()
-                    .and_then(|p| p.as_slice::<f32>().map(<[f32]>::to_vec))
-                    .map_err(|e| ModelError::Run { path: self.path.clone(), detail: format!("{e:#}") })
-            })
-            .collect()
+        for (ix, (data, shape)) in inputs.iter().zip(&self.input_shapes).enumerate() {
+            if data.len() != shape.iter().product::<usize>() {
+                return Err(ModelError::Shape { path: self.path.clone(), role: "input", name: self.input_names[ix].clone(), got: vec![data.len()], want: shape.clone() });
+            }
+        }
+        let outputs = self.run_values(|ix, dst| dst.copy_from_slice(inputs[ix]))?;
+        outputs.iter().map(|v| v.try_as_plain_ram().and_then(|p| p.as_slice::<f32>().map(<[f32]>::to_vec)).map_err(|e| self.run_err(e))).collect()
     }
 }
 
@@ -145,39 +261,45 @@ pub struct TractBackend {
     encoder: TractModel,
     policy: TractModel,
     norm: Normalisation,
-    image: Vec<f32>,
-    window: Vec<f32>,
     features_ix: usize,
     q_ix: usize,
 }
 
 impl TractBackend {
-    /// Load and check both models (cards and graphs). Any mismatch is an error here, at
-    /// start-up, before the state machine runs.
+    /// Load and check both models (cards and graphs) with default options. Any mismatch is an
+    /// error here, at start-up, before the state machine runs.
     pub fn load(encoder: &Path, policy: &Path) -> Result<Self, ModelError> {
+        Self::load_with(encoder, policy, &TractOptions::default())
+    }
+
+    /// [`TractBackend::load`] with `options` (threads, direct convolution).
+    pub fn load_with(encoder: &Path, policy: &Path, options: &TractOptions) -> Result<Self, ModelError> {
         let encoder_card = card::load(encoder)?;
         let norm = card::check_encoder(encoder, &encoder_card)?;
         let policy_card = card::load(policy)?;
         card::check_avoid_policy(policy, &policy_card)?;
         card::check_file_hash(encoder, &encoder_card)?;
         card::check_file_hash(policy, &policy_card)?;
-        let encoder = TractModel::load(
+        let encoder = TractModel::load_with(
             encoder,
             &[("image", vec![1, 3, IMAGE_HEIGHT, IMAGE_WIDTH])],
             &[("features", vec![1, FEATURES])],
+            options,
         )?;
-        let policy = TractModel::load(policy, &[("features", vec![1, WINDOW, FEATURES])], &[("q", vec![1, AVOID_ACTIONS_N])])?;
+        let policy = TractModel::load_with(policy, &[("features", vec![1, WINDOW, FEATURES])], &[("q", vec![1, AVOID_ACTIONS_N])], options)?;
         let features_ix = encoder.output_index("features").unwrap_or(0);
         let q_ix = policy.output_index("q").unwrap_or(0);
-        Ok(Self {
-            encoder,
-            policy,
-            norm,
-            image: vec![0.0; 3 * IMAGE_HEIGHT * IMAGE_WIDTH],
-            window: vec![0.0; WINDOW * FEATURES],
-            features_ix,
-            q_ix,
-        })
+        Ok(Self { encoder, policy, norm, features_ix, q_ix })
+    }
+
+    /// Convolutions of the encoder that run on the direct kernel.
+    pub fn encoder_direct_convs(&self) -> usize {
+        self.encoder.direct_convs()
+    }
+
+    /// The encoder and the policy, for [`TractModel::profile`].
+    pub fn models_mut(&mut self) -> (&mut TractModel, &mut TractModel) {
+        (&mut self.encoder, &mut self.policy)
     }
 }
 
@@ -188,28 +310,25 @@ fn micros(since: Instant) -> u32 {
 impl Backend for TractBackend {
     fn encode(&mut self, rgb: &[u8], out: &mut Features) -> Result<EncodeTimes, ModelError> {
         let t0 = Instant::now();
-        rgb8_to_nchw(rgb, &self.norm, &mut self.image);
-        let preprocess_us = micros(t0);
-        let t1 = Instant::now();
-        let outputs = self.encoder.run(&[&self.image])?;
-        let features = outputs.get(self.features_ix).map_or(&[][..], Vec::as_slice);
-        if features.len() != FEATURES {
-            return Err(ModelError::Shape { path: self.encoder.path.clone(), role: "output", name: "features".into(), got: vec![features.len()], want: vec![1, FEATURES] });
-        }
-        out.copy_from_slice(features);
-        Ok(EncodeTimes { preprocess_us, encode_us: micros(t1) })
+        let preprocess_us = std::cell::Cell::new(0);
+        let norm = self.norm;
+        // The frame is normalised straight into the encoder's input tensor.
+        let fill = |_: usize, image: &mut [f32]| {
+            rgb8_to_nchw(rgb, &norm, image);
+            preprocess_us.set(micros(t0));
+        };
+        self.encoder.run_into(fill, self.features_ix, "features", out)?;
+        let total = micros(t0);
+        let preprocess_us = preprocess_us.get();
+        Ok(EncodeTimes { preprocess_us, encode_us: total.saturating_sub(preprocess_us) })
     }
 
     fn policy(&mut self, window: &WindowTensor, q: &mut QValues) -> Result<(), ModelError> {
-        for (dst, row) in self.window.chunks_exact_mut(FEATURES).zip(window.iter()) {
-            dst.copy_from_slice(row);
-        }
-        let outputs = self.policy.run(&[&self.window])?;
-        let values = outputs.get(self.q_ix).map_or(&[][..], Vec::as_slice);
-        if values.len() != AVOID_ACTIONS_N {
-            return Err(ModelError::Shape { path: self.policy.path.clone(), role: "output", name: "q".into(), got: vec![values.len()], want: vec![1, AVOID_ACTIONS_N] });
-        }
-        q.copy_from_slice(values);
-        Ok(())
+        let fill = |_: usize, dst: &mut [f32]| {
+            for (dst, row) in dst.chunks_exact_mut(FEATURES).zip(window.iter()) {
+                dst.copy_from_slice(row);
+            }
+        };
+        self.policy.run_into(fill, self.q_ix, "q", q)
     }
 }

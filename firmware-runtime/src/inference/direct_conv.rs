@@ -1,0 +1,789 @@
+//! Direct convolution for the encoder: f32, batch 1, group 1, any kernel and stride, zero
+//! padding, bias and ReLU fused, as a tract op that replaces chains of `Conv` (+ `Max(x, 0)`)
+//! in the typed graph before tract optimises it.
+//!
+//! Why: tract lowers each convolution to lazy im2col + its 16x6 matrix kernel, and packing
+//! the im2col panels costs ~16% of the encoder on its own; onnxruntime's default (its NCHWc
+//! direct convolution) is ~25% faster than its own im2col path on this model. This op packs
+//! nothing per output point. Between two of these ops activations stay channel-blocked,
+//! `[1, C/8, H, W, 8]` (NCHW8c); the first op of a chain reads NCHW and the last one writes
+//! NCHW, so the rest of the graph sees tract's usual layout. Each op copies its input once
+//! into a zero-padded buffer, then each step of the inner loop loads the weights of 16 output
+//! channels (two AVX2 vectors), broadcasts one input value for each of 6 consecutive output
+//! points and does 12 FMAs. Output-channel tiles are split across tract's executor
+//! (`multithread-mm`), one contiguous range per thread.
+//!
+//! Sums are accumulated in a different order than tract's matrix kernel (input-channel block,
+//! kernel row, kernel column, channel in block), so outputs differ from tract's by rounding
+//! only (`verify-model` holds them to 1e-4 of the exporter's reference).
+
+use std::cell::RefCell;
+use std::sync::Arc;
+
+use tract_onnx::prelude::{tvec, DatumType, OutletId, Tensor, TractError, TractResult, TVec, TValue, TypedFact, TypedModel, TypedModelPatch};
+use tract_onnx::tract_core::internal::{Cost, EvalContext, EvalOp, Op, StaticName, TDim, TypedOp, Validation};
+use tract_onnx::tract_core::ops::binary::TypedBinOp;
+use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat};
+use tract_onnx::tract_core::ops::math::Max;
+use tract_onnx::tract_core::ops::nn::DataFormat;
+use tract_onnx::tract_core::tract_linalg::multithread::{current_threading_element_threshold, par_chunks_mut};
+
+/// Channels per block of the blocked layout (one AVX2 vector).
+pub const BLOCK: usize = 8;
+/// Output channels per tile (two vectors of weights per step).
+const OC_TILE: usize = 16;
+/// Output points per tile (one broadcast each per step).
+const PX_TILE: usize = 6;
+
+/// Memory layout of an activation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Layout {
+    /// `[1, C, H, W]`.
+    Nchw,
+    /// `[1, C/8, H, W, 8]`.
+    Blocked,
+}
+
+/// Shape of one convolution, as the kernel needs it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct ConvGeometry {
+    /// Input channels.
+    pub in_channels: usize,
+    /// Output channels (a multiple of 16).
+    pub out_channels: usize,
+    /// Kernel height and width.
+    pub kernel: [usize; 2],
+    /// Stride along H and W.
+    pub stride: [usize; 2],
+    /// Zero padding before the first row and column.
+    pub pad_before: [usize; 2],
+    /// Input height and width.
+    pub input_hw: [usize; 2],
+    /// Output height and width.
+    pub output_hw: [usize; 2],
+}
+
+impl ConvGeometry {
+    /// Output row length rounded up to whole tiles (the kernel computes, and discards, the
+    /// points past the row's end).
+    fn wo_padded(&self) -> usize {
+        self.output_hw[1].div_ceil(PX_TILE) * PX_TILE
+    }
+    /// Padded input columns the output reads.
+    fn padded_cols(&self) -> usize {
+        (self.wo_padded() - 1) * self.stride[1] + self.kernel[1]
+    }
+    /// Padded input rows the output reads.
+    fn padded_rows(&self) -> usize {
+        (self.output_hw[0] - 1) * self.stride[0] + self.kernel[0]
+    }
+    /// Multiply-accumulates per run.
+    pub fn macs(&self) -> usize {
+        self.out_channels * self.output_hw[0] * self.output_hw[1] * self.in_channels * self.kernel[0] * self.kernel[1]
+    }
+    fn input_len(&self) -> usize {
+        self.in_channels * self.input_hw[0] * self.input_hw[1]
+    }
+    fn output_len(&self) -> usize {
+        self.out_channels * self.output_hw[0] * self.output_hw[1]
+    }
+}
+
+/// Why a convolution cannot run as [`DirectConv`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Unsupported {
+    /// This CPU lacks AVX2 + FMA (or is not x86_64).
+    #[error("the direct convolution needs x86_64 with AVX2 and FMA")]
+    Cpu,
+    /// The geometry or layout is outside what the kernel handles.
+    #[error("unsupported convolution: {0}")]
+    Shape(&'static str),
+}
+
+/// Whether this machine can run the kernel.
+pub fn cpu_supported() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Input channels per block of the padded input: 8 for a blocked input; for an NCHW input
+/// with 3 channels (an RGB image) all three, interleaved (HWC); else 1 (NCHW as it is).
+fn in_block(input: Layout, in_channels: usize) -> usize {
+    match input {
+        Layout::Blocked => BLOCK,
+        Layout::Nchw if in_channels == 3 => 3,
+        Layout::Nchw => 1,
+    }
+}
+
+/// One convolution with its weights packed for the kernel:
+/// `[oc / 16][ic / b][kh][kw][b][16]`, `b` = [`in_block`].
+#[derive(Debug, Clone)]
+pub struct DirectConv {
+    geo: ConvGeometry,
+    input: Layout,
+    output: Layout,
+    weights: Vec<f32>,
+    bias: Vec<f32>,
+    relu: bool,
+}
+
+impl DirectConv {
+    /// Pack `kernel` (OIHW, `[oc, ic, kh, kw]`, C order) and `bias` (`[oc]`).
+    pub fn new(geo: ConvGeometry, kernel: &[f32], bias: &[f32], relu: bool, input: Layout, output: Layout) -> Result<Self, Unsupported> {
+        if !cpu_supported() {
+            return Err(Unsupported::Cpu);
+        }
+        let ConvGeometry { in_channels: ic, out_channels: oc, kernel: [kh, kw], stride: [sy, sx], .. } = geo;
+        if oc == 0 || oc % OC_TILE != 0 {
+            return Err(Unsupported::Shape("output channels not a multiple of 16"));
+        }
+        if ic == 0 || kh == 0 || kw == 0 || sy == 0 || sx == 0 || geo.output_hw[0] == 0 || geo.output_hw[1] == 0 {
+            return Err(Unsupported::Shape("empty kernel, stride or output"));
+        }
+        if input == Layout::Blocked && ic % BLOCK != 0 {
+            return Err(Unsupported::Shape("blocked input needs input channels in multiples of 8"));
+        }
+        if kernel.len() != oc * ic * kh * kw || bias.len() != oc {
+            return Err(Unsupported::Shape("kernel or bias size disagrees with the geometry"));
+        }
+        let b = in_block(input, ic);
+        let mut weights = vec![0f32; oc * ic * kh * kw];
+        let mut at = 0;
+        for ot in 0..oc / OC_TILE {
+            for cb in 0..ic / b {
+                for i in 0..kh {
+                    for j in 0..kw {
+                        for ci in 0..b {
+                            let c = cb * b + ci;
+                            for lane in 0..OC_TILE {
+                                let o = ot * OC_TILE + lane;
+                                weights[at] = kernel[((o * ic + c) * kh + i) * kw + j];
+                                at += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok(Self { geo, input, output, weights, bias: bias.to_vec(), relu })
+    }
+
+    /// The geometry.
+    pub fn geometry(&self) -> &ConvGeometry {
+        &self.geo
+    }
+
+    fn in_block(&self) -> usize {
+        in_block(self.input, self.geo.in_channels)
+    }
+
+    /// Shape of the output tensor.
+    fn output_shape(&self) -> TVec<usize> {
+        let g = &self.geo;
+        match self.output {
+            Layout::Nchw => tvec![1, g.out_channels, g.output_hw[0], g.output_hw[1]],
+            Layout::Blocked => tvec![1, g.out_channels / BLOCK, g.output_hw[0], g.output_hw[1], BLOCK],
+        }
+    }
+
+    /// Convolve `input` into `output` (layouts as built), splitting output-channel tiles over
+    /// the current tract executor. `padded` is scratch (grown here, reused across calls).
+    pub fn run(&self, input: &[f32], output: &mut [f32], padded: &mut Vec<f32>) {
+        let g = &self.geo;
+        assert_eq!(input.len(), g.input_len(), "DirectConv input size");
+        assert_eq!(output.len(), g.output_len(), "DirectConv output size");
+        self.pad_input(input, padded);
+        let padded: &[f32] = padded;
+        let unit = OC_TILE * g.output_hw[0] * g.output_hw[1];
+        // Two thresholds of work makes `par_chunks_mut` give each executor thread one chunk
+        // (one contiguous range of output-channel tiles: its weights stay in that core's cache).
+        let work = 2 * current_threading_element_threshold().max(1);
+        let result = par_chunks_mut(output, unit, work, |first, chunk| {
+            // SAFETY: cpu_supported() was checked in new(); `padded` holds the layout
+            // pad_input() wrote for this geometry; `chunk` is exactly the output of tiles
+            // `first..first + chunk.len() / unit`.
+            unsafe { self.run_tiles(padded, chunk, first..first + chunk.len() / unit) };
+            Ok(())
+        });
+        debug_assert!(result.is_ok());
+    }
+
+    /// Copy `input` into the zero-padded `[ic / b][padded_rows][padded_cols][b]`.
+    fn pad_input(&self, input: &[f32], padded: &mut Vec<f32>) {
+        let g = &self.geo;
+        let b = self.in_block();
+        let ([h, w], [pt, pl]) = (g.input_hw, g.pad_before);
+        let (rows, cols) = (g.padded_rows(), g.padded_cols());
+        let need = g.in_channels * rows * cols;
+        if padded.len() < need {
+            padded.resize(need, 0.0);
+        }
+        let row_len = cols * b;
+        // A block read from an NCHW input gathers its channels from separate planes.
+        let interleave = self.input == Layout::Nchw && b > 1;
+        for cb in 0..g.in_channels / b {
+            for r in 0..rows {
+                let dst = &mut padded[(cb * rows + r) * row_len..][..row_len];
+                match r.checked_sub(pt).filter(|&ih| ih < h) {
+                    None => dst.fill(0.0),
+                    Some(ih) => {
+                        let start = (pl * b).min(row_len);
+                        let end = ((pl + w) * b).min(row_len);
+                        dst[..start].fill(0.0);
+                        dst[end..].fill(0.0);
+                        if interleave {
+                            for (px, d) in dst[start..end].chunks_exact_mut(b).enumerate() {
+                                for (ci, d) in d.iter_mut().enumerate() {
+                                    *d = input[((cb * b + ci) * h + ih) * w + px];
+                                }
+                            }
+                        } else {
+                            let src = &input[(cb * h + ih) * w * b..][..w * b];
+                            dst[start..end].copy_from_slice(&src[..end - start]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// # Safety
+    /// AVX2 + FMA present; `padded` as `pad_input` left it; `out` holds exactly `tiles`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn run_tiles(&self, padded: &[f32], out: &mut [f32], tiles: std::ops::Range<usize>) {
+        let g = &self.geo;
+        let b = self.in_block();
+        let wo = g.output_hw[1];
+        let tile_px = tile_width(wo);
+        ROW_ACC.with_borrow_mut(|acc| {
+            if acc.len() < OC_TILE * g.wo_padded() {
+                acc.resize(OC_TILE * g.wo_padded(), 0.0);
+            }
+            let ctx = TileCtx {
+                padded: padded.as_ptr(),
+                weights: self.weights.as_ptr(),
+                acc: acc.as_mut_ptr(),
+                geo: *g,
+                block: b,
+                cols: g.padded_cols(),
+                rows: g.padded_rows(),
+            };
+            let finish = RowOut { bias: &self.bias, relu: self.relu, blocked: self.output == Layout::Blocked, first_tile: tiles.start, out: out.as_mut_ptr(), geo: *g };
+            // One output row of one tile: every input-channel block in turn over the whole row
+            // (its weights stay in L1 across the row), sums kept in the row buffer. Kernel rows
+            // that fall wholly in the top or bottom padding are skipped.
+            let row = |y: usize, ot: usize| {
+                let top = y * g.stride[0];
+                let i0 = g.pad_before[0].saturating_sub(top).min(g.kernel[0]);
+                let i1 = (g.input_hw[0] + g.pad_before[0]).saturating_sub(top).clamp(i0, g.kernel[0]);
+                for cb in 0..g.in_channels / b {
+                    let mut x = 0;
+                    while x < wo {
+                        let n = tile_px.min(wo - x);
+                        // SAFETY: x + n <= wo; the row buffer holds wo_padded points.
+                        unsafe { ctx.tile(n, ot, cb, y, x, i0..i1) };
+                        x += n;
+                    }
+                }
+                // SAFETY: the row buffer holds this row's sums; `ot` is one of this thread's.
+                unsafe { finish.row(ctx.acc, ot, y) };
+            };
+            // Output rows outermost when the padded input is the larger (early layers: a few
+            // input rows stay in cache while the tiles' weights are re-read from L2), tiles
+            // outermost when the weights are (late layers: one tile's weights stay in L2).
+            let weight_len = tiles.len() * OC_TILE * g.in_channels * g.kernel[0] * g.kernel[1];
+            if g.in_channels * g.padded_rows() * g.padded_cols() >= weight_len {
+                for y in 0..g.output_hw[0] {
+                    for ot in tiles.clone() {
+                        row(y, ot);
+                    }
+                }
+            } else {
+                for ot in tiles.clone() {
+                    for y in 0..g.output_hw[0] {
+                        row(y, ot);
+                    }
+                }
+            }
+        });
+    }
+
+    #[cfg(not(target_arch = "x86_64"))]
+    unsafe fn run_tiles(&self, _: &[f32], _: &mut [f32], _: std::ops::Range<usize>) {
+        unreachable!("DirectConv::new refuses non-x86_64 targets")
+    }
+
+    /// Plain reference convolution (for tests), NCHW in and out: `[ic, h, w]` -> `[oc, ho, wo]`.
+    pub fn reference(geo: &ConvGeometry, kernel: &[f32], bias: &[f32], relu: bool, input: &[f32]) -> Vec<f32> {
+        let ConvGeometry { in_channels: ic, out_channels: oc, kernel: [kh, kw], stride: [sy, sx], pad_before: [pt, pl], input_hw: [h, w], output_hw: [ho, wo] } = *geo;
+        let mut out = vec![0f32; oc * ho * wo];
+        for o in 0..oc {
+            for y in 0..ho {
+                for x in 0..wo {
+                    let mut sum = f64::from(bias[o]);
+                    for c in 0..ic {
+                        for i in 0..kh {
+                            for j in 0..kw {
+                                let (iy, ix) = ((y * sy + i) as isize - pt as isize, (x * sx + j) as isize - pl as isize);
+                                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
+                                    sum += f64::from(kernel[((o * ic + c) * kh + i) * kw + j]) * f64::from(input[(c * h + iy as usize) * w + ix as usize]);
+                                }
+                            }
+                        }
+                    }
+                    let v = sum as f32;
+                    out[(o * ho + y) * wo + x] = if relu { v.max(0.0) } else { v };
+                }
+            }
+        }
+        out
+    }
+}
+
+/// NCHW `[c, h, w]` -> blocked `[c / 8, h, w, 8]`.
+pub fn to_blocked(nchw: &[f32], c: usize, hw: usize) -> Vec<f32> {
+    let mut out = vec![0f32; nchw.len()];
+    for ch in 0..c {
+        for p in 0..hw {
+            out[((ch / BLOCK) * hw + p) * BLOCK + ch % BLOCK] = nchw[ch * hw + p];
+        }
+    }
+    out
+}
+
+/// Points per tile for an output row of `wo`: 6 (12 accumulators), or 5 where that divides a
+/// short row that 6 does not (no partial tile); a longer row ends with one shorter tile.
+fn tile_width(wo: usize) -> usize {
+    if wo % PX_TILE != 0 && wo <= 64 && wo % 5 == 0 {
+        5
+    } else {
+        PX_TILE
+    }
+}
+
+/// What a tile needs, as raw pointers.
+struct TileCtx {
+    padded: *const f32,
+    weights: *const f32,
+    /// Row sums, `[wo_padded][16]`.
+    acc: *mut f32,
+    geo: ConvGeometry,
+    block: usize,
+    cols: usize,
+    rows: usize,
+}
+
+/// One tile: `$n` output points (accumulators `$a` for output channels 0..8 and `$c` for
+/// 8..16 of the tile, point `$k`), over one input-channel block, all kernel taps.
+#[cfg(target_arch = "x86_64")]
+macro_rules! tile_n {
+    ($name:ident, $(($a:ident, $c:ident, $k:literal)),+) => {
+        /// # Safety
+        /// AVX2 + FMA; points `x ..` of the tile within the row; `ot`, `cb` within the geometry.
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn $name<const B: usize>(&self, ot: usize, cb: usize, y: usize, x: usize, kernel_rows: std::ops::Range<usize>) {
+            use std::arch::x86_64::{_mm256_broadcast_ss, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_setzero_ps, _mm256_storeu_ps};
+            unsafe {
+                let g = &self.geo;
+                let [kh, kw] = g.kernel;
+                let [sy, sx] = g.stride;
+                let px = sx * B;
+                let acc = self.acc.add(x * OC_TILE);
+                $(
+                    let (mut $a, mut $c) = if cb == 0 {
+                        (_mm256_setzero_ps(), _mm256_setzero_ps())
+                    } else {
+                        (_mm256_loadu_ps(acc.add($k * OC_TILE)), _mm256_loadu_ps(acc.add($k * OC_TILE + 8)))
+                    };
+                )+
+                let taps = kh * kw * B;
+                let mut w = self.weights.add(((ot * g.in_channels / B + cb) * taps + kernel_rows.start * kw * B) * OC_TILE);
+                for i in kernel_rows {
+                    let row = self.padded.add(((cb * self.rows + y * sy + i) * self.cols + x * sx) * B);
+                    for j in 0..kw {
+                        let p = row.add(j * B);
+                        for ci in 0..B {
+                            let w0 = _mm256_loadu_ps(w);
+                            let w1 = _mm256_loadu_ps(w.add(8));
+                            $(
+                                let v = _mm256_broadcast_ss(&*p.add($k * px + ci));
+                                $a = _mm256_fmadd_ps(w0, v, $a);
+                                $c = _mm256_fmadd_ps(w1, v, $c);
+                            )+
+                            w = w.add(OC_TILE);
+                        }
+                    }
+                }
+                $(
+                    _mm256_storeu_ps(acc.add($k * OC_TILE), $a);
+                    _mm256_storeu_ps(acc.add($k * OC_TILE + 8), $c);
+                )+
+            }
+        }
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+impl TileCtx {
+    tile_n!(tile6, (a0, c0, 0), (a1, c1, 1), (a2, c2, 2), (a3, c3, 3), (a4, c4, 4), (a5, c5, 5));
+    tile_n!(tile5, (a0, c0, 0), (a1, c1, 1), (a2, c2, 2), (a3, c3, 3), (a4, c4, 4));
+    tile_n!(tile4, (a0, c0, 0), (a1, c1, 1), (a2, c2, 2), (a3, c3, 3));
+    tile_n!(tile3, (a0, c0, 0), (a1, c1, 1), (a2, c2, 2));
+    tile_n!(tile2, (a0, c0, 0), (a1, c1, 1));
+    tile_n!(tile1, (a0, c0, 0));
+
+    /// `n` (1..=6) points from `x` of row `y`, output-channel tile `ot`, input block `cb`,
+    /// kernel rows `rows`.
+    ///
+    /// # Safety
+    /// As the `tileN` functions.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn tile(&self, n: usize, ot: usize, cb: usize, y: usize, x: usize, rows: std::ops::Range<usize>) {
+        macro_rules! by_width {
+            ($b:literal) => {
+                match n {
+                    6 => self.tile6::<$b>(ot, cb, y, x, rows),
+                    5 => self.tile5::<$b>(ot, cb, y, x, rows),
+                    4 => self.tile4::<$b>(ot, cb, y, x, rows),
+                    3 => self.tile3::<$b>(ot, cb, y, x, rows),
+                    2 => self.tile2::<$b>(ot, cb, y, x, rows),
+                    _ => self.tile1::<$b>(ot, cb, y, x, rows),
+                }
+            };
+        }
+        unsafe {
+            match self.block {
+                8 => by_width!(8),
+                3 => by_width!(3),
+                _ => by_width!(1),
+            }
+        }
+    }
+}
+
+/// Writes a finished row of sums: bias, ReLU, output layout.
+struct RowOut<'a> {
+    bias: &'a [f32],
+    relu: bool,
+    blocked: bool,
+    first_tile: usize,
+    /// Output of tiles `first_tile..`.
+    out: *mut f32,
+    geo: ConvGeometry,
+}
+
+impl RowOut<'_> {
+    /// # Safety
+    /// AVX2; `acc` holds the sums of row `y` of tile `ot` (`[wo][16]`), one of the tiles `out`
+    /// starts at.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn row(&self, acc: *const f32, ot: usize, y: usize) {
+        use std::arch::x86_64::{_mm256_add_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_setzero_ps, _mm256_storeu_ps};
+        let [ho, wo] = self.geo.output_hw;
+        let local = ot - self.first_tile;
+        unsafe {
+            let zero = _mm256_setzero_ps();
+            for half in 0..2 {
+                let bias = _mm256_loadu_ps(self.bias.as_ptr().add(ot * OC_TILE + half * BLOCK));
+                for x in 0..wo {
+                    let mut v = _mm256_add_ps(_mm256_loadu_ps(acc.add(x * OC_TILE + half * BLOCK)), bias);
+                    if self.relu {
+                        v = _mm256_max_ps(v, zero);
+                    }
+                    if self.blocked {
+                        // [oc / 8][ho][wo][8], from this thread's first tile.
+                        _mm256_storeu_ps(self.out.add((((local * 2 + half) * ho + y) * wo + x) * BLOCK), v);
+                    } else {
+                        let mut lanes = [0f32; BLOCK];
+                        _mm256_storeu_ps(lanes.as_mut_ptr(), v);
+                        for (l, v) in lanes.iter().enumerate() {
+                            *self.out.add((local * OC_TILE + half * BLOCK + l) * ho * wo + y * wo + x) = *v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+thread_local! {
+    /// Padded-input scratch of the thread that evaluates the graph (grown to the largest layer
+    /// on the first run, then reused: no allocation per run after that).
+    static PADDED: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// Row sums of the tile being computed, per computing thread (grown once, then reused).
+    static ROW_ACC: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// [`DirectConv`] as a tract op: one input, one output, layouts as built.
+#[derive(Debug, Clone)]
+pub struct DirectConvOp(pub Arc<DirectConv>);
+
+impl PartialEq for DirectConvOp {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+impl Eq for DirectConvOp {}
+
+impl Op for DirectConvOp {
+    fn name(&self) -> StaticName {
+        "DirectConv".into()
+    }
+
+    fn info(&self) -> TractResult<Vec<String>> {
+        Ok(vec![format!("{:?} {:?}->{:?} relu={}", self.0.geo, self.0.input, self.0.output, self.0.relu)])
+    }
+
+    fn validation(&self) -> Validation {
+        Validation::Rounding
+    }
+
+    fn as_typed(&self) -> Option<&dyn TypedOp> {
+        Some(self)
+    }
+}
+
+impl EvalOp for DirectConvOp {
+    fn eval_out_of_plan(&self, inputs: TVec<TValue>) -> TractResult<Option<TVec<TValue>>> {
+        Ok(Some(self.eval(&EvalContext::out_of_plan(), inputs)?))
+    }
+
+    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        let input = inputs.first().ok_or_else(|| TractError::msg("DirectConv: no input"))?;
+        let input = input.try_as_plain_ram()?;
+        let input = input.as_slice::<f32>()?;
+        // SAFETY: run() writes every element (all channels, rows and points).
+        let mut output = unsafe { Tensor::uninitialized::<f32>(&self.0.output_shape())? };
+        {
+            let mut view = output.try_as_plain_ram_mut()?;
+            let out = view.as_slice_mut::<f32>()?;
+            PADDED.with_borrow_mut(|padded| self.0.run(input, out, padded));
+        }
+        Ok(tvec!(TValue::from(output)))
+    }
+}
+
+impl TypedOp for DirectConvOp {
+    fn as_op(&self) -> &dyn Op {
+        self
+    }
+
+    fn as_op_mut(&mut self) -> &mut dyn Op {
+        self
+    }
+
+    fn output_facts(&self, _inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        Ok(tvec!(TypedFact::dt_shape(DatumType::F32, self.0.output_shape())))
+    }
+
+    fn cost(&self, _inputs: &[&TypedFact]) -> TractResult<TVec<(Cost, TDim)>> {
+        Ok(tvec!((Cost::FMA(DatumType::F32), TDim::from(self.0.geo.macs()))))
+    }
+}
+
+/// The geometry of `conv` on `input_shape` if the direct kernel handles it.
+fn geometry_of(conv: &Conv, input_shape: &[usize]) -> Option<ConvGeometry> {
+    let spec = &conv.pool_spec;
+    if conv.q_params.is_some() || conv.group != 1 || conv.kernel_fmt != KernelFormat::OIHW || spec.data_format != DataFormat::NCHW || spec.rank() != 2 {
+        return None;
+    }
+    if spec.dilations().iter().any(|&d| d != 1) || spec.output_channels % OC_TILE != 0 {
+        return None;
+    }
+    let [n, ic, h, w] = *input_shape else { return None };
+    if n != 1 || ic != spec.input_channels {
+        return None;
+    }
+    let pads = spec.computed_padding(&[h, w]);
+    Some(ConvGeometry {
+        in_channels: ic,
+        out_channels: spec.output_channels,
+        kernel: [spec.kernel_shape[0], spec.kernel_shape[1]],
+        stride: [spec.stride(0), spec.stride(1)],
+        pad_before: [pads[0].pad_before, pads[1].pad_before],
+        input_hw: [h, w],
+        output_hw: [pads[0].convoluted, pads[1].convoluted],
+    })
+}
+
+/// A convolution the kernel takes: its geometry, constant kernel and bias, and the ReLU after
+/// it (if any).
+struct Candidate {
+    conv: usize,
+    relu: Option<usize>,
+    geo: ConvGeometry,
+    kernel: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+impl Candidate {
+    /// The node whose output the rest of the graph reads.
+    fn last(&self) -> usize {
+        self.relu.unwrap_or(self.conv)
+    }
+}
+
+fn candidate(model: &TypedModel, id: usize) -> TractResult<Option<Candidate>> {
+    let node = model.node(id);
+    let Some(conv) = node.op_as::<Conv>() else { return Ok(None) };
+    if node.inputs.len() != 3 {
+        return Ok(None);
+    }
+    let input = model.outlet_fact(node.inputs[0])?;
+    let Some(shape) = input.shape.as_concrete() else { return Ok(None) };
+    if input.datum_type != DatumType::F32 {
+        return Ok(None);
+    }
+    let Some(geo) = geometry_of(conv, shape) else { return Ok(None) };
+    let (Some(kernel), Some(bias)) = (model.outlet_fact(node.inputs[1])?.konst.clone(), model.outlet_fact(node.inputs[2])?.konst.clone()) else {
+        return Ok(None);
+    };
+    if kernel.datum_type() != DatumType::F32 || bias.datum_type() != DatumType::F32 {
+        return Ok(None);
+    }
+    let kernel = kernel.try_as_plain_ram()?.as_slice::<f32>()?.to_vec();
+    let bias = bias.try_as_plain_ram()?.as_slice::<f32>()?.to_vec();
+    let bias = if bias.len() == 1 { vec![bias[0]; geo.out_channels] } else { bias };
+    Ok(Some(Candidate { conv: id, relu: relu_successor(model, id)?, geo, kernel, bias }))
+}
+
+/// The single consumer of `node`'s only output, if it has exactly one and is not a model output.
+fn sole_successor(model: &TypedModel, node: usize) -> TractResult<Option<usize>> {
+    let [only] = model.node(node).outputs.as_slice() else { return Ok(None) };
+    let [succ] = only.successors.as_slice() else { return Ok(None) };
+    if model.output_outlets()?.iter().any(|o| o.node == node) {
+        return Ok(None);
+    }
+    Ok(Some(succ.node))
+}
+
+/// Whether `node`'s output feeds only a `Max(x, 0)` (an ONNX Relu after tract's declutter);
+/// returns that node's id.
+fn relu_successor(model: &TypedModel, node: usize) -> TractResult<Option<usize>> {
+    let Some(succ) = sole_successor(model, node)? else { return Ok(None) };
+    let succ = model.node(succ);
+    let Some(bin) = succ.op_as::<TypedBinOp>() else { return Ok(None) };
+    if !bin.0.is::<Max>() || succ.inputs.len() != 2 {
+        return Ok(None);
+    }
+    let Some(other) = succ.inputs.iter().find(|i| i.node != node) else { return Ok(None) };
+    let Some(konst) = model.outlet_fact(*other)?.konst.clone() else { return Ok(None) };
+    let zero = konst.datum_type() == DatumType::F32 && konst.len() == 1 && konst.try_as_plain_ram()?.as_slice::<f32>()?[0] == 0.0;
+    Ok(zero.then_some(succ.id))
+}
+
+/// Replace every chain of f32 `Conv`s (+ ReLU) of `model` that the direct kernel handles
+/// (constant kernel and bias, 16n output channels, batch 1) by [`DirectConvOp`]s, blocked in
+/// between. Returns how many convolutions were replaced. Run it on a decluttered model, before
+/// `into_optimized()`.
+pub fn rewrite_convs(model: &mut TypedModel) -> TractResult<usize> {
+    if !cpu_supported() {
+        return Ok(0);
+    }
+    let mut replaced = 0;
+    loop {
+        // One chain per pass: the first candidate in evaluation order that does not read from
+        // another candidate, and the candidates that follow it one to one.
+        let mut chain: Vec<Candidate> = Vec::new();
+        for id in model.eval_order()? {
+            let Some(first) = candidate(model, id)? else { continue };
+            chain.push(first);
+            while let Some(next) = sole_successor(model, chain[chain.len() - 1].last())? {
+                let Some(next) = candidate(model, next)? else { break };
+                if model.node(next.conv).inputs[0] != OutletId::new(chain[chain.len() - 1].last(), 0) || next.geo.in_channels % BLOCK != 0 {
+                    break;
+                }
+                chain.push(next);
+            }
+            break;
+        }
+        if chain.is_empty() {
+            return Ok(replaced);
+        }
+        let mut patch = TypedModelPatch::default();
+        let mut wire = patch.tap_model(model, model.node(chain[0].conv).inputs[0])?;
+        for (ix, c) in chain.iter().enumerate() {
+            let input = if ix == 0 { Layout::Nchw } else { Layout::Blocked };
+            let output = if ix + 1 == chain.len() { Layout::Nchw } else { Layout::Blocked };
+            let direct = DirectConv::new(c.geo, &c.kernel, &c.bias, c.relu.is_some(), input, output).map_err(TractError::new)?;
+            wire = patch.wire_node(format!("{}.direct", model.node(c.conv).name), DirectConvOp(Arc::new(direct)), &[wire])?[0];
+        }
+        let last = chain[chain.len() - 1].last();
+        patch.shunt_outside(model, last.into(), wire)?;
+        patch.apply(model)?;
+        replaced += chain.len();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seeded(n: usize, seed: u64) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (0..n)
+            .map(|_| {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+            })
+            .collect()
+    }
+
+    fn geometry(ic: usize, oc: usize, k: usize, s: usize, h: usize, w: usize) -> ConvGeometry {
+        let pad = k / 2;
+        let out = |n: usize| (n + 2 * pad - k) / s + 1;
+        ConvGeometry { in_channels: ic, out_channels: oc, kernel: [k, k], stride: [s, s], pad_before: [pad, pad], input_hw: [h, w], output_hw: [out(h), out(w)] }
+    }
+
+    fn worst(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter().zip(b).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max)
+    }
+
+    /// Every layout combination against the plain reference.
+    fn check(geo: ConvGeometry) {
+        if !cpu_supported() {
+            return;
+        }
+        let kernel = seeded(geo.out_channels * geo.in_channels * geo.kernel[0] * geo.kernel[1], 1);
+        let bias = seeded(geo.out_channels, 2);
+        let input = seeded(geo.input_len(), 3);
+        let hw_in = geo.input_hw[0] * geo.input_hw[1];
+        let hw_out = geo.output_hw[0] * geo.output_hw[1];
+        for relu in [false, true] {
+            let want = DirectConv::reference(&geo, &kernel, &bias, relu, &input);
+            for (lin, lout) in [(Layout::Nchw, Layout::Nchw), (Layout::Nchw, Layout::Blocked), (Layout::Blocked, Layout::Nchw), (Layout::Blocked, Layout::Blocked)] {
+                if lin == Layout::Blocked && geo.in_channels % BLOCK != 0 {
+                    continue;
+                }
+                let conv = DirectConv::new(geo, &kernel, &bias, relu, lin, lout).unwrap();
+                let x = if lin == Layout::Blocked { to_blocked(&input, geo.in_channels, hw_in) } else { input.clone() };
+                let mut got = vec![f32::NAN; want.len()];
+                conv.run(&x, &mut got, &mut Vec::new());
+                let want = if lout == Layout::Blocked { to_blocked(&want, geo.out_channels, hw_out) } else { want.clone() };
+                let d = worst(&want, &got);
+                assert!(d < 1e-4, "{geo:?} {lin:?}->{lout:?} relu={relu}: max |diff| {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn matches_reference_on_encoder_like_shapes() {
+        check(geometry(3, 32, 7, 2, 24, 40));
+        check(geometry(8, 16, 7, 1, 12, 33));
+        check(geometry(16, 32, 5, 2, 13, 29));
+        check(geometry(16, 16, 3, 1, 8, 10));
+        check(geometry(24, 16, 3, 2, 15, 20));
+        check(geometry(8, 16, 1, 1, 5, 9));
+        check(geometry(3, 16, 3, 1, 1, 1));
+    }
+}
