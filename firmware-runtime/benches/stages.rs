@@ -1,6 +1,8 @@
 //! One bench per runtime stage: preprocess (RGB8 -> NCHW f32), encode and policy (tract, with
 //! the exported test models if present), serialise (SET_POSITION_TARGET_LOCAL_NED into a stack
-//! buffer) and the pure control decision (observe + outputs). Run with
+//! buffer) and the pure control decision (observe + outputs). The encoder is benched on each
+//! convolution path in the same run (Winograd + direct, the default; direct only; tract's own
+//! im2col, the path before both), so their ratio is not left to machine noise. Run with
 //! `cargo bench -p firmware-runtime --bench stages`; tract stages need
 //! `$FLIGHTD_TEST_MODELS` (default `<workspace>/target/test-models`).
 
@@ -15,7 +17,7 @@ use firmware_runtime::control::ports::{AutopilotEvent, AutopilotHeartbeat, Frame
 use firmware_runtime::control::setpoint::VelocitySetpoint;
 use firmware_runtime::inference::backend::Backend;
 use firmware_runtime::inference::preprocess::{rgb8_to_nchw, Normalisation};
-use firmware_runtime::inference::tract::TractBackend;
+use firmware_runtime::inference::tract::{TractBackend, TractOptions};
 use firmware_runtime::link::codec::{self, Sender};
 use mavlink::MAVLinkV2MessageRaw;
 
@@ -44,15 +46,28 @@ fn stages(c: &mut Criterion) {
     });
 
     let models = std::env::var_os("FLIGHTD_TEST_MODELS").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("target/test-models"));
-    match TractBackend::load(&models.join("encoder.onnx"), &models.join("avoid_policy.onnx")) {
-        Ok(mut backend) => {
-            let mut features = [0f32; 256];
-            c.bench_function("encode_tract", |b| b.iter(|| backend.encode(black_box(&rgb), &mut features).map(|_| ())));
-            let window = [[0.5f32; 256]; 5];
-            let mut q = [0f32; 5];
-            c.bench_function("policy_tract", |b| b.iter(|| backend.policy(black_box(&window), &mut q)));
+    let (encoder, policy) = (models.join("encoder.onnx"), models.join("avoid_policy.onnx"));
+    let paths = [
+        ("encode_tract", TractOptions::default()),
+        ("encode_tract_direct_only", TractOptions { winograd: false, ..TractOptions::default() }),
+        ("encode_tract_im2col", TractOptions { direct_conv: false, winograd: false, ..TractOptions::default() }),
+    ];
+    for (name, options) in paths {
+        match TractBackend::load_with(&encoder, &policy, &options) {
+            Ok(mut backend) => {
+                let mut features = [0f32; 256];
+                c.bench_function(name, |b| b.iter(|| backend.encode(black_box(&rgb), &mut features).map(|_| ())));
+                if name == "encode_tract" {
+                    let window = [[0.5f32; 256]; 5];
+                    let mut q = [0f32; 5];
+                    c.bench_function("policy_tract", |b| b.iter(|| backend.policy(black_box(&window), &mut q)));
+                }
+            }
+            Err(e) => {
+                eprintln!("skipping tract benches: {e}");
+                break;
+            }
         }
-        Err(e) => eprintln!("skipping tract benches: {e}"),
     }
 }
 

@@ -70,7 +70,8 @@ enum Command {
     },
     /// Latency of the encoder, the policy and the full tick (preprocess + encode + policy +
     /// setpoint serialisation) with tract, on this machine. With --json the last line is one
-    /// JSON object: {"encoder"|"policy"|"tick": {p50_ms, p99_ms, max_ms, allocs_per_run}, ...}.
+    /// JSON object: {"encoder"|"policy"|"tick": {p50_ms, p99_ms, max_ms, allocs_per_run},
+    /// "samples_ms": {stage: [ms, ...]}, "threads", "conv", ...}.
     Bench {
         /// Timed runs per stage (after 3 warm-up runs).
         #[arg(long, default_value_t = 50)]
@@ -82,9 +83,10 @@ enum Command {
         /// tract's matrix products and the direct convolutions split across).
         #[arg(long, default_value_t = 1)]
         threads: usize,
-        /// Convolution path: `direct` (the AVX2 direct kernel, default) or `tract` (tract's own
-        /// im2col + matrix product, the path before it), for same-run comparisons.
-        #[arg(long, value_enum, default_value_t = ConvPath::Direct)]
+        /// Convolution path: `winograd` (default: stride-1 layers as Winograd F(2x2), the rest
+        /// on the direct AVX2 kernel), `direct` (all on the direct kernel) or `tract` (tract's own
+        /// im2col + matrix product, the path before both), for same-run comparisons.
+        #[arg(long, value_enum, default_value_t = ConvPath::Winograd)]
         conv: ConvPath,
         /// Also print where each run's time goes, per graph node, to stderr.
         #[arg(long)]
@@ -107,6 +109,7 @@ enum Command {
 /// Which convolution implementation `bench` loads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 enum ConvPath {
+    Winograd,
     Direct,
     Tract,
 }
@@ -195,14 +198,16 @@ struct StageStats {
     allocs_per_run: f64,
 }
 
-fn stats(mut ms: Vec<f64>, allocs: u64) -> StageStats {
+fn stats(ms: &[f64], allocs: u64) -> StageStats {
     let n = ms.len().max(1);
+    let mut ms = ms.to_vec();
     ms.sort_by(f64::total_cmp);
     let at = |p: f64| ms.get(((ms.len().saturating_sub(1)) as f64 * p).round() as usize).copied().unwrap_or(f64::NAN);
     StageStats { p50_ms: at(0.5), p99_ms: at(0.99), max_ms: at(1.0), allocs_per_run: allocs as f64 / n as f64 }
 }
 
-fn time_stage(iterations: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<StageStats> {
+/// Warm up 3 runs, then time `iterations` runs: the statistics and the raw samples (ms).
+fn time_stage(iterations: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<(StageStats, Vec<f64>)> {
     for _ in 0..3 {
         f()?;
     }
@@ -214,7 +219,7 @@ fn time_stage(iterations: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> a
         ms.push(t.elapsed().as_secs_f64() * 1e3); // within capacity: no allocation counted
     }
     let allocs = ALLOCS.load(Ordering::Relaxed) - a0;
-    Ok(stats(ms, allocs))
+    Ok((stats(&ms, allocs), ms))
 }
 
 fn bench(args: &BenchArgs) -> anyhow::Result<()> {
@@ -224,7 +229,7 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         config.models.dir = Some(dir.clone());
     }
     let (encoder, policy) = config.model_paths();
-    let options = TractOptions { threads, direct_conv: conv == ConvPath::Direct };
+    let options = TractOptions { threads, direct_conv: conv != ConvPath::Tract, winograd: conv == ConvPath::Winograd };
     let mut backend =
         TractBackend::load_with(&encoder, &policy, &options).with_context(|| format!("loading {} and {}", encoder.display(), policy.display()))?;
     // A deterministic textured frame (the cost does not depend on content).
@@ -232,14 +237,14 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     let mut features: Features = [0.0; 256];
     let mut window: WindowTensor = [[0.5; 256]; 5];
     let mut q = [0.0f32; 5];
-    let enc = time_stage(iterations, || {
+    let (enc, enc_ms) = time_stage(iterations, || {
         backend.encode(&rgb, &mut features).map(|_| ()).map_err(anyhow::Error::from)
     })?;
-    let pol = time_stage(iterations, || backend.policy(&window, &mut q).map_err(anyhow::Error::from))?;
+    let (pol, pol_ms) = time_stage(iterations, || backend.policy(&window, &mut q).map_err(anyhow::Error::from))?;
     let mut sender = Sender { system_id: 1, component_id: 191, sequence: 0 };
     let mut raw = mavlink::MAVLinkV2MessageRaw::new();
     let mut sent_bytes = 0usize;
-    let tick = time_stage(iterations, || {
+    let (tick, tick_ms) = time_stage(iterations, || {
         backend.encode(&rgb, &mut features)?;
         window.rotate_left(1);
         window[4] = features;
@@ -263,10 +268,11 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     let report = serde_json::json!({
         "encoder": enc, "policy": pol, "tick": tick,
         "threads": threads, "iterations": iterations, "backend": "tract-onnx 0.23",
-        "conv": match conv { ConvPath::Direct => "direct", ConvPath::Tract => "tract" },
+        "conv": match conv { ConvPath::Winograd => "winograd", ConvPath::Direct => "direct", ConvPath::Tract => "tract" },
         "direct_convs": backend.encoder_direct_convs(),
         "models": config.models.dir.as_ref().map(|d| d.display().to_string()),
         "setpoint_bytes": sent_bytes / (iterations + 3),
+        "samples_ms": { "encoder": enc_ms, "policy": pol_ms, "tick": tick_ms },
     });
     if !json {
         for (name, s) in [("encoder", &report["encoder"]), ("policy", &report["policy"]), ("tick", &report["tick"])] {

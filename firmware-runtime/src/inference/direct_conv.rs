@@ -28,6 +28,8 @@ use tract_onnx::tract_core::ops::math::Max;
 use tract_onnx::tract_core::ops::nn::DataFormat;
 use tract_onnx::tract_core::tract_linalg::multithread::{current_threading_element_threshold, par_chunks_mut};
 
+use super::winograd::WinogradConv;
+
 /// Channels per block of the blocked layout (one AVX2 vector).
 pub const BLOCK: usize = 8;
 /// Output channels per tile (two vectors of weights per step).
@@ -182,15 +184,6 @@ impl DirectConv {
 
     fn in_block(&self) -> usize {
         in_block(self.input, self.geo.in_channels)
-    }
-
-    /// Shape of the output tensor.
-    fn output_shape(&self) -> TVec<usize> {
-        let g = &self.geo;
-        match self.output {
-            Layout::Nchw => tvec![1, g.out_channels, g.output_hw[0], g.output_hw[1]],
-            Layout::Blocked => tvec![1, g.out_channels / BLOCK, g.output_hw[0], g.output_hw[1], BLOCK],
-        }
     }
 
     /// Convolve `input` into `output` (layouts as built), splitting output-channel tiles over
@@ -523,9 +516,52 @@ thread_local! {
     static ROW_ACC: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
-/// [`DirectConv`] as a tract op: one input, one output, layouts as built.
+/// One replaced convolution: direct, or Winograd for stride-1 layers.
 #[derive(Debug, Clone)]
-pub struct DirectConvOp(pub Arc<DirectConv>);
+pub enum ConvKernel {
+    /// [`DirectConv`].
+    Direct(DirectConv),
+    /// [`WinogradConv`].
+    Winograd(WinogradConv),
+}
+
+impl ConvKernel {
+    /// The geometry.
+    pub fn geometry(&self) -> &ConvGeometry {
+        match self {
+            ConvKernel::Direct(c) => &c.geo,
+            ConvKernel::Winograd(c) => c.geometry(),
+        }
+    }
+
+    fn output_layout(&self) -> Layout {
+        match self {
+            ConvKernel::Direct(c) => c.output,
+            ConvKernel::Winograd(c) => c.output_layout(),
+        }
+    }
+
+    /// Shape of the output tensor.
+    fn output_shape(&self) -> TVec<usize> {
+        let g = self.geometry();
+        match self.output_layout() {
+            Layout::Nchw => tvec![1, g.out_channels, g.output_hw[0], g.output_hw[1]],
+            Layout::Blocked => tvec![1, g.out_channels / BLOCK, g.output_hw[0], g.output_hw[1], BLOCK],
+        }
+    }
+
+    /// Run on `input` into `output` (layouts as built); `padded` is scratch.
+    pub fn run(&self, input: &[f32], output: &mut [f32], padded: &mut Vec<f32>) {
+        match self {
+            ConvKernel::Direct(c) => c.run(input, output, padded),
+            ConvKernel::Winograd(c) => c.run(input, output, padded),
+        }
+    }
+}
+
+/// [`ConvKernel`] as a tract op: one input, one output, layouts as built.
+#[derive(Debug, Clone)]
+pub struct DirectConvOp(pub Arc<ConvKernel>);
 
 impl PartialEq for DirectConvOp {
     fn eq(&self, other: &Self) -> bool {
@@ -536,11 +572,14 @@ impl Eq for DirectConvOp {}
 
 impl Op for DirectConvOp {
     fn name(&self) -> StaticName {
-        "DirectConv".into()
+        match *self.0 {
+            ConvKernel::Direct(_) => "DirectConv".into(),
+            ConvKernel::Winograd(_) => "WinogradConv".into(),
+        }
     }
 
     fn info(&self) -> TractResult<Vec<String>> {
-        Ok(vec![format!("{:?} {:?}->{:?} relu={}", self.0.geo, self.0.input, self.0.output, self.0.relu)])
+        Ok(vec![format!("{:?} -> {:?}", self.0.geometry(), self.0.output_layout())])
     }
 
     fn validation(&self) -> Validation {
@@ -586,7 +625,7 @@ impl TypedOp for DirectConvOp {
     }
 
     fn cost(&self, _inputs: &[&TypedFact]) -> TractResult<TVec<(Cost, TDim)>> {
-        Ok(tvec!((Cost::FMA(DatumType::F32), TDim::from(self.0.geo.macs()))))
+        Ok(tvec!((Cost::FMA(DatumType::F32), TDim::from(self.0.geometry().macs()))))
     }
 }
 
@@ -683,9 +722,10 @@ fn relu_successor(model: &TypedModel, node: usize) -> TractResult<Option<usize>>
 
 /// Replace every chain of f32 `Conv`s (+ ReLU) of `model` that the direct kernel handles
 /// (constant kernel and bias, 16n output channels, batch 1) by [`DirectConvOp`]s, blocked in
-/// between. Returns how many convolutions were replaced. Run it on a decluttered model, before
-/// `into_optimized()`.
-pub fn rewrite_convs(model: &mut TypedModel) -> TractResult<usize> {
+/// between; with `winograd`, stride-1 3x3, 5x5 and 7x7 layers with a blocked input run as
+/// [`WinogradConv`]. Returns how many convolutions were replaced. Run it on a decluttered model,
+/// before `into_optimized()`.
+pub fn rewrite_convs(model: &mut TypedModel, winograd: bool) -> TractResult<usize> {
     if !cpu_supported() {
         return Ok(0);
     }
@@ -714,8 +754,13 @@ pub fn rewrite_convs(model: &mut TypedModel) -> TractResult<usize> {
         for (ix, c) in chain.iter().enumerate() {
             let input = if ix == 0 { Layout::Nchw } else { Layout::Blocked };
             let output = if ix + 1 == chain.len() { Layout::Nchw } else { Layout::Blocked };
-            let direct = DirectConv::new(c.geo, &c.kernel, &c.bias, c.relu.is_some(), input, output).map_err(TractError::new)?;
-            wire = patch.wire_node(format!("{}.direct", model.node(c.conv).name), DirectConvOp(Arc::new(direct)), &[wire])?[0];
+            let relu = c.relu.is_some();
+            let wino = if winograd && input == Layout::Blocked { WinogradConv::new(c.geo, &c.kernel, &c.bias, relu, output).ok() } else { None };
+            let (kernel, suffix) = match wino {
+                Some(w) => (ConvKernel::Winograd(w), "winograd"),
+                None => (ConvKernel::Direct(DirectConv::new(c.geo, &c.kernel, &c.bias, relu, input, output).map_err(TractError::new)?), "direct"),
+            };
+            wire = patch.wire_node(format!("{}.{suffix}", model.node(c.conv).name), DirectConvOp(Arc::new(kernel)), &[wire])?[0];
         }
         let last = chain[chain.len() - 1].last();
         patch.shunt_outside(model, last.into(), wire)?;
@@ -773,6 +818,64 @@ mod tests {
                 let d = worst(&want, &got);
                 assert!(d < 1e-4, "{geo:?} {lin:?}->{lout:?} relu={relu}: max |diff| {d}");
             }
+        }
+    }
+
+    /// Table 2's ten convolutions (+ ReLU), He-initialised so activations keep their scale, on
+    /// a 48x64 image: tract's own path against the rewritten graph, direct only and with
+    /// Winograd. Guards the chain rewrite (layouts between ops) and the kernels' rounding on
+    /// the real layer sequence (the test encoder's sigmoid output is too flat to show either).
+    #[test]
+    fn rewritten_encoder_chain_matches_tract() {
+        use tract_onnx::prelude::{IntoRunnable, SpecialOps};
+        use tract_onnx::tract_core::ops::cnn::{PaddingSpec, PoolSpec};
+        if !cpu_supported() {
+            return;
+        }
+        let layers = [(3, 32, 7, 2), (32, 32, 7, 1), (32, 64, 5, 2), (64, 64, 5, 1), (64, 128, 3, 2), (128, 128, 3, 1), (128, 256, 3, 2), (256, 256, 3, 1), (256, 128, 3, 2), (128, 128, 3, 1)];
+        let (h, w) = (48, 64);
+        let mut model = TypedModel::default();
+        let mut x = model.add_source("image", TypedFact::dt_shape(DatumType::F32, [1, 3, h, w])).unwrap();
+        let zero = model.add_const("zero", Tensor::from_shape(&[1, 1, 1, 1], &[0f32]).unwrap()).unwrap();
+        for (ix, &(ic, oc, k, st)) in layers.iter().enumerate() {
+            let a = (6.0 / (ic * k * k) as f32).sqrt() * 2.0;
+            let kernel: Vec<f32> = seeded(oc * ic * k * k, ix as u64 + 10).iter().map(|v| v * a).collect();
+            let kernel = model.add_const(format!("k{ix}"), Tensor::from_shape(&[oc, ic, k, k], &kernel).unwrap()).unwrap();
+            let bias = model.add_const(format!("b{ix}"), Tensor::from_shape(&[oc], &seeded(oc, ix as u64 + 50).iter().map(|v| v * 0.1).collect::<Vec<_>>()).unwrap()).unwrap();
+            let pad = k / 2;
+            let conv = Conv {
+                pool_spec: PoolSpec {
+                    data_format: DataFormat::NCHW,
+                    kernel_shape: tvec![k, k],
+                    padding: PaddingSpec::Explicit(tvec![pad, pad], tvec![pad, pad]),
+                    dilations: None,
+                    strides: Some(tvec![st, st]),
+                    input_channels: ic,
+                    output_channels: oc,
+                },
+                kernel_fmt: KernelFormat::OIHW,
+                group: 1,
+                q_params: None,
+            };
+            x = model.wire_node(format!("conv{ix}"), conv, &[x, kernel, bias]).unwrap()[0];
+            x = model.wire_node(format!("relu{ix}"), tract_onnx::tract_core::ops::math::max(), &[x, zero]).unwrap()[0];
+        }
+        model.select_output_outlets(&[x]).unwrap();
+        let image = Tensor::from_shape(&[1, 3, h, w], &seeded(3 * h * w, 99).iter().map(|v| v + 0.5).collect::<Vec<_>>()).unwrap();
+        let run = |m: TypedModel| -> Vec<f32> {
+            let out = m.into_optimized().unwrap().into_runnable().unwrap().run(tvec![image.clone().into()]).unwrap();
+            out[0].try_as_plain_ram().unwrap().as_slice::<f32>().unwrap().to_vec()
+        };
+        let want = run(model.clone());
+        let peak = want.iter().fold(0f32, |m, v| m.max(v.abs()));
+        assert!(peak > 0.1, "activations vanished (peak {peak}): the test would not test anything");
+        for winograd in [false, true] {
+            let mut m = model.clone().into_decluttered().unwrap();
+            assert_eq!(rewrite_convs(&mut m, winograd).unwrap(), layers.len());
+            let got = run(m);
+            let d = worst(&want, &got);
+            eprintln!("winograd={winograd}: max |diff| {d:e}, peak {peak}, relative {:e}", d / peak);
+            assert!(d <= 1e-4 * peak, "winograd={winograd}: max |diff| {d} vs peak {peak}");
         }
     }
 

@@ -8,4 +8,5 @@ pub mod npy;
 pub mod preprocess;
 pub mod tract;
 pub mod verify;
+pub mod winograd;
 pub mod worker;

@@ -30,11 +30,14 @@ pub struct TractOptions {
     /// Run the convolutions with [`direct_conv`] (x86_64 with AVX2 + FMA; elsewhere, or when
     /// false, tract's own lazy im2col + matrix product).
     pub direct_conv: bool,
+    /// With `direct_conv`: stride-1 3x3/5x5/7x7 layers as Winograd F(2x2, r x r)
+    /// ([`super::winograd`]).
+    pub winograd: bool,
 }
 
 impl Default for TractOptions {
     fn default() -> Self {
-        Self { threads: 1, direct_conv: true }
+        Self { threads: 1, direct_conv: true, winograd: true }
     }
 }
 
@@ -150,7 +153,7 @@ impl TractModel {
         let mut direct_convs = 0;
         if options.direct_conv {
             typed = typed.into_decluttered().map_err(|e| load_err(path, e))?;
-            direct_convs = direct_conv::rewrite_convs(&mut typed).map_err(|e| load_err(path, e))?;
+            direct_convs = direct_conv::rewrite_convs(&mut typed, options.winograd).map_err(|e| load_err(path, e))?;
             tracing::debug!(path = %path.display(), direct_convs, "convolutions on the direct kernel");
         }
         let optimized = typed.into_optimized().map_err(|e| load_err(path, e))?;
