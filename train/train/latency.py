@@ -189,6 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
 
     samples: dict[str, dict[str, list[float]]] = {}
+    summaries: dict[str, dict[str, list[dict]]] = {}  # binaries too old to print raw samples
     allocs: dict[str, dict[str, float]] = {}
 
     def add(row: str, stage: str, ms: Sequence[float]) -> None:
@@ -197,7 +198,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     def ours(row: str, threads: int, extra: Sequence[str] = (), binary: str = cfg.flightd) -> None:
         r = _flightd(binary, models, threads, per_round, extra)
         for stage in ("encoder", "policy", "tick"):
-            add(row, stage, r["samples_ms"][stage] if "samples_ms" in r else [r[stage]["p99_ms"]])
+            if "samples_ms" in r:
+                add(row, stage, r["samples_ms"][stage])
+            else:
+                summaries.setdefault(row, {}).setdefault(stage, []).append(r[stage])
         allocs[row] = {k: r[k]["allocs_per_run"] for k in ("encoder", "policy", "tick")}
 
     for _ in range(cfg.rounds):
@@ -215,6 +219,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             ours("baseline/1", 1, binary=cfg.baseline)
 
     rows = {name: {stage: _pct(ms) for stage, ms in stages.items()} for name, stages in samples.items()}
+    for name, stages in summaries.items():
+        # Per-round statistics only: median of the p50s, worst p99 and max.
+        rows[name] = {
+            stage: {"p50_ms": float(np.median([s["p50_ms"] for s in ss])), "p99_ms": max(s["p99_ms"] for s in ss), "max_ms": max(s["max_ms"] for s in ss), "n": per_round * len(ss)}
+            for stage, ss in stages.items()
+        }
     ratios: dict[str, dict[str, dict[str, float]]] = {}
     for name, r in rows.items():
         threads = name.rsplit("/", 1)[1]

@@ -19,7 +19,7 @@ use firmware_runtime::control::ports::{FramedSetpoint, SetpointFrame};
 use firmware_runtime::control::setpoint::select;
 use firmware_runtime::control::window::{Features, WindowTensor};
 use firmware_runtime::inference::backend::Backend;
-use firmware_runtime::inference::tract::{TractBackend, TractOptions};
+use firmware_runtime::inference::tract::{TractBackend, TractOptions, MAX_THREADS};
 use firmware_runtime::link::codec::{self, Sender};
 use firmware_runtime::inference::verify::{verify_model, TOLERANCE};
 use firmware_runtime::runtime::{self, Signals};
@@ -224,6 +224,12 @@ fn time_stage(iterations: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> a
 
 fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     let &BenchArgs { iterations, threads, conv, profile, json, .. } = args;
+    if !(1..=MAX_THREADS).contains(&threads) {
+        anyhow::bail!("--threads {threads}: use 1 to {MAX_THREADS} (1 runs on the calling thread, N > 1 adds a pool of N threads)");
+    }
+    if iterations == 0 {
+        anyhow::bail!("--iterations 0: time at least one run");
+    }
     let mut config = Config::default();
     if let Some(dir) = &args.models {
         config.models.dir = Some(dir.clone());

@@ -18,7 +18,7 @@
 //! only (`verify-model` holds them to 1e-4 of the exporter's reference).
 
 use std::cell::RefCell;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use tract_onnx::prelude::{tvec, DatumType, OutletId, Tensor, TractError, TractResult, TVec, TValue, TypedFact, TypedModel, TypedModelPatch};
 use tract_onnx::tract_core::internal::{Cost, EvalContext, EvalOp, Op, StaticName, TDim, TypedOp, Validation};
@@ -560,8 +560,21 @@ impl ConvKernel {
 }
 
 /// [`ConvKernel`] as a tract op: one input, one output, layouts as built.
+///
+/// The output tensor of the previous run is kept and written again when nothing else holds it
+/// any more (the plan drops its values at the end of each run), so a run allocates no output
+/// buffer after the first: no malloc of up to 2.4 MB per layer and no fresh pages to fault in.
+/// While another reference lives (a caller keeping an output, two states of one plan), the op
+/// allocates a new tensor as tract would.
 #[derive(Debug, Clone)]
-pub struct DirectConvOp(pub Arc<ConvKernel>);
+pub struct DirectConvOp(pub Arc<ConvKernel>, Arc<Mutex<Option<Arc<Tensor>>>>);
+
+impl DirectConvOp {
+    /// The op for `kernel`.
+    pub fn new(kernel: ConvKernel) -> Self {
+        Self(Arc::new(kernel), Arc::default())
+    }
+}
 
 impl PartialEq for DirectConvOp {
     fn eq(&self, other: &Self) -> bool {
@@ -600,14 +613,20 @@ impl EvalOp for DirectConvOp {
         let input = inputs.first().ok_or_else(|| TractError::msg("DirectConv: no input"))?;
         let input = input.try_as_plain_ram()?;
         let input = input.as_slice::<f32>()?;
-        // SAFETY: run() writes every element (all channels, rows and points).
-        let mut output = unsafe { Tensor::uninitialized::<f32>(&self.0.output_shape())? };
+        let mut cache = self.1.lock().unwrap_or_else(|p| p.into_inner());
+        let mut output = match cache.take() {
+            Some(t) if Arc::strong_count(&t) == 1 && Arc::weak_count(&t) == 0 => t,
+            // SAFETY: run() writes every element (all channels, rows and points).
+            _ => Arc::new(unsafe { Tensor::uninitialized::<f32>(&self.0.output_shape())? }),
+        };
         {
-            let mut view = output.try_as_plain_ram_mut()?;
+            let tensor = Arc::get_mut(&mut output).ok_or_else(|| TractError::msg("DirectConv: output shared"))?;
+            let mut view = tensor.try_as_plain_ram_mut()?;
             let out = view.as_slice_mut::<f32>()?;
             PADDED.with_borrow_mut(|padded| self.0.run(input, out, padded));
         }
-        Ok(tvec!(TValue::from(output)))
+        *cache = Some(output.clone());
+        Ok(tvec!(TValue::from_const(output)))
     }
 }
 
@@ -760,7 +779,7 @@ pub fn rewrite_convs(model: &mut TypedModel, winograd: bool) -> TractResult<usiz
                 Some(w) => (ConvKernel::Winograd(w), "winograd"),
                 None => (ConvKernel::Direct(DirectConv::new(c.geo, &c.kernel, &c.bias, relu, input, output).map_err(TractError::new)?), "direct"),
             };
-            wire = patch.wire_node(format!("{}.{suffix}", model.node(c.conv).name), DirectConvOp(Arc::new(kernel)), &[wire])?[0];
+            wire = patch.wire_node(format!("{}.{suffix}", model.node(c.conv).name), DirectConvOp::new(kernel), &[wire])?[0];
         }
         let last = chain[chain.len() - 1].last();
         patch.shunt_outside(model, last.into(), wire)?;

@@ -98,6 +98,15 @@ fn load_err(path: &Path, e: impl std::fmt::Display) -> ModelError {
     ModelError::Load { path: path.to_path_buf(), detail: format!("{e:#}") }
 }
 
+/// The rayon pool for `options.threads` (None for 1 thread), or the error naming the range.
+fn executor_for(path: &Path, options: &TractOptions) -> Result<Option<Executor>, ModelError> {
+    match options.threads {
+        1 => Ok(None),
+        n @ 2..=MAX_THREADS => Ok(Some(Executor::multithread_with_name(n, "tract"))),
+        n => Err(load_err(path, format!("threads = {n}: use 1 to {MAX_THREADS}"))),
+    }
+}
+
 impl TractModel {
     /// Load `path`, fixing each named input to the given shape (f32), and check that every
     /// `(name, shape)` in `outputs` exists with that concrete shape. Default options.
@@ -105,11 +114,14 @@ impl TractModel {
         Self::load_with(path, inputs, outputs, &TractOptions::default())
     }
 
-    /// [`TractModel::load`] with `options`.
+    /// [`TractModel::load`] with `options` (a thread pool of its own when `threads > 1`).
     pub fn load_with(path: &Path, inputs: &[(&str, Vec<usize>)], outputs: &[(&str, Vec<usize>)], options: &TractOptions) -> Result<Self, ModelError> {
-        if options.threads == 0 || options.threads > MAX_THREADS {
-            return Err(load_err(path, format!("threads = {}: use 1 to {MAX_THREADS}", options.threads)));
-        }
+        let executor = executor_for(path, options)?;
+        Self::load_on(path, inputs, outputs, options, executor)
+    }
+
+    /// Load on `executor` (None: the calling thread only).
+    fn load_on(path: &Path, inputs: &[(&str, Vec<usize>)], outputs: &[(&str, Vec<usize>)], options: &TractOptions, executor: Option<Executor>) -> Result<Self, ModelError> {
         let mut model = tract_onnx::onnx().model_for_path(path).map_err(|e| load_err(path, e))?;
         let input_names: Vec<String> = model
             .input_outlets()
@@ -157,7 +169,7 @@ impl TractModel {
             tracing::debug!(path = %path.display(), direct_convs, "convolutions on the direct kernel");
         }
         let optimized = typed.into_optimized().map_err(|e| load_err(path, e))?;
-        let run_options = RunOptions { executor: (options.threads > 1).then(|| Executor::multithread_with_name(options.threads, "tract")), ..RunOptions::default() };
+        let run_options = RunOptions { executor, ..RunOptions::default() };
         let plan = TypedSimplePlan::new_with_options(optimized, &run_options).map_err(|e| load_err(path, e))?;
         let state = plan.spawn().map_err(|e| load_err(path, e))?;
         let inputs = input_shapes.iter().map(|shape| Tensor::zero::<f32>(shape).map(Arc::new)).collect::<TractResult<_>>().map_err(|e| load_err(path, e))?;
@@ -283,13 +295,16 @@ impl TractBackend {
         card::check_avoid_policy(policy, &policy_card)?;
         card::check_file_hash(encoder, &encoder_card)?;
         card::check_file_hash(policy, &policy_card)?;
-        let encoder = TractModel::load_with(
+        // One pool for both graphs: they never run at the same time.
+        let executor = executor_for(encoder, options)?;
+        let encoder = TractModel::load_on(
             encoder,
             &[("image", vec![1, 3, IMAGE_HEIGHT, IMAGE_WIDTH])],
             &[("features", vec![1, FEATURES])],
             options,
+            executor.clone(),
         )?;
-        let policy = TractModel::load_with(policy, &[("features", vec![1, WINDOW, FEATURES])], &[("q", vec![1, AVOID_ACTIONS_N])], options)?;
+        let policy = TractModel::load_on(policy, &[("features", vec![1, WINDOW, FEATURES])], &[("q", vec![1, AVOID_ACTIONS_N])], options, executor)?;
         let features_ix = encoder.output_index("features").unwrap_or(0);
         let q_ix = policy.output_index("q").unwrap_or(0);
         Ok(Self { encoder, policy, norm, features_ix, q_ix })
