@@ -97,7 +97,7 @@ def _torch_encoder_from_onnx(path: Path):
         state[f"{name}.bias"] = w[node.input[2]]
     (fc,) = gemms
     state["fc.weight"], state["fc.bias"] = w[fc.input[1]], w[fc.input[2]]
-    enc.load_state_dict({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in state.items()})
+    enc.load_state_dict({k: torch.from_numpy(np.array(v, dtype=np.float32)) for k, v in state.items()})
     return enc
 
 
@@ -129,7 +129,7 @@ def _torch_policy_from_onnx(path: Path):
             hidden = rh.shape[1]
             state["lstm.weight_ih_l0"], state["lstm.weight_hh_l0"] = gates(wi), gates(rh)
             state["lstm.bias_ih_l0"], state["lstm.bias_hh_l0"] = gates(b[: 4 * hidden]), gates(b[4 * hidden :])
-    net.load_state_dict({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in state.items()})
+    net.load_state_dict({k: torch.from_numpy(np.array(v, dtype=np.float32)) for k, v in state.items()})
     return net
 
 

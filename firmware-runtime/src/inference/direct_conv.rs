@@ -355,7 +355,7 @@ pub fn to_blocked(nchw: &[f32], c: usize, hw: usize) -> Vec<f32> {
 /// Points per tile for an output row of `wo`: 6 (12 accumulators), or 5 where that divides a
 /// short row that 6 does not (no partial tile); a longer row ends with one shorter tile.
 fn tile_width(wo: usize) -> usize {
-    if wo % PX_TILE != 0 && wo <= 64 && wo % 5 == 0 {
+    if !wo.is_multiple_of(PX_TILE) && wo <= 64 && wo.is_multiple_of(5) {
         5
     } else {
         PX_TILE
@@ -654,7 +654,7 @@ fn geometry_of(conv: &Conv, input_shape: &[usize]) -> Option<ConvGeometry> {
     if conv.q_params.is_some() || conv.group != 1 || conv.kernel_fmt != KernelFormat::OIHW || spec.data_format != DataFormat::NCHW || spec.rank() != 2 {
         return None;
     }
-    if spec.dilations().iter().any(|&d| d != 1) || spec.output_channels % OC_TILE != 0 {
+    if spec.dilations().iter().any(|&d| d != 1) || !spec.output_channels.is_multiple_of(OC_TILE) {
         return None;
     }
     let [n, ic, h, w] = *input_shape else { return None };
@@ -826,7 +826,7 @@ mod tests {
         for relu in [false, true] {
             let want = DirectConv::reference(&geo, &kernel, &bias, relu, &input);
             for (lin, lout) in [(Layout::Nchw, Layout::Nchw), (Layout::Nchw, Layout::Blocked), (Layout::Blocked, Layout::Nchw), (Layout::Blocked, Layout::Blocked)] {
-                if lin == Layout::Blocked && geo.in_channels % BLOCK != 0 {
+                if lin == Layout::Blocked && !geo.in_channels.is_multiple_of(BLOCK) {
                     continue;
                 }
                 let conv = DirectConv::new(geo, &kernel, &bias, relu, lin, lout).unwrap();

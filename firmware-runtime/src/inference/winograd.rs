@@ -75,7 +75,7 @@ fn solve(mut a: Vec<f64>, mut b: Vec<f64>) -> Option<Vec<f64>> {
 impl Transforms {
     /// F(2, r) for r in 3..=7 (odd), or None.
     pub fn new(r: usize) -> Option<Self> {
-        if !(3..=7).contains(&r) || r % 2 == 0 {
+        if !(3..=7).contains(&r) || r.is_multiple_of(2) {
             return None;
         }
         let n = M + r - 1;
