@@ -153,11 +153,15 @@ pub struct ModelsConfig {
     pub encoder: PathBuf,
     /// Avoidance policy file, relative to `dir`. Default `avoid_policy.onnx`.
     pub avoid_policy: PathBuf,
+    /// Threads the inference thread's tract plans may use, [1, 64]. Default 1: on a companion
+    /// computer the other cores usually belong to the autopilot bridge, camera and logging;
+    /// measure with `flightd bench --threads N` before raising it.
+    pub inference_threads: usize,
 }
 
 impl Default for ModelsConfig {
     fn default() -> Self {
-        Self { dir: None, encoder: "encoder.onnx".into(), avoid_policy: "avoid_policy.onnx".into() }
+        Self { dir: None, encoder: "encoder.onnx".into(), avoid_policy: "avoid_policy.onnx".into(), inference_threads: 1 }
     }
 }
 
@@ -317,6 +321,8 @@ impl Config {
         }
         check("link.system_id", self.link.system_id, self.link.system_id >= 1, "1..=255")?;
         check("link.component_id", self.link.component_id, self.link.component_id >= 1, "1..=255")?;
+        let m = &self.models;
+        check("models.inference_threads", m.inference_threads, (1..=64).contains(&m.inference_threads), "1..=64 threads")?;
         let c = &self.control;
         check("control.loop_rate_hz", c.loop_rate_hz, in_range(c.loop_rate_hz, 2.0, 100.0, false), "2..=100 Hz")?;
         let ticks = c.loop_rate_hz * f64::from(DECISION_INTERVAL_S);

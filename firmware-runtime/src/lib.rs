@@ -26,15 +26,18 @@
 //!   machine and failsafes, and [`control::tick`], *what happens in one tick*, written against
 //!   the traits in [`control::ports`]. No sockets, files or threads. Depends on `nav_core` only.
 //! - [`inference`]: the [`inference::backend::Backend`] trait (the inference boundary), the
-//!   tract backend, model-card checks, reference verification, and the inference thread.
+//!   tract backend (with our AVX2 direct and Winograd convolutions plugged into its graph),
+//!   model-card checks, reference verification, and the inference thread.
 //! - [`link`]: MAVLink in/out over UDP or serial, stack-buffer framing, optional signing.
 //! - [`camera`]: frame sources (SITL TCP stream, PNG replay) and the frame-slot pool.
+//! - [`plan`]: `flightd plan`, the global planner on a known map (tract, nav-core A* check).
 //! - [`config`], [`runtime`], [`telemetry`]: configuration, assembly, latency histograms.
 //!
 //! # Threads and allocation
 //! The control thread allocates nothing per tick: frames live in four pre-allocated slots
-//! ([`camera::pool::FramePool`]); the inference thread (where tract allocates ~50 MB per
-//! encoder run) is given a slot index or a copy of the window through one job slot and
+//! ([`camera::pool::FramePool`]); the inference thread (which allocates about 5 times per
+//! encoder run since the conv ops reuse their outputs, and ~100 times per policy run inside
+//! tract's LSTM; `flightd bench` counts them) is given a slot index or a copy of the window through one job slot and
 //! returns results through one result slot (mutex + condvar, no channel); MAVLink frames are
 //! serialised into a stack `MAVLinkV2MessageRaw`. `tests/zero_alloc_control_tick.rs` checks it.
 #![deny(missing_docs)]

@@ -14,7 +14,7 @@ use crate::control::flight::{Controller, Counters, Phase};
 use crate::control::ports::OperatorCommand;
 use crate::control::tick::{TickIo, Ticker};
 use crate::inference::backend::{Backend, ModelError};
-use crate::inference::tract::TractBackend;
+use crate::inference::tract::{TractBackend, TractOptions};
 use crate::inference::worker::InferenceWorker;
 use crate::link::codec::ParseStats;
 use crate::link::{self, AnyTransport, MavLink, OpenError};
@@ -73,7 +73,8 @@ pub struct FlightSummary {
 /// Load the tract backend for `config` (cards and shapes checked).
 pub fn load_backend(config: &Config) -> Result<TractBackend, ModelError> {
     let (encoder, policy) = config.model_paths();
-    TractBackend::load(&encoder, &policy)
+    let options = TractOptions { threads: config.models.inference_threads, ..TractOptions::default() };
+    TractBackend::load_with(&encoder, &policy, &options)
 }
 
 /// Open the configured camera source.

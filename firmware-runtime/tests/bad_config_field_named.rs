@@ -21,6 +21,8 @@ fn bad_config_field_named() {
     assert!(e.contains("link.endpoint") && e.contains("udpin:HOST:PORT"), "{e}");
     let e = err("[link]\nsystem_id = 0\n");
     assert!(e.contains("link.system_id") && e.contains("1..=255"), "{e}");
+    let e = err("[models]\ninference_threads = 0\n");
+    assert!(e.contains("models.inference_threads") && e.contains("1..=64"), "{e}");
     let e = err("[camera]\nsource = \"replay\"\n");
     assert!(e.contains("camera.replay_dir"), "{e}");
     // Unknown fields and wrong types are named by the TOML parser.

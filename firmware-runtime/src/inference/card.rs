@@ -117,11 +117,13 @@ pub fn load(model: &Path) -> Result<ModelCard, ModelError> {
     serde_json::from_str(&text).map_err(|e| ModelError::Card { path, detail: e.to_string() })
 }
 
-fn mismatch(path: &Path, field: &str, got: impl std::fmt::Debug, want: impl std::fmt::Debug) -> ModelError {
+/// A card field that does not hold the value the runtime needs.
+pub(crate) fn mismatch(path: &Path, field: &str, got: impl std::fmt::Debug, want: impl std::fmt::Debug) -> ModelError {
     ModelError::CardMismatch { path: path.to_path_buf(), field: field.to_string(), got: format!("{got:?}"), want: format!("{want:?}") }
 }
 
-fn check_tensor(path: &Path, role: &'static str, specs: &[TensorSpec], name: &str, want: &[usize]) -> Result<(), ModelError> {
+/// The card's tensor `name` exists with shape `want` and dtype float32.
+pub(crate) fn check_tensor(path: &Path, role: &'static str, specs: &[TensorSpec], name: &str, want: &[usize]) -> Result<(), ModelError> {
     let Some(spec) = specs.iter().find(|s| s.name == name) else {
         return Err(ModelError::Shape { path: path.to_path_buf(), role, name: name.to_string(), got: vec![], want: want.to_vec() });
     };

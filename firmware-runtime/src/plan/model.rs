@@ -11,7 +11,7 @@ use nav_core::raster::{MAP_C, MAP_H, MAP_W};
 use super::rollout::{HeadingQ, PLAN_WINDOW};
 use super::PlanCmdError;
 use crate::inference::backend::ModelError;
-use crate::inference::card::{self, ModelCard, ModelKind, TensorSpec};
+use crate::inference::card::{self, check_tensor, mismatch, ModelCard, ModelKind};
 use crate::inference::tract::TractModel;
 
 /// Shape of the planner input `maps`: batch, window (oldest first), channels, rows, columns.
@@ -43,22 +43,6 @@ struct PlannerFields {
     headings: Option<Vec<CardHeading>>,
 }
 
-fn mismatch(path: &Path, field: &str, got: impl std::fmt::Debug, want: impl std::fmt::Debug) -> ModelError {
-    ModelError::CardMismatch { path: path.to_path_buf(), field: field.to_string(), got: format!("{got:?}"), want: format!("{want:?}") }
-}
-
-fn check_tensor(path: &Path, role: &'static str, specs: &[TensorSpec], name: &str, want: &[usize]) -> Result<(), ModelError> {
-    let Some(spec) = specs.iter().find(|s| s.name == name) else {
-        return Err(ModelError::Shape { path: path.to_path_buf(), role, name: name.to_string(), got: vec![], want: want.to_vec() });
-    };
-    if spec.shape != want {
-        return Err(ModelError::Shape { path: path.to_path_buf(), role, name: name.to_string(), got: spec.shape.clone(), want: want.to_vec() });
-    }
-    if spec.dtype != "float32" {
-        return Err(mismatch(path, &format!("{role}s[{name}].dtype"), &spec.dtype, "float32"));
-    }
-    Ok(())
-}
 
 /// nav_core's heading table in the card's form.
 pub fn expected_headings() -> Vec<CardHeading> {
