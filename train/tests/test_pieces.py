@@ -187,3 +187,23 @@ def test_margin_loss_is_zero_only_when_an_expert_action_leads_by_the_margin():
     loss, agree = margin_loss(q, torch.tensor([[False, True, False], [True, False, False], [False, False, True], [False, True, False]]), margin=0.8)
     assert loss.item() == pytest.approx((1.8 + 1.3 + 3.8 + (1.8 - 0.1)) / 4)
     assert agree.item() == 0.0
+
+
+def test_set_cross_entropy_is_zero_when_the_optimal_set_holds_all_mass_and_log_k_over_ties():
+    import math
+
+    import torch
+
+    from train.plan_imitate import set_cross_entropy
+
+    q = torch.zeros(2, 12)
+    q[0, 3] = 50.0  # all mass on heading 3, which is optimal
+    opt = torch.zeros(2, 12, dtype=torch.bool)
+    opt[0, 3] = True
+    opt[1, [2, 3, 4]] = True  # uniform scores, three tied optimal headings: -log(3/12)
+    loss, agree = set_cross_entropy(q, opt)
+    assert loss.item() == pytest.approx((0.0 + math.log(4.0)) / 2, abs=1e-5)
+    assert agree.item() == 0.5  # row 1's argmax (heading 0) is not optimal
+    q2 = q.clone()
+    q2[0, 3], q2[0, 5] = 0.0, 50.0  # all mass on a non-optimal heading: a large loss
+    assert set_cross_entropy(q2, opt)[0].item() > 20.0

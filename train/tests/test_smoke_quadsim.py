@@ -5,6 +5,7 @@ command that builds it (see conftest.require_quadsim)."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -96,3 +97,53 @@ def test_plan_with_astar_expert_labels_each_step_with_the_optimal_heading(sim, c
     assert eval_plan.main(["--checkpoint", str(ckpt), "--episodes", "2", "--out", str(sim / "m-net"), "--merge", str(sim / "m-astar" / "results.json")]) == 0
     table = (sim / "m-net" / "table.md").read_text()
     assert "| A* | ours |" in table and "| D3RQN | ours |" in table
+
+
+def test_plan_imitate_labels_windows_trains_resumes_and_feeds_eval_and_export(sim, capsys):
+    """plan-imitate: noise-free expert flights take the A* optimum (one labelled state per
+    step); windows follow the runtime rule (padded with the first map); a tiny run checkpoints,
+    resumes where it stopped, and its checkpoint is what eval-plan and export read."""
+    from train import eval_plan, export, plan_imitate
+
+    ep = plan_imitate.label_episode((7, None, 0.0, 0, 40))
+    env = plan_imitate.simenv.quadsim().PlanEnv(100, 4)
+    env.reset(7)
+    astar_steps = int(env.info()["astar_steps"])
+    assert len(ep["costs"]) == astar_steps and ep["costs"][0].min() == astar_steps
+    data = plan_imitate.Dataset()
+    data.add([ep, plan_imitate.label_episode((8, None, 0.5, 1, 40))])
+    x, opt = data.batch(np.array([0, 4, astar_steps]), 5)
+    assert x.shape == (3, 5, 3, 120, 160) and opt.shape == (3, 5, 12)
+    first = x[0, :, 2].reshape(5, -1)
+    assert all(bool((first[t] == first[0]).all()) for t in range(5))  # window at state 0: 5 copies
+    assert len({tuple(np.flatnonzero(x[1, t, 2].numpy())) for t in range(5)}) == 5  # 5 distinct positions
+    assert bool((x[2, :, 0] != x[0, :, 0]).any())  # state astar_steps is the second map's first
+    assert opt.any(dim=-1).all()
+
+    runs = sim / "runs-imitate"
+    tiny = ["--maps", "6", "--dagger-rounds", "1", "--dagger-maps", "3", "--val-every", "4", "--val-maps", "3",
+            "--checkpoint-every", "4", "--batch-size", "4", "--workers", "1", "--threads", "1", "--run-root", str(runs), "--run-name", "pi"]
+    assert plan_imitate.main([*tiny, "--updates", "8"]) == 0
+    capsys.readouterr()
+    assert plan_imitate.main([*tiny, "--updates", "12"]) == 0
+    out = capsys.readouterr().out
+    assert "resumed" in out and json.loads(out.strip().splitlines()[-1])["updates"] == 12
+    ckpt = runs / "pi" / "checkpoint.pt"
+    assert eval_plan.main(["--checkpoint", str(ckpt), "--episodes", "2", "--json", "--out", str(sim / "eval-pi")]) == 0
+    assert set(json.loads(capsys.readouterr().out.strip().splitlines()[-1])) == {"sr30", "sr50", "sr100", "avg_steps", "astar_ratio"}
+    assert export.main(["--init", "checkpoint", "--models", "planner", "--checkpoint", str(ckpt), "--out", str(sim / "exp-pi")]) == 0
+    card = json.loads((sim / "exp-pi" / "planner.card.json").read_text())
+    assert card["training"]["method"].startswith("imitation") and card["training"]["steps"] == 12
+
+    # The same network in Rust (flightd plan, tract) makes the same decisions on the same maps.
+    flightd = Path(__file__).resolve().parents[2] / "target" / "release" / "flightd"
+    if not flightd.exists():
+        pytest.fail(f"needs {flightd}: run `bash scripts/test.sh` (it builds it)")
+    torch_run = json.loads((sim / "eval-pi" / "results.json").read_text())
+    assert eval_plan.main(["--policy", "flightd", "--model", str(sim / "exp-pi" / "planner.onnx"), "--flightd", str(flightd),
+                           "--episodes", "2", "--out", str(sim / "eval-pi-rust")]) == 0
+    rust_run = json.loads((sim / "eval-pi-rust" / "results.json").read_text())
+    assert rust_run["final_px_per_map"] == torch_run["final_px_per_map"]
+    assert rust_run["steps_per_map"] == torch_run["steps_per_map"] and rust_run["plan_ms_backend"] == "tract (flightd plan)"
+    assert eval_plan.main(["--policy", "rrt", "--episodes", "2", "--out", str(sim / "eval-rrt"), "--vs", str(sim / "eval-pi" / "results.json")]) == 0
+    assert (sim / "eval-rrt" / "vs.png").stat().st_size > 1000

@@ -53,6 +53,7 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not a train checkpoint of format {CHECKPOINT_FORMAT}")
+    ckpt.setdefault("run_dir", str(path.parent))  # a checkpoint lives in its run's folder
     return ckpt
 
 

@@ -13,6 +13,9 @@ rows), ``results.json``, ``paths.png`` (Fig. 10 style) and, for a trained run,
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,8 +41,13 @@ class EvalPlanConfig:
 
     checkpoint: Path | None = None
     """planner checkpoint (runs/<run>/checkpoint.pt or the run folder); needed for --policy checkpoint"""
-    policy: Literal["checkpoint", "random", "astar", "rrt"] = "checkpoint"
-    """what plans: the trained network or a Table 6 baseline"""
+    policy: Literal["checkpoint", "flightd", "random", "astar", "rrt"] = "checkpoint"
+    """what plans: the trained network (torch), the exported one in Rust (`flightd plan`, tract,
+    on each map written as a PNG; its headings are replayed in the env), or a Table 6 baseline"""
+    model: Path = Path("onnx-models/planner.onnx")
+    """planner ONNX (card beside it) for --policy flightd"""
+    flightd: Path = Path("target/release/flightd")
+    """flightd binary for --policy flightd (`cargo build --release -p firmware-runtime`)"""
     episodes: int = 1000
     """held-out maps"""
     seed_start: int | None = None
@@ -58,6 +66,9 @@ class EvalPlanConfig:
     """print {"sr30","sr50","sr100","avg_steps","astar_ratio"} as JSON on the last line"""
     threads: int = 1
     """torch CPU threads"""
+    vs: Path | None = None
+    """another eval-plan run's results.json (same --seed-start, e.g. RRT's): draw both policies'
+    paths on the same maps into vs.png (Fig. 11 style)"""
     merge: str = ""
     """comma-separated results.json files of other eval-plan runs whose rows join table.md
     (one Table 6 with every policy)"""
@@ -86,6 +97,27 @@ def _classical(policy: str, env, obs, info, seed: int) -> list[int] | None:
     return None if path is None else [int(a) for a in path]
 
 
+def _flightd_plan(cfg: EvalPlanConfig, env, obs, info, scratch: Path) -> tuple[list[int], float]:
+    """``flightd plan`` on this map (a PNG of the env's occupancy at 1 m per px, map centre at
+    the NED origin, so px (row, col) = NED (60 - row, col - 80) m): the headings it chose and the
+    planner network's tract time, s (model load excluded)."""
+    from PIL import Image
+
+    grid = getattr(env.unwrapped, "occupancy", None)
+    occ = np.ascontiguousarray(grid() if callable(grid) else occupancy(obs), dtype=np.uint8)
+    png = scratch / "map.png"
+    Image.fromarray(np.where(occ > 0, 0, 255).astype(np.uint8), mode="L").save(png)
+    ned = lambda p: [f"{60.0 - float(p[0]):.4f}", f"{float(p[1]) - 80.0:.4f}"]  # noqa: E731
+    cmd = [str(cfg.flightd), "plan", "--map", str(png), "--m-per-px", "1", "--start", *ned(info["position_px"]),
+           "--goal", *ned(info["goal_px"]), "--model", str(cfg.model), "--max-steps", str(MAX_STEPS), "--png", str(scratch / "path.png")]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in run.stdout.splitlines() if ln.startswith("{")]
+    if not lines:
+        raise RuntimeError(f"flightd plan printed no JSON (exit {run.returncode}): {' '.join(cmd)}\n{run.stderr[-2000:]}")
+    report = json.loads(lines[-1])
+    return [int(h) for h in report["headings"]], float(report["planning_ms"]) / 1000.0
+
+
 def evaluate(cfg: EvalPlanConfig) -> dict:
     seed_everything(cfg.seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
@@ -102,11 +134,20 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         net = networks.make_planner_net(ckpt["algo"])
         net.load_state_dict(ckpt["model"])
         net.eval()
-    label = ckpt["algo"].upper() if ckpt else {"random": "Random", "astar": "A*", "rrt": "RRT"}[cfg.policy]
+    if cfg.policy == "flightd":
+        for f, fix in ((cfg.flightd, "build it: cargo build --release -p firmware-runtime"), (cfg.model, "export one: python -m train export")):
+            if not Path(f).exists():
+                raise FileNotFoundError(f"{f}: not found ({fix})")
+        card = json.loads(Path(cfg.model).with_suffix(".card.json").read_text())
+        label = f"{str(card.get('algo', 'planner')).upper()} (flightd plan, tract)"
+    else:
+        label = ckpt["algo"].upper() if ckpt else {"random": "Random", "astar": "A*", "rrt": "RRT"}[cfg.policy]
+    scratch = Path(tempfile.mkdtemp(prefix="eval-plan-flightd-")) if cfg.policy == "flightd" else None
     env = simenv.make(cfg.env_id)
     window = Window(spec.WINDOW)
     plan_s: list[float] = []
     steps_to_goal: list[int | None] = []
+    final_px: list[list[float]] = []
     ratios: list[float] = []
     drawn = []
     for k in tqdm(range(cfg.episodes), desc=f"eval-plan {label}", unit="map", mininterval=2.0):
@@ -116,6 +157,8 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         t0 = time.perf_counter()
         plan = _classical(cfg.policy, env, obs, info, cfg.seed + k) if cfg.policy in ("astar", "rrt") else None
         plan_s.append(time.perf_counter() - t0)
+        if cfg.policy == "flightd":
+            plan, plan_s[-1] = _flightd_plan(cfg, env, obs, info, scratch)
         window.reset(np.asarray(obs, np.float32))
         reached, steps, net_s = None, 0, 0.0
         while steps < MAX_STEPS:
@@ -141,11 +184,14 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         if cfg.policy == "checkpoint":
             plan_s[-1] = net_s
         steps_to_goal.append(reached)
+        final_px.append([round(float(info["position_px"][0]), 3), round(float(info["position_px"][1]), 3)])
         if reached is not None and astar_steps:
             ratios.append(reached / float(astar_steps))
         if len(drawn) < cfg.plots:
             drawn.append((occupancy(first_obs), path, _rc(info["goal_px"]), reached))
     env.close()
+    if scratch is not None:
+        shutil.rmtree(scratch, ignore_errors=True)
     ok = [s for s in steps_to_goal if s is not None]
     result = {
         "policy": label,
@@ -155,9 +201,13 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         "avg_steps": float(np.mean(ok)) if ok else None,
         "astar_ratio": float(np.mean(ratios)) if ratios else None,
         "plan_ms_median": float(1000.0 * np.median(plan_s)) if cfg.policy != "random" else None,
-        "plan_ms_backend": {"checkpoint": "torch (1 thread)", "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
+        "plan_ms_backend": {"checkpoint": "torch (1 thread)", "flightd": "tract (flightd plan)", "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
         "checkpoint": str(cfg.checkpoint) if ckpt else None,
         "training_steps": ckpt.get("step") if ckpt else None,
+        "steps_per_map": steps_to_goal,
+        "final_px_per_map": final_px,
+        "training_method": ckpt.get("method", "Q-learning (Algorithm 1)") if ckpt else None,
+        "training_wall_s": ckpt.get("wall_s") if ckpt else None,
     }
     run = Path(ckpt["run_dir"]) if ckpt and ckpt.get("run_dir") else None
     out = Path(cfg.out) if cfg.out else (run / "eval" if run else Path("runs") / f"eval-plan__{cfg.policy}")
@@ -165,6 +215,10 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
     others = [json.loads(Path(p.strip()).read_text()) for p in cfg.merge.split(",") if p.strip()]
     (out / "table.md").write_text(table_6(others + [result]))
     result["paths_png"] = str(paths_png(drawn, out / "paths.png", label)) if drawn else None
+    result["drawn"] = [{"map_seed": seed_start + i, "path_px": p, "goal_px": list(g), "reached": r} for i, (_, p, g, r) in enumerate(drawn)]
+    if cfg.vs is not None:
+        other = json.loads(Path(cfg.vs).read_text())
+        result["vs_png"] = str(vs_png(drawn, seed_start, other, out / "vs.png", label))
     if run is not None:
         curves = {label: run / "curve.csv", **{Path(r).name: Path(r) / "curve.csv" for r in cfg.compare.split(",") if r.strip()}}
         png = learning_curve_png(curves, out / "learning_curve.png", f"global planning, {label}")
@@ -197,6 +251,38 @@ def paths_png(drawn, out: Path, label: str) -> Path:
         ax.plot(p[-1, 1], p[-1, 0], "s", color="tab:blue", markersize=4, label="end")
         ax.plot(goal[1], goal[0], "*", color="tab:red", markersize=10, label="goal")
         ax.set_title(f"{label}: {'reached in %d' % reached if reached else 'not reached'}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def vs_png(drawn, seed_start: int, other: dict, out: Path, label: str) -> Path:
+    """Fig. 11 style: this policy's path (blue) and another run's (orange) on the same maps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    theirs = {d["map_seed"]: d for d in other.get("drawn", [])}
+    pairs = [(d, theirs[seed_start + i]) for i, d in enumerate(drawn) if seed_start + i in theirs]
+    if not pairs:
+        raise ValueError(f"--vs: its results.json draws no map of this run (its seed_start {other.get('seed_start')}); use the same --seed-start")
+    cols = min(3, len(pairs))
+    rows = (len(pairs) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.2 * rows), squeeze=False)
+    for ax in axes.flat[len(pairs):]:
+        ax.axis("off")
+    for ax, ((occ, path, goal, reached), o) in zip(axes.flat, pairs):
+        ax.imshow(occ, cmap="Greys", vmin=0, vmax=1, origin="upper")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        for pts, colour, name, n in ((path, "tab:blue", label, reached), (o["path_px"], "tab:orange", other["policy"], o["reached"])):
+            p = np.asarray(pts)
+            ax.plot(p[:, 1], p[:, 0], "-o", color=colour, markersize=2, linewidth=1, label=f"{name}: {n if n else 'not reached'}")
+        ax.plot(path[0][1], path[0][0], "o", color="tab:green", markersize=6)
+        ax.plot(goal[1], goal[0], "*", color="tab:red", markersize=10)
+        ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(out, dpi=100)
     plt.close(fig)

@@ -255,6 +255,8 @@ def _training_info(ckpt: dict[str, Any] | None, seed: int) -> dict[str, Any]:
         "seeds": [ckpt.get("seed")],
         "steps": ckpt.get("step"),
         "run": ckpt.get("run_name"),
+        "method": ckpt.get("method", "Q-learning (Algorithm 1 / 2)"),
+        "wall_s": ckpt.get("wall_s"),
     }
 
 

@@ -1,0 +1,388 @@
+"""``python -m train plan-imitate``: train a planner network (Table 1 D3RQN, or the DQN / D3QN
+baselines) by imitating the A* lattice optimum, with DART noise and DAgger rounds.
+
+Why not Algorithm 1 alone: on this 2-core CPU a Table 1 TD update takes 0.5-2 s, and a DQfD run
+(``train plan --expert astar``) of 2,293 updates memorised its ~2,000 training maps (agreement
+with the optimal headings 0.60 on them, 0.15 on held-out maps). What generalises is many maps:
+this trainer labels every state it sees with its *set* of optimal headings
+(``quadsim.heading_costs``: steps to the goal after each heading; ties are common) and fits the
+net's 12 outputs with a set cross-entropy, ``-log sum_{a in optimal} softmax(Q)_a``, at every
+position of each 5-map window. The outputs are then action scores (argmax = heading, eq. 6), not
+discounted returns; the network, its input window and its greedy use are unchanged.
+
+Data: expert rollouts on maps ``map_seed_start .. +maps`` (training seeds, below the evaluation
+range) that take a random non-colliding heading with probability ``noise`` (DART, so recovery
+states are seen), then ``dagger_rounds`` rounds that fly the current net greedily on fresh
+training maps and label the states it visits (DAgger). Validation flies greedily on maps
+``val_seed_start ..`` (below 1,000,000, disjoint from training maps and from eval-plan's
+held-out range). Checkpoints (``kind: planner``) are what ``eval-plan`` and ``export`` read.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from train import config as cfglib
+from train import networks, simenv, spec
+from train.common import load_checkpoint, save_checkpoint, seed_everything
+
+MAP_H, MAP_W = 120, 160
+PLANE = MAP_H * MAP_W
+POS_SLOTS = 32
+"""flat indices of the position disc per state (radius 2 px covers at most 16 cells)"""
+
+
+@dataclass
+class ImitateConfig:
+    """Imitate the A* optimum on many maps (DART + DAgger) with a Table 1 planner network."""
+
+    algo: Literal["dqn", "d3qn", "d3rqn"] = "d3rqn"
+    """network: D3RQN (Table 1) or a baseline with the same layer count (4.1.2)"""
+    seed: int = 1
+    """seed for network init, noise, batch sampling"""
+    maps: int = 12_000
+    """expert-rollout maps (seeds map_seed_start ..)"""
+    map_seed_start: int = 0
+    """first training map seed; DAgger maps follow the expert maps"""
+    noise: float = 0.25
+    """probability of a random non-colliding heading in expert rollouts (DART)"""
+    rollout_steps: int = 40
+    """longest rollout, steps"""
+    workers: int = 2
+    """processes that label states (quadsim.heading_costs)"""
+    updates: int = 12_000
+    """gradient steps"""
+    batch_size: int = 32
+    """windows per gradient step (Table 5)"""
+    lr: float = 3e-4
+    """Adam learning rate (Table 5 uses 5e-5 for TD learning; a supervised fit can go faster)"""
+    max_grad_norm: float = 10.0
+    """gradient-norm clip"""
+    dagger_rounds: int = 3
+    """rounds of flying the current net on fresh maps and labelling what it visits"""
+    dagger_maps: int = 1500
+    """maps per DAgger round"""
+    val_every: int = 1000
+    """gradient steps between validation flights"""
+    val_maps: int = 200
+    """validation maps (greedy, 30 steps), seeds val_seed_start .."""
+    val_seed_start: int = 900_000
+    """first validation seed: below the evaluation range, above every training map"""
+    checkpoint_every: int = 500
+    """gradient steps between resumable checkpoints (and one at the end)"""
+    threads: int = 2
+    """torch CPU threads"""
+    run_root: Path = Path("runs")
+    """folder holding one subfolder per run"""
+    run_name: str | None = None
+    """run folder name; default plan-imitate__<algo>__s<seed>"""
+    resume: bool = True
+    """continue from runs/<run>/checkpoint.pt and dataset.npz when they exist"""
+    expert_data: Path | None = None
+    """reuse another run's expert.npz (same maps, noise and seed give the same states) instead
+    of labelling the expert maps again"""
+
+
+# ---------------------------------------------------------------- labelling (worker processes)
+
+
+def _pos_indices(obs: np.ndarray) -> np.ndarray:
+    idx = np.flatnonzero(np.asarray(obs[2]).reshape(-1) > 0.5).astype(np.int16)
+    out = np.full(POS_SLOTS, -1, np.int16)
+    out[: min(len(idx), POS_SLOTS)] = idx[:POS_SLOTS]
+    return out
+
+
+def label_episode(job: tuple) -> dict:
+    """Fly one map and label every state with quadsim.heading_costs. ``job`` is
+    ``(map_seed, actions, noise, rng_seed, max_steps)``: replay ``actions`` (a learner's
+    flight, DAgger) or, if None, follow the optimum with DART noise."""
+    map_seed, actions, noise, rng_seed, max_steps = job
+    qs = simenv.quadsim()
+    env = qs.PlanEnv(100, 4)
+    obs = np.asarray(env.reset(int(map_seed)))
+    info = env.info()
+    occ = np.ascontiguousarray(env.occupancy(), dtype=np.uint8)
+    goal = (float(info["goal_px"][0]), float(info["goal_px"][1]))
+    rng = np.random.default_rng(rng_seed)
+    pos_idx, costs = [], []
+    for t in range(max_steps if actions is None else len(actions)):
+        pos = (float(info["position_px"][0]), float(info["position_px"][1]))
+        c = np.array([np.inf if v is None else float(v) for v in qs.heading_costs(occ, pos, goal)], np.float32)
+        pos_idx.append(_pos_indices(obs))
+        costs.append(c)
+        finite = np.flatnonzero(np.isfinite(c))
+        if actions is not None:
+            a = int(actions[t])
+        elif len(finite) == 0:
+            break
+        elif rng.random() < noise:
+            a = int(rng.choice(finite))
+        else:
+            a = int(rng.choice(np.flatnonzero(c == c[finite].min())))
+        obs, _, terminated, truncated, info = env.step(a)
+        obs = np.asarray(obs)
+        if terminated or truncated:
+            break
+    first = np.asarray(env.reset(int(map_seed)))
+    return {
+        "obst": np.packbits(first[0] > 0.5),
+        "goal": np.packbits(first[1] > 0.5),
+        "pos_idx": np.stack(pos_idx) if pos_idx else np.zeros((0, POS_SLOTS), np.int16),
+        "costs": np.stack(costs) if costs else np.zeros((0, spec.PLAN_N_ACTIONS), np.float32),
+    }
+
+
+class Dataset:
+    """Labelled states, trajectory by trajectory (contiguous), with the runtime's window rule:
+    the window ending at state i holds states i-4 .. i of its flight, padded with the first."""
+
+    def __init__(self) -> None:
+        self.obst = np.zeros((0, PLANE // 8), np.uint8)
+        self.goal = np.zeros((0, PLANE // 8), np.uint8)
+        self.state_map = np.zeros(0, np.int32)
+        self.traj_start = np.zeros(0, np.int64)
+        self.pos_idx = np.zeros((0, POS_SLOTS), np.int16)
+        self.costs = np.zeros((0, spec.PLAN_N_ACTIONS), np.float32)
+
+    def __len__(self) -> int:
+        return len(self.state_map)
+
+    def add(self, episodes: list[dict]) -> None:
+        eps = [e for e in episodes if len(e["costs"])]
+        if not eps:
+            return
+        m0, n0 = len(self.obst), len(self)
+        lens = np.array([len(e["costs"]) for e in eps])
+        starts = n0 + np.concatenate([[0], np.cumsum(lens)[:-1]])
+        self.obst = np.concatenate([self.obst, np.stack([e["obst"] for e in eps])])
+        self.goal = np.concatenate([self.goal, np.stack([e["goal"] for e in eps])])
+        self.state_map = np.concatenate([self.state_map, np.repeat(np.arange(m0, m0 + len(eps), dtype=np.int32), lens)])
+        self.traj_start = np.concatenate([self.traj_start, np.repeat(starts, lens)])
+        self.pos_idx = np.concatenate([self.pos_idx] + [e["pos_idx"] for e in eps])
+        self.costs = np.concatenate([self.costs] + [e["costs"] for e in eps])
+
+    def labelled(self) -> np.ndarray:
+        """States with at least one heading that reaches the goal (the rest carry no label)."""
+        return np.flatnonzero(np.isfinite(self.costs).any(axis=1))
+
+    def optimal(self, idx: np.ndarray) -> np.ndarray:
+        c = self.costs[idx]
+        return c == c.min(axis=-1, keepdims=True)
+
+    def batch(self, ends: np.ndarray, window: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Maps ``[B, window, 3, 120, 160]`` and optimal-heading masks ``[B, window, 12]``."""
+        offs = np.arange(window) - (window - 1)
+        j = np.maximum(ends[:, None] + offs[None, :], self.traj_start[ends][:, None])
+        b = len(ends)
+        x = np.zeros((b, window, 3, PLANE), np.float32)
+        maps = self.state_map[ends]
+        x[:, :, 0] = np.unpackbits(self.obst[maps], axis=1)[:, None, :]
+        x[:, :, 1] = np.unpackbits(self.goal[maps], axis=1)[:, None, :]
+        pos = self.pos_idx[j].astype(np.int64)
+        bb, tt, _ = np.nonzero(pos >= 0)
+        x[bb, tt, 2, pos[pos >= 0]] = 1.0
+        opt = self.optimal(j.reshape(-1)).reshape(b, window, -1)
+        return torch.from_numpy(x.reshape(b, window, 3, MAP_H, MAP_W)), torch.from_numpy(opt)
+
+    def save(self, path: Path) -> None:
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, obst=self.obst, goal=self.goal, state_map=self.state_map, traj_start=self.traj_start, pos_idx=self.pos_idx, costs=self.costs)
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path) -> "Dataset":
+        d, z = cls(), np.load(path)
+        for k in ("obst", "goal", "state_map", "traj_start", "pos_idx", "costs"):
+            setattr(d, k, z[k])
+        return d
+
+
+def set_cross_entropy(q: torch.Tensor, optimal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``-log sum_{a in E} softmax(q)_a`` averaged over rows (E = optimal headings, often several),
+    and the fraction of rows whose argmax is in E."""
+    q, optimal = q.reshape(-1, q.shape[-1]), optimal.reshape(-1, optimal.shape[-1])
+    logp = torch.log_softmax(q, dim=-1)
+    loss = -torch.logsumexp(logp.masked_fill(~optimal, float("-inf")), dim=-1).mean()
+    agree = optimal.gather(1, q.argmax(dim=-1, keepdim=True)).float().mean()
+    return loss, agree
+
+
+# ---------------------------------------------------------------- greedy flights (main process)
+
+
+@torch.no_grad()
+def fly_greedy(net: networks.PlannerQNet, seeds: Sequence[int], max_steps: int, window: int = spec.WINDOW, batch: int = 64) -> list[dict]:
+    """Fly ``net`` greedily (eq. 6) on each map seed, several maps per forward pass; per map:
+    actions, success, steps, the env's A* optimum and the eq. 7 return."""
+    qs = simenv.quadsim()
+    net.eval()
+    out: list[dict] = []
+    for i0 in range(0, len(seeds), batch):
+        chunk = list(seeds[i0 : i0 + batch])
+        envs = [qs.PlanEnv(100, 4) for _ in chunk]
+        wins = np.zeros((len(chunk), window, 3, MAP_H, MAP_W), np.float32)
+        recs = []
+        for k, (env, s) in enumerate(zip(envs, chunk)):
+            wins[k] = np.asarray(env.reset(int(s)))[None]
+            recs.append({"seed": int(s), "actions": [], "success": False, "steps": 0, "astar_steps": int(env.info()["astar_steps"]), "return": 0.0})
+        live = list(range(len(chunk)))
+        for _ in range(max_steps):
+            if not live:
+                break
+            acts = net(torch.from_numpy(wins[live])).argmax(dim=-1).tolist()
+            still = []
+            for k, a in zip(live, acts):
+                obs, r, term, trunc, info = envs[k].step(int(a))
+                rec = recs[k]
+                rec["actions"].append(int(a))
+                rec["steps"] += 1
+                rec["return"] += float(r)
+                wins[k, :-1] = wins[k, 1:]
+                wins[k, -1] = np.asarray(obs)
+                if info.get("success", False):
+                    rec["success"] = True
+                elif not (term or trunc):
+                    still.append(k)
+            live = still
+        out += recs
+    net.train()
+    return out
+
+
+def flight_stats(recs: list[dict], within: int = 30) -> dict:
+    ok = [r for r in recs if r["success"] and r["steps"] <= within]
+    return {
+        f"sr{within}": len(ok) / max(len(recs), 1),
+        "astar_ratio": float(np.mean([r["steps"] / r["astar_steps"] for r in ok])) if ok else float("nan"),
+        "return": float(np.mean([r["return"] for r in recs])) if recs else float("nan"),
+    }
+
+
+# ---------------------------------------------------------------- the loop
+
+
+def _label(jobs: list[tuple], workers: int, desc: str) -> list[dict]:
+    if workers <= 1:
+        return [label_episode(j) for j in tqdm(jobs, desc=desc, unit="map", mininterval=2.0)]
+    with mp.get_context("spawn").Pool(workers) as pool:
+        return list(tqdm(pool.imap(label_episode, jobs, chunksize=16), total=len(jobs), desc=desc, unit="map", mininterval=2.0))
+
+
+def train(cfg: ImitateConfig) -> dict:
+    if cfg.val_seed_start >= simenv.eval_seed_start():
+        raise ValueError(f"--val-seed-start {cfg.val_seed_start} is in the evaluation range (>= {simenv.eval_seed_start()}); pick a training seed")
+    last_train_seed = cfg.map_seed_start + cfg.maps + cfg.dagger_rounds * cfg.dagger_maps
+    if cfg.map_seed_start <= cfg.val_seed_start < last_train_seed:
+        raise ValueError(f"validation seeds {cfg.val_seed_start}.. overlap training maps {cfg.map_seed_start}..{last_train_seed - 1}")
+    seed_everything(cfg.seed, cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    run = Path(cfg.run_root) / (cfg.run_name or f"plan-imitate__{cfg.algo}__s{cfg.seed}")
+    run.mkdir(parents=True, exist_ok=True)
+    ckpt_path, data_path, curve_path = run / "checkpoint.pt", run / "dataset.npz", run / "curve.csv"
+    net = networks.make_planner_net(cfg.algo)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    update, rounds_done, wall0 = 0, 0, 0.0
+    if cfg.resume and ckpt_path.exists() and data_path.exists():
+        ck = load_checkpoint(ckpt_path)
+        net.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        update, rounds_done, wall0 = ck["step"], ck["dagger_rounds_done"], ck["wall_s"]
+        rng = np.random.default_rng(ck["numpy_rng"])
+        rng.bit_generator.state = ck["numpy_rng_state"]
+        torch.set_rng_state(ck["torch_rng"])
+        data = Dataset.load(data_path)
+        print(f"resumed {run} at update {update}, {len(data)} states")
+    else:
+        if cfg.expert_data is not None:
+            data = Dataset.load(Path(cfg.expert_data))
+        else:
+            jobs = [(s, None, cfg.noise, (cfg.seed, s), cfg.rollout_steps) for s in range(cfg.map_seed_start, cfg.map_seed_start + cfg.maps)]
+            data = Dataset()
+            data.add(_label(jobs, cfg.workers, "expert maps"))
+            data.save(run / "expert.npz")
+        data.save(data_path)
+        curve_path.write_text("step,return,success,agreement,states\n")
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(run))
+    t_start = time.perf_counter()
+    rounds_at = [int(cfg.updates * (r + 1) / (cfg.dagger_rounds + 1)) for r in range(cfg.dagger_rounds)]
+    pool = data.labelled()
+
+    def wall() -> float:
+        return wall0 + time.perf_counter() - t_start
+
+    def checkpoint() -> None:
+        save_checkpoint(ckpt_path, {
+            "kind": "planner", "algo": cfg.algo, "method": "imitation (A* optimal-heading sets, DART + DAgger)",
+            "model": {k: v.cpu() for k, v in net.state_dict().items()}, "optimizer": opt.state_dict(),
+            "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": update, "dagger_rounds_done": rounds_done,
+            "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data),
+            "numpy_rng": cfg.seed, "numpy_rng_state": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+        })
+
+    bar = tqdm(total=cfg.updates, initial=update, desc=f"plan-imitate {cfg.algo}", unit="upd", mininterval=2.0)
+    agree_ema, loss_ema, val = float("nan"), float("nan"), {}
+    while update < cfg.updates:
+        if rounds_done < cfg.dagger_rounds and update >= rounds_at[rounds_done]:
+            s0 = cfg.map_seed_start + cfg.maps + rounds_done * cfg.dagger_maps
+            flights = fly_greedy(net, range(s0, s0 + cfg.dagger_maps), cfg.rollout_steps)
+            jobs = [(f["seed"], f["actions"], 0.0, 0, len(f["actions"])) for f in flights]
+            data.add(_label(jobs, cfg.workers, f"DAgger round {rounds_done + 1}"))
+            data.save(data_path)
+            pool = data.labelled()
+            rounds_done += 1
+            st = flight_stats(flights)
+            writer.add_scalar("dagger/sr30_on_new_maps", st["sr30"], update)
+            checkpoint()
+        ends = pool[rng.integers(len(pool), size=cfg.batch_size)]
+        x, optimal = data.batch(ends, spec.WINDOW)
+        q, _ = net.q_steps(x)
+        loss, agree = set_cross_entropy(q, optimal)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+        opt.step()
+        update += 1
+        bar.update(1)
+        a, l = float(agree), loss.item()
+        agree_ema = a if agree_ema != agree_ema else 0.98 * agree_ema + 0.02 * a
+        loss_ema = l if loss_ema != loss_ema else 0.98 * loss_ema + 0.02 * l
+        if update % 50 == 0:
+            writer.add_scalar("losses/set_cross_entropy", loss_ema, update)
+            writer.add_scalar("losses/agreement", agree_ema, update)
+            writer.add_scalar("perf/updates_per_s", update / max(wall(), 1e-9), update)
+            bar.set_postfix(loss=f"{loss_ema:.3f}", agree=f"{agree_ema:.3f}", states=len(data), **{k: f"{v:.3f}" for k, v in val.items()})
+        if update % cfg.val_every == 0 or update == cfg.updates:
+            val = flight_stats(fly_greedy(net, range(cfg.val_seed_start, cfg.val_seed_start + cfg.val_maps), 30))
+            for k, v in val.items():
+                writer.add_scalar(f"val/{k}", v, update)
+            with curve_path.open("a") as f:
+                f.write(f"{update},{val['return']:.4f},{val['sr30']:.4f},{agree_ema:.4f},{len(data)}\n")
+        if update % cfg.checkpoint_every == 0 or update == cfg.updates:
+            checkpoint()
+    bar.close()
+    writer.close()
+    result = {"run": str(run), "updates": update, "states": len(data), "wall_s": round(wall(), 1), "train_agreement": agree_ema, **{f"val_{k}": v for k, v in val.items()}}
+    (run / "train_result.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    cfg = cfglib.parse(ImitateConfig, argv, prog="python -m train plan-imitate")
+    print(json.dumps(train(cfg)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
