@@ -171,7 +171,7 @@ fn plan_rollout_follows_the_argmax_heading_with_training_window() {
     let problem = prepare(&parse_args(&["--map", map.to_str().unwrap(), "--start", "0", "-30", "--goal", "0", "30"])).unwrap();
     let path = nav_core::plan::astar(&problem.map.grid, problem.start_px, problem.goal_px).unwrap();
     let mut oracle = Oracle { actions: path.actions.clone(), windows: vec![] };
-    let roll = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, &mut oracle).unwrap();
+    let roll = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, false, &mut oracle).unwrap();
     assert_eq!(roll.outcome, Outcome::Reached);
     assert_eq!(roll.steps, problem.astar_steps);
     assert_eq!(roll.positions_px, path.positions);
@@ -197,7 +197,7 @@ fn plan_rollout_follows_the_argmax_heading_with_training_window() {
 
     // A step budget shorter than the path stops with max_steps.
     let mut oracle = Oracle { actions: path.actions.clone(), windows: vec![] };
-    let short = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 3, &mut oracle).unwrap();
+    let short = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 3, false, &mut oracle).unwrap();
     assert_eq!((short.outcome, short.steps, short.positions_px.len()), (Outcome::MaxSteps, 3, 4));
 }
 
@@ -224,4 +224,38 @@ fn plan_trained_model_reaches_goal_on_a_simple_map() {
     let run = flightd_plan(&dir, &["--map", map.to_str().unwrap(), "--start", "0", "-30", "--goal", "0", "20", "--model", model.to_str().unwrap()]);
     let reached = check_report(&run, &grid, &frame(), (60.0, 20.0), [0.0, 20.0], 100);
     assert!(reached, "the shipped planner must reach the goal on an open map; stderr:\n{}", run.stderr);
+}
+
+/// A network that always scores east highest, then its neighbours: it flies into the wall.
+struct EastOnly;
+
+impl HeadingQ for EastOnly {
+    fn q(&mut self, _window: &[f32], _step: usize) -> Result<[f32; HEADINGS], PlanCmdError> {
+        let mut q = [0.0; HEADINGS];
+        q[3] = 3.0;
+        q[2] = 2.0;
+        q[4] = 2.0;
+        q[1] = 1.0;
+        Ok(q)
+    }
+    fn model(&self) -> &Path {
+        Path::new("east-only")
+    }
+}
+
+#[test]
+fn plan_mask_never_steps_into_a_known_obstacle_and_counts_its_overrides() {
+    let dir = scratch("mask");
+    let grid = wall_with_gap();
+    let map = write_map(&dir, "map.png", &grid);
+    let problem = prepare(&parse_args(&["--map", map.to_str().unwrap(), "--start", "0", "-30", "--goal", "0", "30"])).unwrap();
+    let raw = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, false, &mut EastOnly).unwrap();
+    assert_eq!((raw.outcome, raw.mask_overrides, raw.masked), (Outcome::Collided, 0, false), "the raw argmax hits the wall");
+    let masked = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, true, &mut EastOnly).unwrap();
+    assert_ne!(masked.outcome, Outcome::Collided);
+    assert!(masked.masked && masked.mask_overrides > 0, "{masked:?}");
+    assert!(masked.positions_px.len() > raw.positions_px.len(), "the mask let it fly on past the wall's face");
+    for w in masked.positions_px.windows(2) {
+        assert!(grid.segment_free(w[0], w[1]), "step {:?} -> {:?} crosses a known obstacle", w[0], w[1]);
+    }
 }

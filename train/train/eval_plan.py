@@ -22,12 +22,12 @@ from pathlib import Path
 from typing import Literal, Sequence
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from train import config as cfglib
 from train import networks, simenv, spec
 from train.common import load_checkpoint, seed_everything, write_json
-from train.dqn import greedy_action
 from train.replay import Window
 from train.report import learning_curve_png, table_6
 
@@ -66,6 +66,9 @@ class EvalPlanConfig:
     """print {"sr30","sr50","sr100","avg_steps","astar_ratio"} as JSON on the last line"""
     threads: int = 1
     """torch CPU threads"""
+    mask: bool = True
+    """network policies: never take a heading whose step hits a known obstacle (the best-scored
+    free heading instead), as `flightd plan` does by default; --no-mask scores the raw argmax"""
     vs: Path | None = None
     """another eval-plan run's results.json (same --seed-start, e.g. RRT's): draw both policies'
     paths on the same maps into vs.png (Fig. 11 style)"""
@@ -109,13 +112,13 @@ def _flightd_plan(cfg: EvalPlanConfig, env, obs, info, scratch: Path) -> tuple[l
     Image.fromarray(np.where(occ > 0, 0, 255).astype(np.uint8), mode="L").save(png)
     ned = lambda p: [f"{60.0 - float(p[0]):.4f}", f"{float(p[1]) - 80.0:.4f}"]  # noqa: E731
     cmd = [str(cfg.flightd), "plan", "--map", str(png), "--m-per-px", "1", "--start", *ned(info["position_px"]),
-           "--goal", *ned(info["goal_px"]), "--model", str(cfg.model), "--max-steps", str(MAX_STEPS), "--png", str(scratch / "path.png")]
+           "--goal", *ned(info["goal_px"]), "--model", str(cfg.model), "--max-steps", str(MAX_STEPS), "--png", str(scratch / "path.png")] + ([] if cfg.mask else ["--no-mask"])
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     lines = [ln for ln in run.stdout.splitlines() if ln.startswith("{")]
     if not lines:
         raise RuntimeError(f"flightd plan printed no JSON (exit {run.returncode}): {' '.join(cmd)}\n{run.stderr[-2000:]}")
     report = json.loads(lines[-1])
-    return [int(h) for h in report["headings"]], float(report["planning_ms"]) / 1000.0
+    return [int(h) for h in report["headings"]], float(report["planning_ms"]) / 1000.0, int(report["mask_overrides"])
 
 
 def evaluate(cfg: EvalPlanConfig) -> dict:
@@ -142,6 +145,8 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         label = f"{str(card.get('algo', 'planner')).upper()} (flightd plan, tract)"
     else:
         label = ckpt["algo"].upper() if ckpt else {"random": "Random", "astar": "A*", "rrt": "RRT"}[cfg.policy]
+    if cfg.policy in ("checkpoint", "flightd") and cfg.mask:
+        label += " + mask"
     scratch = Path(tempfile.mkdtemp(prefix="eval-plan-flightd-")) if cfg.policy == "flightd" else None
     env = simenv.make(cfg.env_id)
     window = Window(spec.WINDOW)
@@ -150,6 +155,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
     final_px: list[list[float]] = []
     ratios: list[float] = []
     drawn = []
+    overrides = 0
     for k in tqdm(range(cfg.episodes), desc=f"eval-plan {label}", unit="map", mininterval=2.0):
         obs, info = env.reset(seed=seed_start + k)
         first_obs, astar_steps = obs, info.get("astar_steps")
@@ -158,13 +164,25 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         plan = _classical(cfg.policy, env, obs, info, cfg.seed + k) if cfg.policy in ("astar", "rrt") else None
         plan_s.append(time.perf_counter() - t0)
         if cfg.policy == "flightd":
-            plan, plan_s[-1] = _flightd_plan(cfg, env, obs, info, scratch)
+            plan, plan_s[-1], n = _flightd_plan(cfg, env, obs, info, scratch)
+            overrides += n
         window.reset(np.asarray(obs, np.float32))
+        if cfg.policy == "checkpoint":
+            grid = getattr(env.unwrapped, "occupancy", None)
+            occ_now = np.ascontiguousarray(grid() if callable(grid) else occupancy(obs), dtype=np.uint8)
+            goal_now = (float(info["goal_px"][0]), float(info["goal_px"][1]))
         reached, steps, net_s = None, 0, 0.0
         while steps < MAX_STEPS:
             if cfg.policy == "checkpoint":
                 t0 = time.perf_counter()
-                a = greedy_action(net, window.array())
+                with torch.no_grad():
+                    q = net(torch.as_tensor(window.array()).unsqueeze(0))[0].tolist()
+                pick = simenv.quadsim().masked_argmax(occ_now, tuple(map(float, info["position_px"])), goal_now, q, cfg.mask)
+                if pick is None:  # every heading collides (or a score is not finite): fly the raw argmax
+                    a = int(np.argmax(q))
+                else:
+                    a, overrode = pick
+                    overrides += int(overrode)
                 net_s += time.perf_counter() - t0
             elif cfg.policy == "random":
                 a = int(rng.integers(spec.PLAN_N_ACTIONS))
@@ -204,6 +222,8 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         "plan_ms_backend": {"checkpoint": "torch (1 thread)", "flightd": "tract (flightd plan)", "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
         "checkpoint": str(cfg.checkpoint) if ckpt else None,
         "training_steps": ckpt.get("step") if ckpt else None,
+        "masked": cfg.mask if cfg.policy in ("checkpoint", "flightd") else None,
+        "mask_overrides": overrides if cfg.policy in ("checkpoint", "flightd") else None,
         "steps_per_map": steps_to_goal,
         "final_px_per_map": final_px,
         "training_method": ckpt.get("method", "Q-learning (Algorithm 1)") if ckpt else None,

@@ -65,6 +65,30 @@ pub fn heading_costs(map: &GridMap, pos: (f32, f32), goal: (f32, f32)) -> [Optio
     out
 }
 
+/// The heading the planner flies from network scores `q`: the best-scored heading whose 7 px
+/// step does not hit a known obstacle or leave the map (the map is known, so a step into it is
+/// never worth commanding). Ties go to the lower index, like `argmax`. Returns the heading and
+/// whether the mask overrode the network's own argmax; `None` if a score is not finite or every
+/// heading collides. `mask = false` gives the network's plain argmax (Table 6's raw policy).
+pub fn masked_argmax(map: &GridMap, pos: (f32, f32), goal: (f32, f32), q: &[f32; HEADINGS], mask: bool) -> Option<(usize, bool)> {
+    if !q.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let best = |ok: &dyn Fn(usize) -> bool| (0..HEADINGS).filter(|&k| ok(k)).fold(None, |b: Option<usize>, k| match b {
+        Some(j) if q[j] >= q[k] => Some(j),
+        _ => Some(k),
+    });
+    let raw = best(&|_| true)?;
+    if !mask {
+        return Some((raw, false));
+    }
+    let free = |k: usize| plan_step(map, pos, goal, k).outcome != PlanOutcome::Collided;
+    if free(raw) {
+        return Some((raw, false));
+    }
+    best(&free).map(|k| (k, true))
+}
+
 /// A lattice path: the headings taken and the positions visited (start first), px.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LatticePath {
@@ -241,6 +265,7 @@ pub fn rrt(map: &GridMap, start: (f32, f32), goal: (f32, f32), cfg: &RrtConfig) 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::raster::{MAP_H, MAP_W};
 
     #[test]
     fn heading_zero_is_north_and_three_is_east() {
@@ -286,6 +311,29 @@ mod tests {
         for w in r.positions.windows(2) {
             assert!(map.segment_free(w[0], w[1]));
         }
+    }
+
+    #[test]
+    fn masked_argmax_never_picks_a_colliding_heading_and_says_when_it_overrode() {
+        let mut map = GridMap::new();
+        map.fill_rect_px(20, 78, 120, 84); // a wall 5 px east of the start
+        let (pos, goal) = ((100.0, 73.0), (100.0, 120.0));
+        let mut q = [0.0f32; HEADINGS];
+        q[3] = 5.0; // east: into the wall
+        q[2] = 4.0; // north-east by 60 deg: also into the wall
+        q[0] = 1.0; // north: free
+        assert_eq!(masked_argmax(&map, pos, goal, &q, false), Some((3, false)));
+        assert_eq!(masked_argmax(&map, pos, goal, &q, true), Some((0, true)));
+        q[0] = 9.0;
+        assert_eq!(masked_argmax(&map, pos, goal, &q, true), Some((0, false)));
+        q[5] = f32::NAN;
+        assert_eq!(masked_argmax(&map, pos, goal, &q, true), None);
+        // all headings blocked: nothing to fly
+        let mut boxed = GridMap::new();
+        boxed.fill_rect_px(0, 0, MAP_H as i32, MAP_W as i32);
+        assert_eq!(masked_argmax(&boxed, pos, goal, &[0.0; HEADINGS], true), None);
+        // ties: the lower index, as argmax
+        assert_eq!(masked_argmax(&GridMap::new(), pos, goal, &[1.0; HEADINGS], true), Some((0, false)));
     }
 
     #[test]

@@ -75,6 +75,11 @@ pub struct PlanArgs {
     /// Scenarios only; default 0.5.
     #[arg(long, value_name = "M")]
     pub margin_m: Option<f32>,
+    /// Fly the network's raw argmax even into a known obstacle (ends the plan as `collided`).
+    /// Default: a heading whose step hits a known obstacle is never taken; the best-scored
+    /// free heading is flown instead and counted in `mask_overrides`.
+    #[arg(long)]
+    pub no_mask: bool,
     /// Where to write the picture of the map, start, goal and path (PNG, 640 x 480).
     #[arg(long, value_name = "FILE.png", default_value = "plan.png")]
     pub png: PathBuf,
@@ -254,6 +259,10 @@ pub struct PlanReport {
     pub frame: nav_core::raster::MapFrame,
     /// Wall time of the planner network in tract, summed over steps, ms (load excluded).
     pub planning_ms: f64,
+    /// Whether headings into known obstacles were masked (`--no-mask` turns it off).
+    pub masked: bool,
+    /// Steps where the mask replaced the network's colliding choice.
+    pub mask_overrides: usize,
     /// Wall time to load and optimise the model, ms.
     pub model_load_ms: f64,
     /// The planner model file.
@@ -349,8 +358,8 @@ pub fn prepare(args: &PlanArgs) -> Result<Problem, PlanCmdError> {
 }
 
 /// Plan with `planner` on a prepared problem and build the report (no printing, no picture).
-pub fn plan_with(problem: &Problem, planner: &mut dyn rollout::HeadingQ, max_steps: usize) -> Result<rollout::Rollout, PlanCmdError> {
-    rollout::greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, max_steps, planner)
+pub fn plan_with(problem: &Problem, planner: &mut dyn rollout::HeadingQ, max_steps: usize, mask: bool) -> Result<rollout::Rollout, PlanCmdError> {
+    rollout::greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, max_steps, mask, planner)
 }
 
 /// The report of a rollout on a problem.
@@ -375,6 +384,8 @@ pub fn report(problem: &Problem, roll: &rollout::Rollout, model: &Path, model_lo
         m_per_px: frame.m_per_px,
         frame,
         planning_ms: roll.inference_ms,
+        masked: roll.masked,
+        mask_overrides: roll.mask_overrides,
         model_load_ms,
         model: model.display().to_string(),
         png: png.display().to_string(),
@@ -389,7 +400,7 @@ pub fn run(args: &PlanArgs) -> Result<(), PlanCmdError> {
     let t0 = std::time::Instant::now();
     let mut planner = model::TractPlanner::load(&model)?;
     let model_load_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let roll = plan_with(&problem, &mut planner, args.max_steps as usize)?;
+    let roll = plan_with(&problem, &mut planner, args.max_steps as usize, !args.no_mask)?;
     let report = report(&problem, &roll, &model, model_load_ms, &args.png);
     picture::write_plan_png(&args.png, &problem, &roll)?;
     eprintln!(
