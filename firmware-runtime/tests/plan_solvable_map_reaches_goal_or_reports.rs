@@ -210,10 +210,8 @@ fn plan_network_runs_on_a_window_of_five_maps() {
     assert!(wrong.is_err(), "a wrong-sized window is an error, not a panic");
 }
 
-/// Needs the shipped planner: ignored (listed by `cargo test`, run with `-- --ignored`) until
-/// `onnx-models/planner.onnx` exists, then a failure if it is missing.
+/// The shipped planner (onnx-models/planner.onnx) flies round a wall to the goal.
 #[test]
-#[ignore = "needs onnx-models/planner.onnx, which is not shipped yet"]
 fn plan_trained_model_reaches_goal_on_a_simple_map() {
     let model = firmware_runtime::config::workspace_root().join("onnx-models/planner.onnx");
     assert!(model.exists(), "{} missing: export the trained planner with `python -m train export --init checkpoint ...`", model.display());

@@ -55,3 +55,23 @@ fn perturbed_reference_output_fails_verification() {
     let status = Command::new(env!("CARGO_BIN_EXE_flightd")).arg("verify-model").arg(dir.join("avoid_policy.onnx")).status().unwrap();
     assert!(!status.success(), "verify-model must exit non-zero on mismatch");
 }
+
+/// Every model shipped in `onnx-models/` computes in tract what torch computed at export
+/// (its `.ref/` tensors), within the same 1e-4.
+#[test]
+fn shipped_models_match_their_references() {
+    let dir = firmware_runtime::config::workspace_root().join("onnx-models");
+    let mut models: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "onnx"))
+        .collect();
+    models.sort();
+    assert!(!models.is_empty(), "no shipped models in {}", dir.display());
+    for model in &models {
+        let report = verify_model(model).unwrap_or_else(|e| panic!("{e}"));
+        for o in &report.outputs {
+            assert!(o.max_abs_diff <= TOLERANCE, "{}: output {} differs from its reference by {}", model.display(), o.name, o.max_abs_diff);
+        }
+    }
+}

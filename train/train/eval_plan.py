@@ -243,7 +243,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         curves = {label: run / "curve.csv", **{Path(r).name: Path(r) / "curve.csv" for r in cfg.compare.split(",") if r.strip()}}
         png = learning_curve_png(curves, out / "learning_curve.png", f"global planning, {label}")
         result["learning_curve_png"] = str(png) if png else None
-        write_json(run / "evaluation.json", result)
+        write_json(run / ("evaluation.json" if cfg.mask else "evaluation_no_mask.json"), result)
     write_json(out / "results.json", result)
     result["out"] = str(out)
     return result

@@ -98,15 +98,20 @@ def learning_curve_png(curves: dict[str, Path], out: Path, title: str, smooth: i
     if not curves:
         return None
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    validation = False
     for label, path in curves.items():
         cols = read_csv(path)
         step = np.asarray(cols["step"])
         marker = "o" if len(step) < 30 else None
-        axes[0].plot(step, _smooth(np.asarray(cols["return"]), smooth), label=label, marker=marker)
+        # plan-imitate writes one validation row (mean over its maps) per point: no smoothing
+        k = 1 if "agreement" in cols else smooth
+        validation = validation or "agreement" in cols
+        axes[0].plot(step, _smooth(np.asarray(cols["return"]), k), label=label, marker=marker)
         if "success" in cols:
-            axes[1].plot(step, _smooth(np.asarray(cols["success"]), smooth), label=label, marker=marker)
-    axes[0].set(xlabel="env steps", ylabel="episodic return", title=title)
-    axes[1].set(xlabel="env steps", ylabel=f"success rate ({smooth}-episode mean)", ylim=(-0.02, 1.02))
+            axes[1].plot(step, _smooth(np.asarray(cols["success"]), k), label=label, marker=marker)
+    xlabel = "gradient steps (validation maps)" if validation else "env steps"
+    axes[0].set(xlabel=xlabel, ylabel="episodic return", title=title)
+    axes[1].set(xlabel=xlabel, ylabel="success rate" + ("" if validation else f" ({smooth}-episode mean)"), ylim=(-0.02, 1.02))
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
