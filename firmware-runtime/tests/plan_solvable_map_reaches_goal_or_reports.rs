@@ -206,6 +206,14 @@ fn plan_network_runs_on_a_window_of_five_maps() {
     let mut planner = TractPlanner::load(&planner_model()).unwrap_or_else(|e| panic!("{e}"));
     let q = planner.q(&vec![0.0; PLAN_WINDOW * OBS_LEN], 0).unwrap();
     assert!(q.iter().all(|v| v.is_finite()), "{q:?}");
+    // No state between runs: a window scores the same before and after another window.
+    let window_a: Vec<f32> = (0..PLAN_WINDOW * OBS_LEN).map(|i| ((i * 7919) % 13 == 0) as u8 as f32).collect();
+    let window_b: Vec<f32> = (0..PLAN_WINDOW * OBS_LEN).map(|i| ((i * 104729) % 11 == 0) as u8 as f32).collect();
+    let first = planner.q(&window_a, 0).unwrap();
+    let other = planner.q(&window_b, 1).unwrap();
+    let again = planner.q(&window_a, 2).unwrap();
+    assert_ne!(first, other, "two different windows should score differently");
+    assert_eq!(first, again, "the LSTM state leaked from one run into the next (first {first:?}, other {other:?})");
     let wrong = planner.q(&vec![0.0; OBS_LEN], 0);
     assert!(wrong.is_err(), "a wrong-sized window is an error, not a panic");
 }

@@ -75,3 +75,19 @@ fn shipped_models_match_their_references() {
         }
     }
 }
+
+/// The avoidance policy runs a fixed window from a zero LSTM state: a window gives the same Q
+/// before and after another window ran (tract would otherwise carry the LSTM state over).
+#[test]
+fn avoid_policy_holds_no_lstm_state_between_runs() {
+    use firmware_runtime::inference::tract::TractModel;
+    let model = common::test_models().join("avoid_policy.onnx");
+    let mut m = TractModel::load(&model, &[("features", vec![1, 5, 256])], &[]).unwrap_or_else(|e| panic!("{e}"));
+    let a: Vec<f32> = (0..5 * 256).map(|i| ((i * 37) % 17) as f32 / 17.0).collect();
+    let b: Vec<f32> = (0..5 * 256).map(|i| ((i * 11) % 7) as f32 / 7.0).collect();
+    let first = m.run(&[&a]).unwrap()[0].clone();
+    let other = m.run(&[&b]).unwrap()[0].clone();
+    let again = m.run(&[&a]).unwrap()[0].clone();
+    assert_ne!(first, other, "two different windows should score differently");
+    assert_eq!(first, again, "the LSTM state leaked from one run into the next");
+}

@@ -101,17 +101,18 @@ def _classical(policy: str, env, obs, info, seed: int) -> list[int] | None:
 
 
 def _flightd_plan(cfg: EvalPlanConfig, env, obs, info, scratch: Path) -> tuple[list[int], float]:
-    """``flightd plan`` on this map (a PNG of the env's occupancy at 1 m per px, map centre at
-    the NED origin, so px (row, col) = NED (60 - row, col - 80) m): the headings it chose and the
-    planner network's tract time, s (model load excluded)."""
+    """``flightd plan`` on this map (a PNG of the env's occupancy at 1 m per px, the map's
+    north-west corner at the NED origin, so NED (north, east) = (-row, col) m, exact in f32,
+    and nine significant digits carry the env's f32 positions bit for bit): the headings it
+    chose and the planner network's tract time, s (model load excluded)."""
     from PIL import Image
 
     grid = getattr(env.unwrapped, "occupancy", None)
     occ = np.ascontiguousarray(grid() if callable(grid) else occupancy(obs), dtype=np.uint8)
     png = scratch / "map.png"
     Image.fromarray(np.where(occ > 0, 0, 255).astype(np.uint8), mode="L").save(png)
-    ned = lambda p: [f"{60.0 - float(p[0]):.4f}", f"{float(p[1]) - 80.0:.4f}"]  # noqa: E731
-    cmd = [str(cfg.flightd), "plan", "--map", str(png), "--m-per-px", "1", "--start", *ned(info["position_px"]),
+    ned = lambda p: [format(-float(np.float32(p[0])), ".9g"), format(float(np.float32(p[1])), ".9g")]  # noqa: E731
+    cmd = [str(cfg.flightd), "plan", "--map", str(png), "--m-per-px", "1", "--centre", "-60", "80", "--start", *ned(info["position_px"]),
            "--goal", *ned(info["goal_px"]), "--model", str(cfg.model), "--max-steps", str(MAX_STEPS), "--png", str(scratch / "path.png")] + ([] if cfg.mask else ["--no-mask"])
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     lines = [ln for ln in run.stdout.splitlines() if ln.startswith("{")]

@@ -66,6 +66,12 @@ pub struct TractModel {
     /// dropped its references by the end of the previous run).
     inputs: Vec<Arc<Tensor>>,
     direct_convs: usize,
+    /// The graph holds a stateful op (tract's Scan, from an ONNX LSTM). Unless the LSTM's
+    /// initial state is a graph input, tract carries its final state into the next run; our
+    /// models run a fixed window from a zero state, so those op states are reset before every
+    /// run (measured: without it a window's Q moved by 1e-3 after another window had run).
+    /// The fresh state costs allocations on the inference thread, not on the control thread.
+    stateful: bool,
 }
 
 /// Fold `Cast(Const)` into a constant. `train export` stores large weights as float16 behind a
@@ -171,9 +177,10 @@ impl TractModel {
         let optimized = typed.into_optimized().map_err(|e| load_err(path, e))?;
         let run_options = RunOptions { executor, ..RunOptions::default() };
         let plan = TypedSimplePlan::new_with_options(optimized, &run_options).map_err(|e| load_err(path, e))?;
+        let stateful = plan.model().nodes().iter().any(|n| n.op.name().contains("Scan"));
         let state = plan.spawn().map_err(|e| load_err(path, e))?;
         let inputs = input_shapes.iter().map(|shape| Tensor::zero::<f32>(shape).map(Arc::new)).collect::<TractResult<_>>().map_err(|e| load_err(path, e))?;
-        Ok(Self { path: path.to_path_buf(), state, input_names, input_shapes, output_names, inputs, direct_convs })
+        Ok(Self { path: path.to_path_buf(), state, input_names, input_shapes, output_names, inputs, direct_convs, stateful })
     }
 
     /// How many convolutions run on [`direct_conv`].
@@ -213,6 +220,10 @@ impl TractModel {
             fill(ix, data);
             values.push(self.inputs[ix].clone().into_tvalue());
         }
+        if self.stateful {
+            // tract 0.23 keeps reset_op_states private: a fresh state from the same plan.
+            self.state = self.state.plan().clone().spawn().map_err(|e| self.run_err(e))?;
+        }
         self.state.run(values).map_err(|e| self.run_err(e))
     }
 
@@ -235,6 +246,9 @@ impl TractModel {
         let mut total = vec![std::time::Duration::ZERO; self.state.model().nodes().len()];
         for _ in 0..runs.max(1) {
             let values: TVec<TValue> = self.inputs.iter().map(|t| t.clone().into_tvalue()).collect();
+            if self.stateful {
+                self.state = self.state.plan().clone().spawn().map_err(|e| self.run_err(e))?;
+            }
             self.state
                 .run_plan_with_eval(values, |ctx, state, node, inputs| {
                     let t = Instant::now();
