@@ -109,11 +109,7 @@ impl TractPlanner {
         let (card, headings) = load_planner_card(path)?;
         check_planner_card(&card::card_path(path), &card, headings.as_deref())?;
         card::check_file_hash(path, &card)?;
-        // Every card output (q, h_n, c_n), not only q: with the LSTM's final state left out of
-        // the graph outputs, tract keeps that state inside the plan and feeds it into the next
-        // run, so each window would start from the previous window's state instead of zero.
-        let outputs: Vec<(&str, Vec<usize>)> = card.outputs.iter().map(|o| (o.name.as_str(), o.shape.clone())).collect();
-        let model = TractModel::load(path, &[("maps", MAPS_SHAPE.to_vec())], &outputs)?;
+        let model = TractModel::load(path, &[("maps", MAPS_SHAPE.to_vec())], &[("q", Q_SHAPE.to_vec())])?;
         let q_ix = model.output_index("q").unwrap_or(0);
         Ok(TractPlanner { path: path.to_path_buf(), model, q_ix })
     }
