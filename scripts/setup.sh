@@ -4,6 +4,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
+# A fresh clone needs about 12 GB: torch's PyPI wheel pulls ~4 GB of CUDA libraries into .venv
+# (no CPU-only index is reachable here), and target/release holds ~3 GB. Say so up front rather
+# than failing with ENOSPC half-way through the link.
+free_kb=$(df -Pk . | awk 'NR==2 {print $4}')
+if [ "${free_kb:-0}" -lt $((12 * 1024 * 1024)) ]; then
+  echo "setup: warning: only $((free_kb / 1024)) MB free on $(df -P . | awk 'NR==2 {print $6}'); a fresh set-up and test run needs about 12 GB" >&2
+fi
 if [ ! -x .venv/bin/python ]; then
   python3 -m venv .venv
 fi

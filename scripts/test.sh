@@ -10,4 +10,7 @@ if .venv/bin/python -c "import train.export" 2>/dev/null; then
   .venv/bin/python -m train export --init random --seed 0 --out "$FLIGHTD_TEST_MODELS"
 fi
 cargo test --release --workspace
-.venv/bin/python -m pytest -q train/tests hil-tests
+# Passing tests' tmp dirs are deleted as they finish (the smoke tests' checkpoints are 35-185 MB
+# each), and only the last run's are kept: a full run used to leave 1.6 GB behind per run.
+.venv/bin/python -m pytest -q -o tmp_path_retention_policy=failed -o tmp_path_retention_count=1 \
+  train/tests hil-tests
