@@ -2,6 +2,7 @@
 broken CRCs, unknown message ids, truncated frames, NaN/absurd and unsupported setpoints."""
 import random
 import socket
+import time
 
 from conftest import FRAME_LOCAL_NED, Client, mav
 
@@ -29,6 +30,10 @@ def test_garbage_datagrams_do_not_crash(start_sitl, open_field):
         else:
             d = b"\xfd\x09\x00\x00\x00\xff\xbe" + bytes([rng.getrandbits(8) for _ in range(3)]) + b"\x00" * 11
         sock.sendto(d, sitl_addr)
+        if i % 100 == 99:
+            # Loopback UDP drops what the receive buffer (~270 small datagrams) cannot hold: in
+            # one unpaced burst under load only 1601 of 2000 arrived. Let the SITL drain it.
+            time.sleep(0.02)
     # NaN, absurd and unsupported setpoints.
     for _ in range(20):
         c.send_setpoint(FRAME_LOCAL_NED, float("nan"), 0, 0)
@@ -45,6 +50,7 @@ def test_garbage_datagrams_do_not_crash(start_sitl, open_field):
     extra = s.summary()["extra"]
     rx, inp = extra["rx_offboard"], extra["input"]
     print(rx, inp)
-    assert rx["bad_crc"] >= 400 and rx["garbage_bytes"] > 1000
+    # 400 bad-CRC frames were sent; allow 10 % lost in the kernel on a loaded machine.
+    assert rx["bad_crc"] >= 360 and rx["garbage_bytes"] > 1000, f"{rx['datagrams']} datagrams arrived"
     assert inp["setpoints_not_finite"] == 20 and inp["setpoints_absurd"] == 20
     assert inp["setpoints_bad_mask"] == 20 and inp["setpoints_bad_frame"] == 20

@@ -147,3 +147,36 @@ def test_plan_imitate_labels_windows_trains_resumes_and_feeds_eval_and_export(si
     assert rust_run["steps_per_map"] == torch_run["steps_per_map"] and rust_run["plan_ms_backend"] == "tract (flightd plan)"
     assert eval_plan.main(["--policy", "rrt", "--episodes", "2", "--out", str(sim / "eval-rrt"), "--vs", str(sim / "eval-pi" / "results.json")]) == 0
     assert (sim / "eval-rrt" / "vs.png").stat().st_size > 1000
+
+
+def test_mirror_augmentation_matches_the_labels_of_the_mirrored_map(sim):
+    """plan-imitate --flip mirrors a window and permutes its optimal set. The permutation must be
+    what quadsim.heading_costs gives on the mirrored map (pixel i covers [i, i+1), so row r
+    mirrors to 120 - r), or the augmentation teaches wrong headings. Ties at a pixel boundary
+    may break differently, so at most 2 % of the states may disagree (3 % of full cost
+    vectors differ somewhere, mostly in non-optimal headings)."""
+    from train import plan_imitate as pi
+
+    qs = pi.simenv.quadsim()
+    data = pi.Dataset()
+    data.add([pi.label_episode((s, None, 0.5, s, 40)) for s in range(20, 30)])
+    ends = np.arange(len(data))
+    x, opt = data.batch(ends, 5)
+    both = type("Both", (), {"random": staticmethod(lambda n: np.zeros(n))})()  # every window gets both mirrors
+    xf, optf = data.batch(ends, 5, both)
+    assert bool((xf == x.flip(-1).flip(-2)).all())
+    assert bool((optf == opt[..., pi.FLIP_ROWS][..., pi.FLIP_COLS]).all())
+    agree = 0
+    for i in ends:
+        env = qs.PlanEnv(100, 4)
+        env.reset(int(20 + data.state_map[i]))
+        occ = np.ascontiguousarray(env.occupancy(), dtype=np.uint8)
+        g = env.info()["goal_px"]
+        cells = np.flatnonzero(x[i, -1, 2].numpy().reshape(-1))
+        p = (float(np.mean(cells // 160)) + 0.5, float(np.mean(cells % 160)) + 0.5)  # the position disc's centre
+        cost = lambda c: np.array([np.inf if v is None else v for v in c])  # noqa: E731
+        here = cost(qs.heading_costs(occ, p, (g[0], g[1])))
+        there = cost(qs.heading_costs(np.ascontiguousarray(occ[::-1, ::-1]), (120.0 - p[0], 160.0 - p[1]), (120.0 - g[0], 160.0 - g[1])))
+        want = here[pi.FLIP_ROWS][pi.FLIP_COLS]
+        agree += bool(np.array_equal(there == there.min(), want == want.min()))
+    assert agree >= 0.98 * len(ends), f"only {agree} of {len(ends)} mirrored states keep the permuted optimal set"

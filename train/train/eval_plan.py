@@ -22,13 +22,11 @@ from pathlib import Path
 from typing import Literal, Sequence
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from train import config as cfglib
-from train import networks, simenv, spec
+from train import networks, plan_fly, simenv, spec
 from train.common import load_checkpoint, seed_everything, write_json
-from train.replay import Window
 from train.report import learning_curve_png, table_6
 
 MAX_STEPS = 100
@@ -72,6 +70,8 @@ class EvalPlanConfig:
     vs: Path | None = None
     """another eval-plan run's results.json (same --seed-start, e.g. RRT's): draw both policies'
     paths on the same maps into vs.png (Fig. 11 style)"""
+    batch: int = 64
+    """maps flown per forward pass by a checkpoint policy (train.plan_fly)"""
     merge: str = ""
     """comma-separated results.json files of other eval-plan runs whose rows join table.md
     (one Table 6 with every policy)"""
@@ -150,14 +150,14 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         label += " + mask"
     scratch = Path(tempfile.mkdtemp(prefix="eval-plan-flightd-")) if cfg.policy == "flightd" else None
     env = simenv.make(cfg.env_id)
-    window = Window(spec.WINDOW)
     plan_s: list[float] = []
     steps_to_goal: list[int | None] = []
     final_px: list[list[float]] = []
     ratios: list[float] = []
     drawn = []
     overrides = 0
-    for k in tqdm(range(cfg.episodes), desc=f"eval-plan {label}", unit="map", mininterval=2.0):
+    flown = plan_fly.fly(net, range(seed_start, seed_start + cfg.episodes), MAX_STEPS, cfg.mask, cfg.env_id, cfg.batch) if net is not None else None
+    for k in tqdm(range(cfg.episodes), desc=f"eval-plan {label}", unit="map", mininterval=2.0, disable=flown is not None):
         obs, info = env.reset(seed=seed_start + k)
         first_obs, astar_steps = obs, info.get("astar_steps")
         path = [_rc(info["position_px"])]
@@ -167,25 +167,16 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         if cfg.policy == "flightd":
             plan, plan_s[-1], n = _flightd_plan(cfg, env, obs, info, scratch)
             overrides += n
-        window.reset(np.asarray(obs, np.float32))
-        if cfg.policy == "checkpoint":
-            grid = getattr(env.unwrapped, "occupancy", None)
-            occ_now = np.ascontiguousarray(grid() if callable(grid) else occupancy(obs), dtype=np.uint8)
-            goal_now = (float(info["goal_px"][0]), float(info["goal_px"][1]))
-        reached, steps, net_s = None, 0, 0.0
-        while steps < MAX_STEPS:
-            if cfg.policy == "checkpoint":
-                t0 = time.perf_counter()
-                with torch.no_grad():
-                    q = net(torch.as_tensor(window.array()).unsqueeze(0))[0].tolist()
-                pick = simenv.quadsim().masked_argmax(occ_now, tuple(map(float, info["position_px"])), goal_now, q, cfg.mask)
-                if pick is None:  # every heading collides (or a score is not finite): fly the raw argmax
-                    a = int(np.argmax(q))
-                else:
-                    a, overrode = pick
-                    overrides += int(overrode)
-                net_s += time.perf_counter() - t0
-            elif cfg.policy == "random":
+        reached, steps = None, 0
+        if flown is not None:  # the network flew every map already (plan_fly, batched)
+            rec = flown[k]
+            plan_s[-1] = rec["net_s"]
+            overrides += rec["overrides"]
+            steps, reached = rec["steps"], (rec["steps"] if rec["success"] else None)
+            path = [_rc(p) for p in rec["path_px"]]
+            info = {"position_px": rec["path_px"][-1], "goal_px": info["goal_px"]}
+        while flown is None and steps < MAX_STEPS:
+            if cfg.policy == "random":
                 a = int(rng.integers(spec.PLAN_N_ACTIONS))
             else:
                 if plan is None or steps >= len(plan):
@@ -193,15 +184,12 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
                 a = plan[steps]
             obs, _, terminated, truncated, info = env.step(a)
             steps += 1
-            window.push(np.asarray(obs, np.float32))
             path.append(_rc(info["position_px"]))
             if info.get("success", False):
                 reached = steps
                 break
             if terminated or truncated:
                 break
-        if cfg.policy == "checkpoint":
-            plan_s[-1] = net_s
         steps_to_goal.append(reached)
         final_px.append([round(float(info["position_px"][0]), 3), round(float(info["position_px"][1]), 3)])
         if reached is not None and astar_steps:
@@ -220,7 +208,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         "avg_steps": float(np.mean(ok)) if ok else None,
         "astar_ratio": float(np.mean(ratios)) if ratios else None,
         "plan_ms_median": float(1000.0 * np.median(plan_s)) if cfg.policy != "random" else None,
-        "plan_ms_backend": {"checkpoint": "torch (1 thread)", "flightd": "tract (flightd plan)", "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
+        "plan_ms_backend": {"checkpoint": f"torch ({cfg.threads} thread(s), {cfg.batch} maps per forward pass, per-map share)", "flightd": "tract (flightd plan)", "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
         "checkpoint": str(cfg.checkpoint) if ckpt else None,
         "training_steps": ckpt.get("step") if ckpt else None,
         "masked": cfg.mask if cfg.policy in ("checkpoint", "flightd") else None,

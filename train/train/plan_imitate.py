@@ -32,11 +32,15 @@ import torch
 from tqdm import tqdm
 
 from train import config as cfglib
-from train import networks, simenv, spec
+from train import networks, plan_fly, simenv, spec
 from train.common import load_checkpoint, save_checkpoint, seed_everything
 
 MAP_H, MAP_W = 120, 160
 PLANE = MAP_H * MAP_W
+FLIP_ROWS = np.array([(6 - k) % 12 for k in range(12)])
+"""heading of a row-mirrored map that matches heading k of the original (north <-> south)"""
+FLIP_COLS = np.array([(12 - k) % 12 for k in range(12)])
+"""heading of a column-mirrored map that matches heading k of the original (east <-> west)"""
 POS_SLOTS = 32
 """flat indices of the position disc per state (radius 2 px covers at most 16 cells)"""
 
@@ -71,6 +75,8 @@ class ImitateConfig:
     """rounds of flying the current net on fresh maps and labelling what it visits"""
     dagger_maps: int = 1500
     """maps per DAgger round"""
+    dagger_seed_start: int | None = None
+    """first DAgger map seed; default right after the expert maps (map_seed_start + maps)"""
     val_every: int = 1000
     """gradient steps between validation flights"""
     val_maps: int = 200
@@ -87,6 +93,14 @@ class ImitateConfig:
     """run folder name; default plan-imitate__<algo>__s<seed>"""
     resume: bool = True
     """continue from runs/<run>/checkpoint.pt and dataset.npz when they exist"""
+    mask: bool = False
+    """DAgger and validation flights use the known-map mask (as `flightd plan` flies), so the
+    states labelled are the ones the shipped, masked planner visits"""
+    flip: bool = False
+    """augment every window with a random left-right and up-down mirror (headings permuted to
+    match): the map family is symmetric, and 4 mirror images give 4x the maps"""
+    init_from: Path | None = None
+    """start from this planner checkpoint's weights (fine-tuning; a fresh optimizer)"""
     expert_data: Path | None = None
     """reuse another run's expert.npz (same maps, noise and seed give the same states) instead
     of labelling the expert maps again"""
@@ -179,8 +193,9 @@ class Dataset:
         c = self.costs[idx]
         return c == c.min(axis=-1, keepdims=True)
 
-    def batch(self, ends: np.ndarray, window: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """Maps ``[B, window, 3, 120, 160]`` and optimal-heading masks ``[B, window, 12]``."""
+    def batch(self, ends: np.ndarray, window: int, rng: np.random.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Maps ``[B, window, 3, 120, 160]`` and optimal-heading masks ``[B, window, 12]``; with
+        ``rng``, each window is mirrored up-down and left-right with probability 1/2 each."""
         offs = np.arange(window) - (window - 1)
         j = np.maximum(ends[:, None] + offs[None, :], self.traj_start[ends][:, None])
         b = len(ends)
@@ -192,7 +207,14 @@ class Dataset:
         bb, tt, _ = np.nonzero(pos >= 0)
         x[bb, tt, 2, pos[pos >= 0]] = 1.0
         opt = self.optimal(j.reshape(-1)).reshape(b, window, -1)
-        return torch.from_numpy(x.reshape(b, window, 3, MAP_H, MAP_W)), torch.from_numpy(opt)
+        x = x.reshape(b, window, 3, MAP_H, MAP_W)
+        if rng is not None:
+            for rows, cols, perm in ((True, False, FLIP_ROWS), (False, True, FLIP_COLS)):
+                sel = rng.random(b) < 0.5
+                if sel.any():
+                    x[sel] = x[sel][..., ::-1, :] if rows else x[sel][..., ::-1]
+                    opt[sel] = opt[sel][..., perm]
+        return torch.from_numpy(np.ascontiguousarray(x)), torch.from_numpy(opt)
 
     def save(self, path: Path) -> None:
         tmp = path.with_suffix(".tmp.npz")
@@ -220,43 +242,9 @@ def set_cross_entropy(q: torch.Tensor, optimal: torch.Tensor) -> tuple[torch.Ten
 # ---------------------------------------------------------------- greedy flights (main process)
 
 
-@torch.no_grad()
-def fly_greedy(net: networks.PlannerQNet, seeds: Sequence[int], max_steps: int, window: int = spec.WINDOW, batch: int = 64) -> list[dict]:
-    """Fly ``net`` greedily (eq. 6) on each map seed, several maps per forward pass; per map:
-    actions, success, steps, the env's A* optimum and the eq. 7 return."""
-    qs = simenv.quadsim()
-    net.eval()
-    out: list[dict] = []
-    for i0 in range(0, len(seeds), batch):
-        chunk = list(seeds[i0 : i0 + batch])
-        envs = [qs.PlanEnv(100, 4) for _ in chunk]
-        wins = np.zeros((len(chunk), window, 3, MAP_H, MAP_W), np.float32)
-        recs = []
-        for k, (env, s) in enumerate(zip(envs, chunk)):
-            wins[k] = np.asarray(env.reset(int(s)))[None]
-            recs.append({"seed": int(s), "actions": [], "success": False, "steps": 0, "astar_steps": int(env.info()["astar_steps"]), "return": 0.0})
-        live = list(range(len(chunk)))
-        for _ in range(max_steps):
-            if not live:
-                break
-            acts = net(torch.from_numpy(wins[live])).argmax(dim=-1).tolist()
-            still = []
-            for k, a in zip(live, acts):
-                obs, r, term, trunc, info = envs[k].step(int(a))
-                rec = recs[k]
-                rec["actions"].append(int(a))
-                rec["steps"] += 1
-                rec["return"] += float(r)
-                wins[k, :-1] = wins[k, 1:]
-                wins[k, -1] = np.asarray(obs)
-                if info.get("success", False):
-                    rec["success"] = True
-                elif not (term or trunc):
-                    still.append(k)
-            live = still
-        out += recs
-    net.train()
-    return out
+def fly_greedy(net: networks.PlannerQNet, seeds: Sequence[int], max_steps: int, mask: bool = False) -> list[dict]:
+    """Greedy flights on QuadPlan-v0 (``train.plan_fly``, batched), masked or raw."""
+    return plan_fly.fly(net, seeds, max_steps, mask)
 
 
 def flight_stats(recs: list[dict], within: int = 30) -> dict:
@@ -281,9 +269,13 @@ def _label(jobs: list[tuple], workers: int, desc: str) -> list[dict]:
 def train(cfg: ImitateConfig) -> dict:
     if cfg.val_seed_start >= simenv.eval_seed_start():
         raise ValueError(f"--val-seed-start {cfg.val_seed_start} is in the evaluation range (>= {simenv.eval_seed_start()}); pick a training seed")
-    last_train_seed = cfg.map_seed_start + cfg.maps + cfg.dagger_rounds * cfg.dagger_maps
-    if cfg.map_seed_start <= cfg.val_seed_start < last_train_seed:
-        raise ValueError(f"validation seeds {cfg.val_seed_start}.. overlap training maps {cfg.map_seed_start}..{last_train_seed - 1}")
+    dagger0 = cfg.map_seed_start + cfg.maps if cfg.dagger_seed_start is None else cfg.dagger_seed_start
+    val = range(cfg.val_seed_start, cfg.val_seed_start + cfg.val_maps)
+    for name, first, n in (("training maps", cfg.map_seed_start, cfg.maps), ("DAgger maps", dagger0, cfg.dagger_rounds * cfg.dagger_maps)):
+        if first < val.stop and val.start < first + n:
+            raise ValueError(f"validation seeds {val.start}..{val.stop - 1} overlap {name} {first}..{first + n - 1}")
+        if first + n > simenv.eval_seed_start():
+            raise ValueError(f"{name} {first}..{first + n - 1} reach the evaluation range (>= {simenv.eval_seed_start()})")
     seed_everything(cfg.seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     run = Path(cfg.run_root) / (cfg.run_name or f"plan-imitate__{cfg.algo}__s{cfg.seed}")
@@ -312,6 +304,11 @@ def train(cfg: ImitateConfig) -> dict:
             data.save(run / "expert.npz")
         data.save(data_path)
         curve_path.write_text("step,return,success,agreement,states\n")
+        if cfg.init_from is not None:
+            init = load_checkpoint(cfg.init_from)
+            if init.get("kind") != "planner" or init.get("algo") != cfg.algo:
+                raise ValueError(f"--init-from {cfg.init_from}: a {init.get('kind')} {init.get('algo')} checkpoint, not a {cfg.algo} planner")
+            net.load_state_dict(init["model"])
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(run))
@@ -322,9 +319,12 @@ def train(cfg: ImitateConfig) -> dict:
     def wall() -> float:
         return wall0 + time.perf_counter() - t_start
 
+    method = "imitation (A* optimal-heading sets, DART + DAgger" + (", masked flights" if cfg.mask else "") + (", mirror augmentation" if cfg.flip else "") \
+        + (f", fine-tuned from {cfg.init_from}" if cfg.init_from else "") + ")"
+
     def checkpoint() -> None:
         save_checkpoint(ckpt_path, {
-            "kind": "planner", "algo": cfg.algo, "method": "imitation (A* optimal-heading sets, DART + DAgger)",
+            "kind": "planner", "algo": cfg.algo, "method": method,
             "model": {k: v.cpu() for k, v in net.state_dict().items()}, "optimizer": opt.state_dict(),
             "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": update, "dagger_rounds_done": rounds_done,
             "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data),
@@ -335,8 +335,8 @@ def train(cfg: ImitateConfig) -> dict:
     agree_ema, loss_ema, val = float("nan"), float("nan"), {}
     while update < cfg.updates:
         if rounds_done < cfg.dagger_rounds and update >= rounds_at[rounds_done]:
-            s0 = cfg.map_seed_start + cfg.maps + rounds_done * cfg.dagger_maps
-            flights = fly_greedy(net, range(s0, s0 + cfg.dagger_maps), cfg.rollout_steps)
+            s0 = dagger0 + rounds_done * cfg.dagger_maps
+            flights = fly_greedy(net, range(s0, s0 + cfg.dagger_maps), cfg.rollout_steps, cfg.mask)
             jobs = [(f["seed"], f["actions"], 0.0, 0, len(f["actions"])) for f in flights]
             data.add(_label(jobs, cfg.workers, f"DAgger round {rounds_done + 1}"))
             data.save(data_path)
@@ -346,7 +346,7 @@ def train(cfg: ImitateConfig) -> dict:
             writer.add_scalar("dagger/sr30_on_new_maps", st["sr30"], update)
             checkpoint()
         ends = pool[rng.integers(len(pool), size=cfg.batch_size)]
-        x, optimal = data.batch(ends, spec.WINDOW)
+        x, optimal = data.batch(ends, spec.WINDOW, rng if cfg.flip else None)
         q, _ = net.q_steps(x)
         loss, agree = set_cross_entropy(q, optimal)
         opt.zero_grad(set_to_none=True)
@@ -364,7 +364,7 @@ def train(cfg: ImitateConfig) -> dict:
             writer.add_scalar("perf/updates_per_s", update / max(wall(), 1e-9), update)
             bar.set_postfix(loss=f"{loss_ema:.3f}", agree=f"{agree_ema:.3f}", states=len(data), **{k: f"{v:.3f}" for k, v in val.items()})
         if update % cfg.val_every == 0 or update == cfg.updates:
-            val = flight_stats(fly_greedy(net, range(cfg.val_seed_start, cfg.val_seed_start + cfg.val_maps), 30))
+            val = flight_stats(fly_greedy(net, range(cfg.val_seed_start, cfg.val_seed_start + cfg.val_maps), 30, cfg.mask))
             for k, v in val.items():
                 writer.add_scalar(f"val/{k}", v, update)
             with curve_path.open("a") as f:
