@@ -135,6 +135,15 @@ def test_plan_imitate_labels_windows_trains_resumes_and_feeds_eval_and_export(si
     card = json.loads((sim / "exp-pi" / "planner.card.json").read_text())
     assert card["training"]["method"].startswith("imitation") and card["training"]["steps"] == 12
 
+    # Fine-tuning (masked flights, mirror augmentation) starts from that checkpoint's weights and
+    # its card says so, with the base run's steps and wall time.
+    ft = [t if t != "pi" else "pi-ft" for t in tiny]
+    assert plan_imitate.main([*ft, "--updates", "4", "--init-from", str(ckpt), "--mask", "--flip", "--dagger-seed-start", "100"]) == 0
+    ft_ckpt = plan_imitate.load_checkpoint(runs / "pi-ft" / "checkpoint.pt")
+    assert ft_ckpt["init"]["steps"] == 12 and ft_ckpt["init"]["wall_s"] > 0 and "fine-tuned" in ft_ckpt["method"]
+    assert export.main(["--init", "checkpoint", "--models", "planner", "--checkpoint", str(runs / "pi-ft" / "checkpoint.pt"), "--out", str(sim / "exp-ft")]) == 0
+    assert json.loads((sim / "exp-ft" / "planner.card.json").read_text())["training"]["fine_tuned_from"]["steps"] == 12
+
     # The same network in Rust (flightd plan, tract) makes the same decisions on the same maps.
     flightd = Path(__file__).resolve().parents[2] / "target" / "release" / "flightd"
     if not flightd.exists():

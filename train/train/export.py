@@ -257,6 +257,7 @@ def _training_info(ckpt: dict[str, Any] | None, seed: int) -> dict[str, Any]:
         "run": ckpt.get("run_name"),
         "method": ckpt.get("method", "Q-learning (Algorithm 1 / 2)"),
         "wall_s": ckpt.get("wall_s"),
+        **({"fine_tuned_from": ckpt["init"]} if ckpt.get("init") else {}),
     }
 
 

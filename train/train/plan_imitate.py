@@ -283,12 +283,12 @@ def train(cfg: ImitateConfig) -> dict:
     ckpt_path, data_path, curve_path = run / "checkpoint.pt", run / "dataset.npz", run / "curve.csv"
     net = networks.make_planner_net(cfg.algo)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-    update, rounds_done, wall0 = 0, 0, 0.0
+    update, rounds_done, wall0, base = 0, 0, 0.0, None
     if cfg.resume and ckpt_path.exists() and data_path.exists():
         ck = load_checkpoint(ckpt_path)
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
-        update, rounds_done, wall0 = ck["step"], ck["dagger_rounds_done"], ck["wall_s"]
+        update, rounds_done, wall0, base = ck["step"], ck["dagger_rounds_done"], ck["wall_s"], ck.get("init")
         rng = np.random.default_rng(ck["numpy_rng"])
         rng.bit_generator.state = ck["numpy_rng_state"]
         torch.set_rng_state(ck["torch_rng"])
@@ -309,6 +309,8 @@ def train(cfg: ImitateConfig) -> dict:
             if init.get("kind") != "planner" or init.get("algo") != cfg.algo:
                 raise ValueError(f"--init-from {cfg.init_from}: a {init.get('kind')} {init.get('algo')} checkpoint, not a {cfg.algo} planner")
             net.load_state_dict(init["model"])
+            base = {"checkpoint": str(cfg.init_from), "run": init.get("run_name"), "steps": init.get("step"), "wall_s": init.get("wall_s"),
+                    "method": init.get("method"), "config": init.get("config")}
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(run))
@@ -327,7 +329,7 @@ def train(cfg: ImitateConfig) -> dict:
             "kind": "planner", "algo": cfg.algo, "method": method,
             "model": {k: v.cpu() for k, v in net.state_dict().items()}, "optimizer": opt.state_dict(),
             "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": update, "dagger_rounds_done": rounds_done,
-            "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data),
+            "wall_s": wall(), "init": base, "run_name": run.name, "run_dir": str(run), "states": len(data),
             "numpy_rng": cfg.seed, "numpy_rng_state": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
         })
 
