@@ -4,9 +4,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-# A fresh clone needs about 12 GB: torch's PyPI wheel pulls ~4 GB of CUDA libraries into .venv
-# (no CPU-only index is reachable here), and target/release holds ~3 GB. Say so up front rather
-# than failing with ENOSPC half-way through the link.
+# A fresh clone needs about 10 GB (measured on a clean clone of 793ca8e after `.ci/run`): .venv
+# 5.9 GB (torch's PyPI wheel pulls ~4 GB of CUDA libraries; no CPU-only index is reachable
+# here), target/ 2.0 GB, the test run's pytest tmp dirs 1.5 GB. Warn below 12 GB rather than
+# fail with ENOSPC half-way through a link, as CI once did.
 free_kb=$(df -Pk . | awk 'NR==2 {print $4}')
 if [ "${free_kb:-0}" -lt $((12 * 1024 * 1024)) ]; then
   echo "setup: warning: only $((free_kb / 1024)) MB free on $(df -P . | awk 'NR==2 {print $6}'); a fresh set-up and test run needs about 12 GB" >&2
