@@ -89,8 +89,7 @@ def occupancy(obs: np.ndarray) -> np.ndarray:
 def _classical(policy: str, env, obs, info, seed: int) -> list[int] | None:
     """quadsim's A* or RRT action list on the env's known-obstacle map, from (row, col) px floats."""
     qs = simenv.quadsim()
-    grid = getattr(env.unwrapped, "occupancy", None)
-    occ = np.ascontiguousarray(grid() if callable(grid) else occupancy(obs), dtype=np.uint8)
+    occ = plan_fly.occupancy_of(env, obs)
     start = (float(info["position_px"][0]), float(info["position_px"][1]))
     goal = (float(info["goal_px"][0]), float(info["goal_px"][1]))
     if policy == "astar":
@@ -107,8 +106,7 @@ def _flightd_plan(cfg: EvalPlanConfig, env, obs, info, scratch: Path) -> tuple[l
     chose and the planner network's tract time, s (model load excluded)."""
     from PIL import Image
 
-    grid = getattr(env.unwrapped, "occupancy", None)
-    occ = np.ascontiguousarray(grid() if callable(grid) else occupancy(obs), dtype=np.uint8)
+    occ = plan_fly.occupancy_of(env, obs)
     png = scratch / "map.png"
     Image.fromarray(np.where(occ > 0, 0, 255).astype(np.uint8), mode="L").save(png)
     ned = lambda p: [format(-float(np.float32(p[0])), ".9g"), format(float(np.float32(p[1])), ".9g")]  # noqa: E731

@@ -209,10 +209,10 @@ class Dataset:
         opt = self.optimal(j.reshape(-1)).reshape(b, window, -1)
         x = x.reshape(b, window, 3, MAP_H, MAP_W)
         if rng is not None:
-            for rows, cols, perm in ((True, False, FLIP_ROWS), (False, True, FLIP_COLS)):
+            for axis, perm in ((-2, FLIP_ROWS), (-1, FLIP_COLS)):
                 sel = rng.random(b) < 0.5
                 if sel.any():
-                    x[sel] = x[sel][..., ::-1, :] if rows else x[sel][..., ::-1]
+                    x[sel] = np.flip(x[sel], axis=axis)
                     opt[sel] = opt[sel][..., perm]
         return torch.from_numpy(np.ascontiguousarray(x)), torch.from_numpy(opt)
 
@@ -239,12 +239,7 @@ def set_cross_entropy(q: torch.Tensor, optimal: torch.Tensor) -> tuple[torch.Ten
     return loss, agree
 
 
-# ---------------------------------------------------------------- greedy flights (main process)
-
-
-def fly_greedy(net: networks.PlannerQNet, seeds: Sequence[int], max_steps: int, mask: bool = False) -> list[dict]:
-    """Greedy flights on QuadPlan-v0 (``train.plan_fly``, batched), masked or raw."""
-    return plan_fly.fly(net, seeds, max_steps, mask)
+# ---------------------------------------------------------------- greedy flights (train.plan_fly)
 
 
 def flight_stats(recs: list[dict], within: int = 30) -> dict:
@@ -338,7 +333,7 @@ def train(cfg: ImitateConfig) -> dict:
     while update < cfg.updates:
         if rounds_done < cfg.dagger_rounds and update >= rounds_at[rounds_done]:
             s0 = dagger0 + rounds_done * cfg.dagger_maps
-            flights = fly_greedy(net, range(s0, s0 + cfg.dagger_maps), cfg.rollout_steps, cfg.mask)
+            flights = plan_fly.fly(net, range(s0, s0 + cfg.dagger_maps), cfg.rollout_steps, cfg.mask)
             jobs = [(f["seed"], f["actions"], 0.0, 0, len(f["actions"])) for f in flights]
             data.add(_label(jobs, cfg.workers, f"DAgger round {rounds_done + 1}"))
             data.save(data_path)
@@ -366,7 +361,7 @@ def train(cfg: ImitateConfig) -> dict:
             writer.add_scalar("perf/updates_per_s", update / max(wall(), 1e-9), update)
             bar.set_postfix(loss=f"{loss_ema:.3f}", agree=f"{agree_ema:.3f}", states=len(data), **{k: f"{v:.3f}" for k, v in val.items()})
         if update % cfg.val_every == 0 or update == cfg.updates:
-            val = flight_stats(fly_greedy(net, range(cfg.val_seed_start, cfg.val_seed_start + cfg.val_maps), 30, cfg.mask))
+            val = flight_stats(plan_fly.fly(net, range(cfg.val_seed_start, cfg.val_seed_start + cfg.val_maps), 30, cfg.mask))
             for k, v in val.items():
                 writer.add_scalar(f"val/{k}", v, update)
             with curve_path.open("a") as f:
