@@ -9,6 +9,7 @@
 #![deny(missing_docs)]
 
 pub mod avoid_env;
+pub mod avoid_expert;
 pub mod bench;
 pub mod camera;
 pub mod control;

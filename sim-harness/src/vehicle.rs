@@ -68,32 +68,37 @@ impl QuadParams {
     }
 
     /// Mixer: collective thrust (N, along -z body) and body torques (N m, FRD) -> per-rotor
-    /// thrusts (N), each clamped to [0, max]. Torque is given up before thrust when saturated,
-    /// as PX4's mixer prioritises roll/pitch over yaw by scaling yaw first.
+    /// thrusts (N), each clamped to [0, max]. When the rotors saturate, yaw torque is scaled
+    /// down to the largest share that still fits (PX4's mixer gives up yaw before roll, pitch
+    /// and thrust). An all-or-nothing cut would leave a yaw-rate error that needs full yaw
+    /// torque with none at all, so the vehicle would keep spinning against its setpoint.
     pub fn mix(&self, thrust_n: f32, torque_nm: Vec3) -> [f32; 4] {
         let a = self.arm_m;
         let ratio = self.torque_coeff / self.thrust_coeff;
-        let mut out = [0.0f32; 4];
         // For rotor i: tau_x = -y_i a T_i, tau_y = x_i a T_i, tau_z = -s_i ratio T_i
         // (CCW rotor pushes the body CW about down => negative yaw about z-down when s=+1).
         // Solve each column independently: the layout is symmetric, so the inverse is the
         // transpose scaled by 1/4 of each row norm.
         let max = self.max_rotor_thrust_n();
-        let mut yaw_scale = 1.0f32;
-        for _ in 0..2 {
-            for (i, &(x, y, s)) in ROTORS.iter().enumerate() {
-                out[i] = thrust_n / 4.0 + (-y * torque_nm.x / a + x * torque_nm.y / a) / (4.0 * 0.5)
-                    - yaw_scale * s * torque_nm.z / (4.0 * ratio);
-            }
-            let hi = out.iter().cloned().fold(f32::MIN, f32::max);
-            let lo = out.iter().cloned().fold(f32::MAX, f32::min);
-            if hi <= max && lo >= 0.0 {
-                break;
-            }
-            yaw_scale = 0.0;
+        let mut base = [0.0f32; 4];
+        let mut yaw = [0.0f32; 4];
+        for (i, &(x, y, s)) in ROTORS.iter().enumerate() {
+            base[i] = thrust_n / 4.0 + (-y * torque_nm.x / a + x * torque_nm.y / a) / (4.0 * 0.5);
+            yaw[i] = -s * torque_nm.z / (4.0 * ratio);
         }
-        for o in &mut out {
-            *o = o.clamp(0.0, max);
+        // Largest k in [0, 1] with 0 <= base_i + k yaw_i <= max for every rotor whose base fits.
+        let mut k = 1.0f32;
+        for i in 0..4 {
+            if !(0.0..=max).contains(&base[i]) || yaw[i] == 0.0 {
+                continue;
+            }
+            let room = if yaw[i] > 0.0 { (max - base[i]) / yaw[i] } else { base[i] / -yaw[i] };
+            k = k.min(room);
+        }
+        let k = k.clamp(0.0, 1.0);
+        let mut out = [0.0f32; 4];
+        for i in 0..4 {
+            out[i] = (base[i] + k * yaw[i]).clamp(0.0, max);
         }
         out
     }
@@ -145,6 +150,23 @@ mod tests {
         let (t, tau) = p.wrench(&speeds);
         assert!((t - cmd_t).abs() < 1e-3, "thrust {t}");
         assert!((tau - cmd_tau).length() < 1e-3, "torque {tau:?}");
+    }
+
+    #[test]
+    fn a_saturating_yaw_demand_keeps_the_share_that_fits_with_its_sign() {
+        // Hover thrust with a yaw torque that would push one rotor pair past its limit: the
+        // mixer must still deliver yaw torque of the commanded sign (an all-or-nothing cut gave
+        // zero, and the vehicle then spun against its yaw setpoint), and keep thrust and roll/pitch.
+        let p = QuadParams::default();
+        let hover = p.mass_kg * 9.81;
+        for tau_z in [0.5f32, -0.5] {
+            let rotor = p.mix(hover, Vec3::new(0.0, 0.0, tau_z));
+            assert!(rotor.iter().all(|t| *t >= 0.0 && *t <= p.max_rotor_thrust_n() + 1e-4), "{rotor:?}");
+            let (t, tau) = p.wrench(&rotor.map(|t| (t / p.thrust_coeff).sqrt()));
+            assert!((t - hover).abs() < 1e-2, "thrust {t}");
+            assert!(tau.z * tau_z > 0.0 && tau.z.abs() > 0.05 && tau.z.abs() <= tau_z.abs() + 1e-4, "yaw torque {} for {tau_z}", tau.z);
+            assert!(tau.x.abs() < 1e-3 && tau.y.abs() < 1e-3, "roll/pitch {tau:?}");
+        }
     }
 
     #[test]

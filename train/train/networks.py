@@ -75,6 +75,24 @@ class Encoder(nn.Module):
         return torch.sigmoid(self.fc(torch.flatten(self.convs(image), 1)))
 
 
+def he_init_encoder(encoder: Encoder) -> Encoder:
+    """He-normal convs (zero bias) and an FC scaled for a pre-sigmoid std of about 1.
+
+    PyTorch's default init shrinks the signal through Table 2's ten convs: on simulator images
+    the default-initialised encoder gives features whose spread across images is ~1e-6, so eq. 8
+    starts at its trivial point (every Dif = 0, loss = 1) with vanishing gradients. With He
+    init the conv output has an RMS of about 0.2 on those images, so the FC weights get std
+    5 / sqrt(10240); the spread across images is then ~0.07 and negative Dif ~0.1 at step 0.
+    """
+    for m in encoder.convs:
+        if isinstance(m, nn.Conv2d):
+            nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
+            nn.init.zeros_(m.bias)
+    nn.init.normal_(encoder.fc.weight, 0.0, 5.0 / ENCODER_FLAT**0.5)
+    nn.init.zeros_(encoder.fc.bias)
+    return encoder
+
+
 class DuelingHead(nn.Module):
     """Eq. 3 with the usual identifiability fix: Q = V + A - mean_a(A)."""
 

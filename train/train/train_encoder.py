@@ -57,6 +57,9 @@ class EncoderConfig:
     """torch CPU threads"""
     device: str = "cpu"
     """torch device for the encoder and the augmentations (cpu, cuda)"""
+    init: Literal["he", "torch"] = "he"
+    """he: He-normal convs and a scaled FC (networks.he_init_encoder); torch: PyTorch's default,
+    under which Table 2's depth collapses every feature to the same value (eq. 8 stuck at 1)"""
 
 
 def _name(cfg: EncoderConfig) -> str:
@@ -97,7 +100,10 @@ def train(cfg: EncoderConfig) -> dict:
     images = load_images(cfg.images)
     out = run_dir(cfg.run_root, _name(cfg))
     device = torch.device(cfg.device)
-    encoder = networks.Encoder().to(device)
+    encoder = networks.Encoder()
+    if cfg.init == "he":
+        networks.he_init_encoder(encoder)
+    encoder = encoder.to(device)
     opt = torch.optim.Adam(encoder.parameters(), lr=cfg.lr)
     step, wall = 0, 0.0
     ckpt_path = out / "checkpoint.pt"

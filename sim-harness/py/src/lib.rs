@@ -7,6 +7,7 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sim_harness::avoid_env::{AvoidConfig, AvoidEnv as RsAvoidEnv, EVAL_SEED_START};
+use sim_harness::avoid_expert::ExpertConfig;
 use sim_harness::plan_env::{PlanConfig, PlanEnv as RsPlanEnv};
 use sim_harness::{Family, Scenario, Sim, SimConfig};
 use nav_core::plan::RrtConfig;
@@ -72,6 +73,16 @@ impl AvoidEnv {
         d.set_item("family", sim.scenario().family.map(|f| f.name()))?;
         d.set_item("time_s", sim.time_s())?;
         Ok(d)
+    }
+
+    /// The privileged expert's value of each Table 4 action in the current state (5 floats:
+    /// model steps survived plus a clearance bonus < 1; see `sim_harness::avoid_expert`).
+    /// Uses the true obstacles, so it labels states for imitation; a camera policy never sees it.
+    fn expert_values(&self) -> PyResult<Vec<f32>> {
+        let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
+        let c = self.env.config();
+        let cfg = ExpertConfig { decision_interval_s: c.decision_interval_s, ..ExpertConfig::default() };
+        Ok(cfg.action_values(sim.scenario(), &sim.state()).to_vec())
     }
 
     /// Family the seed selects.

@@ -1,0 +1,195 @@
+//! A privileged avoidance expert for `QuadAvoid-v0`: it scores each Table 4 action by looking
+//! ahead over the scenario's true obstacles (which the camera policy never sees), so a camera
+//! policy can be trained by imitation (DAgger) instead of by eq. 9 alone, a stated deviation
+//! from Algorithm 2 made because this project trains on a 2-core CPU.
+//!
+//! Lookahead: a point-mass model of the flown vehicle (velocity tracks the commanded body-frame
+//! velocity with a first-order lag, yaw turns at the commanded rate) flies motion primitives of
+//! three segments: the first action for one decision, a second one for `middle_decisions`, a
+//! third to the end of the horizon. A primitive's score is the time it stays clear of every
+//! obstacle by `margin_m` (collision sphere included), then its mean clearance (capped), so the
+//! expert prefers surviving first and open space second. An action's value is the best score
+//! over the primitives that start with it.
+
+use crate::sim::{nearest_obstacle_distance, VehicleState};
+use crate::world::Scenario;
+use nav_core::avoid::{AVOID_ACTIONS, AVOID_ACTIONS_N};
+
+/// Lookahead settings.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExpertConfig {
+    /// Decision interval, s (the env's; Table 8: 0.4).
+    pub decision_interval_s: f32,
+    /// Lookahead, decisions (10 x 0.4 s = 4 s, 8 m at 2 m/s: a 90 deg turn at 0.5 rad/s).
+    pub horizon_decisions: u32,
+    /// Decisions the second segment of a primitive lasts.
+    pub middle_decisions: u32,
+    /// Model integration steps per decision.
+    pub substeps: u32,
+    /// Velocity lag time constant of the flown vehicle, s (fitted to the simulator's controller).
+    pub velocity_lag_s: f32,
+    /// Yaw-rate lag time constant, s (fitted likewise).
+    pub yaw_rate_lag_s: f32,
+    /// Clearance from the vehicle's centre to an obstacle surface counted as a hit, m
+    /// (collision sphere 0.25 m plus a safety margin for the model's error).
+    pub margin_m: f32,
+    /// Clearance above which open space scores no better, m.
+    pub clearance_cap_m: f32,
+}
+
+impl Default for ExpertConfig {
+    fn default() -> Self {
+        ExpertConfig { decision_interval_s: 0.4, horizon_decisions: 10, middle_decisions: 3, substeps: 4, velocity_lag_s: 0.45, yaw_rate_lag_s: 0.15, margin_m: 0.6, clearance_cap_m: 3.0 }
+    }
+}
+
+/// Point-mass state of the lookahead, local NED, m and m/s; yaw rad.
+#[derive(Debug, Clone, Copy)]
+struct Point {
+    n: f32,
+    e: f32,
+    vn: f32,
+    ve: f32,
+    yaw: f32,
+    r: f32,
+    /// Altitude, m (held: the env flies level; clearance is measured at the current height).
+    alt: f32,
+}
+
+/// Running score of a primitive: decisions-worth of time survived, sum of capped clearances.
+#[derive(Debug, Clone, Copy)]
+struct Score {
+    alive: bool,
+    survived: u32,
+    clearance_sum: f32,
+}
+
+impl ExpertConfig {
+    /// Flies `action` for `decisions` from `p`, updating `s`; stops accumulating once hit.
+    fn fly(&self, scenario: &Scenario, mut p: Point, action: usize, decisions: u32, s: &mut Score) -> Point {
+        let act = AVOID_ACTIONS[action];
+        let dt = self.decision_interval_s / self.substeps as f32;
+        let k = (dt / self.velocity_lag_s.max(1e-3)).min(1.0);
+        let kr = (dt / self.yaw_rate_lag_s.max(1e-3)).min(1.0);
+        for _ in 0..decisions {
+            for _ in 0..self.substeps {
+                p.r += (act.yaw_rate_rps - p.r) * kr;
+                p.yaw += p.r * dt;
+                let (sy, cy) = p.yaw.sin_cos();
+                p.vn += (act.forward_mps * cy - p.vn) * k;
+                p.ve += (act.forward_mps * sy - p.ve) * k;
+                p.n += p.vn * dt;
+                p.e += p.ve * dt;
+                if s.alive {
+                    let d = nearest_obstacle_distance(scenario, p.n, p.e, p.alt);
+                    if d < self.margin_m {
+                        s.alive = false;
+                    } else {
+                        s.survived += 1;
+                        s.clearance_sum += d.min(self.clearance_cap_m);
+                    }
+                }
+            }
+            if !s.alive {
+                break;
+            }
+        }
+        p
+    }
+
+    fn point(state: &VehicleState) -> Point {
+        Point { n: state.position_ned_m[0], e: state.position_ned_m[1], vn: state.velocity_ned_mps[0], ve: state.velocity_ned_mps[1], yaw: state.euler_rad[2], r: state.body_rates_rps[2], alt: -state.position_ned_m[2] }
+    }
+
+    /// Where the lookahead model puts the vehicle after holding `action` for `decisions` from
+    /// `state`: (north m, east m, yaw rad). Public so tests can hold it against the simulator.
+    pub fn predict(&self, state: &VehicleState, action: usize, decisions: u32) -> (f32, f32, f32) {
+        let empty = Scenario { family: None, seed: None, half_extent_m: 1e6, spawn: crate::world::Spawn { north_m: 0.0, east_m: 0.0, yaw_rad: 0.0 }, goal_ned_m: None, obstacles: Vec::new() };
+        let mut s = Score { alive: false, survived: 0, clearance_sum: 0.0 };
+        let p = self.fly(&empty, Self::point(state), action, decisions, &mut s);
+        (p.n, p.e, p.yaw)
+    }
+
+    /// Value of each Table 4 action from `state` in `scenario`: the best primitive's score,
+    /// survived model steps plus mean capped clearance / (cap + 1) (so survival dominates).
+    pub fn action_values(&self, scenario: &Scenario, state: &VehicleState) -> [f32; AVOID_ACTIONS_N] {
+        let start = Self::point(state);
+        let mid = self.middle_decisions.min(self.horizon_decisions.saturating_sub(1));
+        let last = self.horizon_decisions.saturating_sub(1 + mid);
+        let mut values = [f32::NEG_INFINITY; AVOID_ACTIONS_N];
+        for (a0, v) in values.iter_mut().enumerate() {
+            let mut s0 = Score { alive: true, survived: 0, clearance_sum: 0.0 };
+            let p0 = self.fly(scenario, start, a0, 1, &mut s0);
+            for a1 in 0..AVOID_ACTIONS_N {
+                let mut s1 = s0;
+                let p1 = if s1.alive { self.fly(scenario, p0, a1, mid, &mut s1) } else { p0 };
+                for a2 in 0..AVOID_ACTIONS_N {
+                    let mut s2 = s1;
+                    if s2.alive {
+                        self.fly(scenario, p1, a2, last, &mut s2);
+                    }
+                    let mean = if s2.survived > 0 { s2.clearance_sum / s2.survived as f32 } else { 0.0 };
+                    let score = s2.survived as f32 + mean / (self.clearance_cap_m + 1.0);
+                    *v = v.max(score);
+                    if !s1.alive {
+                        break;
+                    }
+                }
+                if !s0.alive {
+                    break;
+                }
+            }
+        }
+        values
+    }
+}
+
+/// The expert's choice: the highest value (ties: the lowest index, i.e. straight first).
+pub fn best_action(values: &[f32; AVOID_ACTIONS_N]) -> usize {
+    let mut best = 0;
+    for (i, v) in values.iter().enumerate() {
+        if *v > values[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::{Obstacle, ObstacleKind, Spawn, Texture};
+    use nav_core::geometry::Footprint;
+
+    fn hover_at_origin_facing_north() -> VehicleState {
+        VehicleState { position_ned_m: [0.0, 0.0, -1.5], velocity_ned_mps: [2.0, 0.0, 0.0], attitude_wxyz: [1.0, 0.0, 0.0, 0.0], euler_rad: [0.0; 3], body_rates_rps: [0.0; 3], landed: false }
+    }
+
+    fn one_pole(north_m: f32, east_m: f32) -> Scenario {
+        Scenario {
+            family: None,
+            seed: None,
+            half_extent_m: 40.0,
+            spawn: Spawn { north_m: 0.0, east_m: 0.0, yaw_rad: 0.0 },
+            goal_ned_m: None,
+            obstacles: vec![Obstacle { kind: ObstacleKind::Pole, known: false, footprint: Footprint::Circle { x: north_m, y: east_m, r: 0.5 }, bottom_m: 0.0, top_m: 5.0, colour: [0, 0, 0], texture: Texture::Plain }],
+        }
+    }
+
+    #[test]
+    fn open_space_prefers_straight_and_every_action_survives() {
+        let v = ExpertConfig::default().action_values(&one_pole(100.0, 100.0), &hover_at_origin_facing_north());
+        assert_eq!(best_action(&v), 0, "{v:?}");
+        assert!(v.iter().all(|x| *x >= 40.0), "all 40 model steps survived: {v:?}");
+    }
+
+    #[test]
+    fn a_pole_dead_ahead_and_slightly_right_makes_the_expert_turn_left() {
+        // Pole 5 m north, 0.3 m east: straight on hits it; turning left (negative FRD yaw rate) is clear.
+        let v = ExpertConfig::default().action_values(&one_pole(5.0, 0.3), &hover_at_origin_facing_north());
+        let a = best_action(&v);
+        assert!(AVOID_ACTIONS[a].yaw_rate_rps < 0.0, "chose {a} ({:?}) from {v:?}", AVOID_ACTIONS[a]);
+        assert!(v[a] > v[0], "straight must score lower: {v:?}");
+    }
+}
