@@ -16,6 +16,21 @@ def test_encoder_has_exactly_the_papers_parameter_count():
     assert networks.count_parameters(enc) == networks.ENCODER_PARAMETERS == 4_379_680
 
 
+def test_he_init_gives_images_distinct_features_where_the_default_init_collapses_them():
+    # Smooth random "images" (low-frequency noise upsampled), like the simulator's frames.
+    g = torch.Generator().manual_seed(0)
+    x = torch.nn.functional.interpolate(torch.rand(4, 3, 15, 20, generator=g), size=(240, 320), mode="bilinear")
+    torch.manual_seed(1)
+    default = networks.Encoder().eval()
+    torch.manual_seed(1)
+    he = networks.he_init_encoder(networks.Encoder()).eval()
+    with torch.no_grad():
+        spread_default = default(x).std(dim=0).mean().item()
+        spread_he = he(x).std(dim=0).mean().item()
+    assert spread_default < 1e-4, spread_default  # eq. 8 starts at its trivial point: every Dif ~ 0
+    assert spread_he > 1e-2, spread_he
+
+
 def test_encoder_maps_a_camera_image_to_256_sigmoid_features():
     torch.manual_seed(0)
     enc = networks.Encoder().eval()

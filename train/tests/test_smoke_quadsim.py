@@ -189,3 +189,45 @@ def test_mirror_augmentation_matches_the_labels_of_the_mirrored_map(sim):
         want = here[pi.FLIP_ROWS][pi.FLIP_COLS]
         agree += bool(np.array_equal(there == there.min(), want == want.min()))
     assert agree >= 0.98 * len(ends), f"only {agree} of {len(ends)} mirrored states keep the permuted optimal set"
+
+
+def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(sim, capsys):
+    """avoid-imitate: the expert's flights carry one feature row and one value row per decision;
+    windows are padded with the flight's first feature (the runtime rule); a tiny run resumes
+    where it stopped; its checkpoint is what eval-avoid and export read; a baseline trains on
+    the same states without flying."""
+    from train import avoid_imitate as ai
+    from train import eval_avoid, export, simenv
+    from train.vision import load_frozen_encoder
+
+    enc = load_frozen_encoder(None, 0)
+    envs = [simenv.make("QuadAvoid-v0", family="forest")]
+    recs = ai.fly(envs, [600_000], enc, None, np.random.default_rng(0))
+    r = recs[0]
+    assert r["features"].shape == (r["decisions"], 256) and r["values"].shape == (r["decisions"], 5)
+    assert r["success"] and r["decisions"] == 50  # the noise-free expert on a seed the Rust test also flies
+    data = ai.Dataset()
+    data.add(recs + recs)
+    x, ok = data.batch(np.array([0, 7, 50]), 0.1)
+    assert x.shape == (3, 5, 256) and ok.shape == (3, 5, 5) and ok.any(dim=-1).all()
+    assert all(bool((x[0, t] == x[0, 0]).all()) for t in range(5))  # window at a flight's first state: 5 copies
+    assert bool((x[2, 0] == x[2, 4]).all()) and bool((x[2, 4] == x[0, 4]).all())  # second flight starts over
+
+    runs = sim / "runs-avoid-imitate"
+    tiny = ["--flights-per-round", "2", "--envs", "2", "--updates-per-round", "3", "--batch-size", "4", "--val-flights", "2",
+            "--threads", "1", "--run-root", str(runs), "--run-name", "ai"]
+    assert ai.main([*tiny, "--rounds", "1"]) == 0
+    capsys.readouterr()
+    assert ai.main([*tiny, "--rounds", "2"]) == 0
+    out = capsys.readouterr().out
+    last = json.loads(out.strip().splitlines()[-1])
+    assert "resumed" in out and last["updates"] == 6 and last["states"] > 0
+    ckpt = runs / "ai" / "checkpoint.pt"
+    assert eval_avoid.main(["--checkpoint", str(ckpt), "--episodes", "2", "--json", "--out", str(sim / "eval-ai")]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == 2
+    assert export.main(["--init", "checkpoint", "--models", "avoid_policy", "--checkpoint", str(ckpt), "--out", str(sim / "exp-ai")]) == 0
+    card = json.loads((sim / "exp-ai" / "avoid_policy.card.json").read_text())
+    assert card["training"]["method"].startswith("imitation") and card["training"]["steps"] == 6
+    assert ai.main(["--algo", "dqn", "--expert-data", str(runs / "ai" / "dataset.npz"), "--rounds", "2", "--updates-per-round", "2",
+                    "--batch-size", "4", "--val-flights", "0", "--threads", "1", "--run-root", str(runs), "--run-name", "ai-dqn"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["updates"] == 4

@@ -14,6 +14,7 @@ COMMANDS = {
     "collect": ("train.collect", "fly scripted/random policies in QuadAvoid-v0 and save camera images"),
     "encoder": ("train.train_encoder", "train the contrastive encoder (eq. 8) on collected images"),
     "avoid": ("train.avoid", "train the obstacle-avoidance D3RQN (or a baseline) on frozen encoder features"),
+    "avoid-imitate": ("train.avoid_imitate", "train an avoidance policy by imitating the privileged lookahead expert (DART + DAgger)"),
     "eval-avoid": ("train.eval_avoid", "evaluate an avoidance policy on held-out flights (Table 9)"),
     "plan": ("train.plan", "train the global planner D3RQN (or a baseline) in QuadPlan-v0"),
     "plan-imitate": ("train.plan_imitate", "train a planner by imitating the A* optimum on many maps (DART + DAgger)"),

@@ -83,6 +83,11 @@ class QuadAvoidEnv(gym.Env):
     def render(self):
         return None if self._frame is None else self._frame.copy()
 
+    def expert_values(self) -> list[float]:
+        """The privileged expert's score of each action in the current state (true obstacles;
+        for labelling in ``avoid-imitate``, never an observation). See ``sim_harness::avoid_expert``."""
+        return self._env.expert_values()
+
 
 class QuadPlanEnv(gym.Env):
     """Global path planning on a known map (paper 3.2, Fig. 8).

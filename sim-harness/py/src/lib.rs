@@ -78,10 +78,19 @@ impl AvoidEnv {
     /// The privileged expert's value of each Table 4 action in the current state (5 floats:
     /// model steps survived plus a clearance bonus < 1; see `sim_harness::avoid_expert`).
     /// Uses the true obstacles, so it labels states for imitation; a camera policy never sees it.
-    fn expert_values(&self) -> PyResult<Vec<f32>> {
+    /// `horizon_decisions`, `middle_decisions`, `margin_m`: lookahead settings (None: defaults).
+    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None))]
+    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>) -> PyResult<Vec<f32>> {
         let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
         let c = self.env.config();
-        let cfg = ExpertConfig { decision_interval_s: c.decision_interval_s, ..ExpertConfig::default() };
+        let d = ExpertConfig::default();
+        let cfg = ExpertConfig {
+            decision_interval_s: c.decision_interval_s,
+            horizon_decisions: horizon_decisions.unwrap_or(d.horizon_decisions).clamp(1, 100),
+            middle_decisions: middle_decisions.unwrap_or(d.middle_decisions).min(99),
+            margin_m: margin_m.unwrap_or(d.margin_m).max(0.0),
+            ..d
+        };
         Ok(cfg.action_values(sim.scenario(), &sim.state()).to_vec())
     }
 

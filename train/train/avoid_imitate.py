@@ -1,0 +1,332 @@
+"""``python -m train avoid-imitate``: train an avoidance policy (Table 3 D3RQN, or the DQN / D3QN /
+DRQN baselines) on the frozen encoder's features by imitating a privileged expert, with DART
+noise and DAgger rounds. A stated deviation from Algorithm 2, made for the same reason as the
+planner's (``plan-imitate``): on this 2-core CPU every decision costs an encoder pass (~60 ms),
+so TD learning from eq. 9 alone cannot see enough flights in a session.
+
+The expert (``sim_harness::avoid_expert``, through ``QuadAvoidEnv.expert_values``) scores each
+Table 4 action by a lookahead over the scenario's true obstacles; the camera policy never sees
+them. Every state is labelled with the *set* of actions within ``label_tolerance`` of the best
+score, and the net's 5 outputs are fitted with the set cross-entropy of ``plan-imitate`` at every
+position of each 5-feature window (windows padded with the first feature, as the runtime does).
+The outputs are then action scores; the argmax is flown, as before.
+
+Rounds: round 0 lets the expert fly (a random action with probability ``noise``, DART); each
+later round flies the current net greedily (DAgger; the expert takes over with probability
+``dagger_expert_share`` per decision) on fresh training seeds and labels what it sees. Seeds:
+training flights use ``seed_start ..`` (below 900,000), validation ``val_seed_start ..``
+(900,000 .., below the evaluation range 1,000,000 .. that ``eval-avoid`` uses). Checkpoints are
+``kind: avoid_policy`` (what ``eval-avoid`` and ``export`` read) and carry the encoder weights.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from train import config as cfglib
+from train import networks, simenv, spec
+from train.common import load_checkpoint, save_checkpoint, seed_everything
+from train.plan_imitate import set_cross_entropy
+from train.vision import load_frozen_encoder, preprocess
+
+FAMILIES = ("forest", "dense", "urban")
+
+
+@dataclass
+class AvoidImitateConfig:
+    """Imitate the privileged avoidance expert (DART + DAgger) on frozen encoder features."""
+
+    encoder_checkpoint: Path | None = None
+    """encoder checkpoint from `python -m train encoder`; None: a seeded random encoder (smoke tests)"""
+    algo: Literal["dqn", "d3qn", "drqn", "d3rqn"] = "d3rqn"
+    """network: D3RQN (Table 3) or a baseline with the same layer count (4.2.2)"""
+    seed: int = 1
+    """seed for network init, noise, batch sampling"""
+    rounds: int = 4
+    """data rounds: round 0 flown by the expert, the rest by the net (DAgger)"""
+    flights_per_round: int = 120
+    """flights per round (families cycled)"""
+    envs: int = 12
+    """flights stepped together (one batched encoder pass per decision)"""
+    seed_start: int = 0
+    """first training scenario seed; each round takes the next flights_per_round seeds"""
+    noise: float = 0.2
+    """probability of a random action in the expert's round (DART)"""
+    dagger_expert_share: float = 0.2
+    """probability that the expert, not the net, flies a decision in DAgger rounds"""
+    label_tolerance: float = 0.1
+    """actions within this of the best expert score are all correct (score: model steps survived
+    + mean clearance / 4, so 0.1 ~ 0.4 m of mean clearance at equal survival)"""
+    updates_per_round: int = 600
+    """gradient steps after each round"""
+    batch_size: int = 64
+    """windows per gradient step"""
+    lr: float = 3e-4
+    """Adam learning rate (Table 8's 5e-5 is for TD learning; a supervised fit can go faster)"""
+    max_grad_norm: float = 10.0
+    """gradient-norm clip"""
+    val_flights: int = 60
+    """greedy validation flights after each round, seeds val_seed_start .."""
+    val_seed_start: int = 900_000
+    """first validation seed: below the evaluation range, above every training seed"""
+    threads: int = 2
+    """torch CPU threads"""
+    run_root: Path = Path("runs")
+    """folder holding one subfolder per run"""
+    run_name: str | None = None
+    """run folder name; default avoid-imitate__<algo>__s<seed>"""
+    resume: bool = True
+    """continue from runs/<run>/checkpoint.pt and dataset.npz when they exist"""
+    expert_data: Path | None = None
+    """train on another run's dataset.npz (same states, e.g. for the baselines) instead of flying"""
+    env_id: str = "QuadAvoid-v0"
+    """Gymnasium env id"""
+
+
+# ---------------------------------------------------------------- flights
+
+
+def _expert_values(env) -> np.ndarray:
+    return np.asarray(env.unwrapped.expert_values(), np.float32)
+
+
+def fly(envs: list, seeds: Sequence[int], encoder, net: networks.QNet | None, rng: np.random.Generator,
+        noise: float = 0.0, expert_share: float = 0.0, label: bool = True, desc: str = "flights") -> list[dict]:
+    """Fly ``seeds`` (``len(envs)`` at a time, family from the env of slot ``k % len(envs)``),
+    one batched encoder pass per decision. ``net=None``: the expert flies (random action with
+    probability ``noise``); otherwise the net flies greedily on its 5-feature window (the expert
+    with probability ``expert_share``). Returns per flight: seed, family, success, decisions,
+    return, and (``label``) features ``[T, 256]`` float16 and expert values ``[T, 5]``."""
+    out: list[dict] = []
+    queue = list(seeds)
+    slots: list[dict | None] = [None] * len(envs)
+    bar = tqdm(total=len(queue), desc=desc, unit="flight", mininterval=2.0)
+
+    def start(k: int) -> None:
+        s = queue.pop(0)
+        obs, info = envs[k].reset(seed=int(s))
+        slots[k] = {"seed": int(s), "family": info.get("family"), "obs": obs, "feats": [], "values": [], "ret": 0.0, "win": None}
+
+    for k in range(len(envs)):
+        if queue:
+            start(k)
+    with torch.no_grad():
+        while any(sl is not None for sl in slots):
+            live = [k for k, sl in enumerate(slots) if sl is not None]
+            z = encoder.encoder(preprocess(np.stack([slots[k]["obs"] for k in live]))).numpy()
+            wins = []
+            for k, f in zip(live, z):
+                sl = slots[k]
+                sl["win"] = np.repeat(f[None], spec.WINDOW, 0) if sl["win"] is None else np.concatenate([sl["win"][1:], f[None]])
+                sl["feats"].append(f.astype(np.float16))
+                wins.append(sl["win"])
+            greedy = None
+            if net is not None:
+                q, _ = net.q_steps(torch.from_numpy(np.stack(wins)))
+                greedy = q[:, -1].argmax(-1).numpy()
+            for i, k in enumerate(live):
+                sl = slots[k]
+                v = _expert_values(envs[k]) if (label or net is None or expert_share > 0) else None
+                if v is not None:
+                    sl["values"].append(v)
+                if net is None or rng.random() < expert_share:
+                    a = int(rng.integers(spec.AVOID_N_ACTIONS)) if (net is None and rng.random() < noise) else int(np.argmax(v))
+                else:
+                    a = int(greedy[i])
+                obs, r, term, trunc, info = envs[k].step(a)
+                sl["obs"], sl["ret"] = obs, sl["ret"] + float(r)
+                if term or trunc:
+                    rec = {"seed": sl["seed"], "family": sl["family"], "success": bool(info.get("success", trunc and not term)),
+                           "decisions": len(sl["feats"]), "return": sl["ret"]}
+                    if label:
+                        rec["features"] = np.stack(sl["feats"])
+                        rec["values"] = np.stack(sl["values"])
+                    out.append(rec)
+                    bar.update(1)
+                    slots[k] = None
+                    if queue:
+                        start(k)
+    bar.close()
+    return out
+
+
+def flight_stats(recs: list[dict]) -> dict:
+    """Success rate as eval-avoid defines it (mean of per-family rates), pooled rate, mean return."""
+    fams = sorted({r["family"] for r in recs})
+    per = {f: float(np.mean([r["success"] for r in recs if r["family"] == f])) for f in fams}
+    return {"success": float(np.mean(list(per.values()))) if per else float("nan"),
+            "return": float(np.mean([r["return"] for r in recs])) if recs else float("nan"),
+            **{f"sr_{f}": v for f, v in per.items()}}
+
+
+# ---------------------------------------------------------------- data
+
+
+class Dataset:
+    """Features of every labelled decision, its flight's first index, and the expert values."""
+
+    def __init__(self) -> None:
+        self.features = np.zeros((0, spec.FEATURES), np.float16)
+        self.values = np.zeros((0, spec.AVOID_N_ACTIONS), np.float32)
+        self.traj_start = np.zeros(0, np.int64)
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def add(self, flights: list[dict]) -> None:
+        for f in flights:
+            n0 = len(self)
+            self.features = np.concatenate([self.features, f["features"]])
+            self.values = np.concatenate([self.values, f["values"]])
+            self.traj_start = np.concatenate([self.traj_start, np.full(len(f["values"]), n0, np.int64)])
+
+    def correct(self, idx: np.ndarray, tol: float) -> np.ndarray:
+        v = self.values[idx]
+        return v >= v.max(axis=-1, keepdims=True) - tol
+
+    def batch(self, ends: np.ndarray, tol: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """Windows ``[B, 5, 256]`` (padded with the flight's first feature) and correct-action masks ``[B, 5, 5]``."""
+        offs = np.arange(spec.WINDOW) - (spec.WINDOW - 1)
+        j = np.maximum(ends[:, None] + offs[None, :], self.traj_start[ends][:, None])
+        x = torch.from_numpy(self.features[j].astype(np.float32))
+        ok = torch.from_numpy(self.correct(j.reshape(-1), tol).reshape(len(ends), spec.WINDOW, -1))
+        return x, ok
+
+    def save(self, path: Path) -> None:
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, features=self.features, values=self.values, traj_start=self.traj_start)
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path) -> "Dataset":
+        d, z = cls(), np.load(path)
+        for k in ("features", "values", "traj_start"):
+            setattr(d, k, z[k])
+        return d
+
+
+# ---------------------------------------------------------------- the loop
+
+
+def train(cfg: AvoidImitateConfig) -> dict:
+    eval0 = simenv.eval_seed_start()
+    n_train = cfg.rounds * cfg.flights_per_round
+    if cfg.val_seed_start + cfg.val_flights > eval0:
+        raise ValueError(f"validation seeds {cfg.val_seed_start}.. reach the evaluation range (>= {eval0})")
+    if cfg.seed_start < cfg.val_seed_start + cfg.val_flights and cfg.val_seed_start < cfg.seed_start + n_train:
+        raise ValueError(f"training seeds {cfg.seed_start}..{cfg.seed_start + n_train - 1} overlap validation seeds {cfg.val_seed_start}..")
+    seed_everything(cfg.seed, cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    run = Path(cfg.run_root) / (cfg.run_name or f"avoid-imitate__{cfg.algo}__s{cfg.seed}")
+    run.mkdir(parents=True, exist_ok=True)
+    ckpt_path, data_path, curve_path = run / "checkpoint.pt", run / "dataset.npz", run / "curve.csv"
+    encoder = load_frozen_encoder(cfg.encoder_checkpoint, cfg.seed)
+    net = networks.make_avoid_net(cfg.algo)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    update, rounds_done, wall0, data = 0, 0, 0.0, Dataset()
+    if cfg.resume and ckpt_path.exists() and data_path.exists():
+        ck = load_checkpoint(ckpt_path)
+        net.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        encoder.encoder.load_state_dict(ck["encoder"])
+        update, rounds_done, wall0 = ck["step"], ck["rounds_done"], ck["wall_s"]
+        rng.bit_generator.state = ck["numpy_rng_state"]
+        torch.set_rng_state(ck["torch_rng"])
+        data = Dataset.load(data_path)
+        print(f"resumed {run} after round {rounds_done}, update {update}, {len(data)} states")
+    elif cfg.expert_data is not None:
+        data = Dataset.load(Path(cfg.expert_data))
+    if not curve_path.exists() or rounds_done == 0:
+        curve_path.write_text("step,return,success,agreement,states\n")
+    envs = [simenv.make(cfg.env_id, family=FAMILIES[k % 3]) for k in range(cfg.envs)] if cfg.expert_data is None or cfg.val_flights else []
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(run))
+    t_start = time.perf_counter()
+    timings = {"fly_s": 0.0, "update_s": 0.0, "val_s": 0.0}
+
+    def wall() -> float:
+        return wall0 + time.perf_counter() - t_start
+
+    method = "imitation of the privileged lookahead expert (sim_harness::avoid_expert), DART + DAgger, set cross-entropy on frozen encoder features"
+
+    def checkpoint() -> None:
+        save_checkpoint(ckpt_path, {
+            "kind": "avoid_policy", "algo": cfg.algo, "method": method,
+            "model": {k: v.cpu() for k, v in net.state_dict().items()}, "optimizer": opt.state_dict(),
+            "encoder": {k: v.cpu() for k, v in encoder.encoder.state_dict().items()}, "encoder_source": encoder.source,
+            "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": update, "rounds_done": rounds_done,
+            "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data),
+            "numpy_rng_state": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+        })
+
+    agree_ema, loss_ema, val = float("nan"), float("nan"), {}
+    total_rounds = 1 if cfg.expert_data is not None else cfg.rounds
+    while rounds_done < total_rounds:
+        if cfg.expert_data is None:
+            s0 = cfg.seed_start + rounds_done * cfg.flights_per_round
+            t0 = time.perf_counter()
+            flights = fly(envs, range(s0, s0 + cfg.flights_per_round), encoder, None if rounds_done == 0 else net, rng,
+                          noise=cfg.noise, expert_share=cfg.dagger_expert_share, desc=f"round {rounds_done} flights")
+            timings["fly_s"] += time.perf_counter() - t0
+            data.add(flights)
+            data.save(data_path)
+            st = flight_stats(flights)
+            writer.add_scalar("rounds/flight_success", st["success"], update)
+            writer.add_scalar("perf/decisions_per_s", sum(f["decisions"] for f in flights) / max(time.perf_counter() - t0, 1e-9), update)
+        t0 = time.perf_counter()
+        n_up = cfg.updates_per_round * (cfg.rounds if cfg.expert_data is not None else 1)
+        for _ in tqdm(range(n_up), desc=f"round {rounds_done} updates", unit="upd", mininterval=2.0):
+            ends = rng.integers(len(data), size=cfg.batch_size)
+            x, ok = data.batch(ends, cfg.label_tolerance)
+            q, _ = net.q_steps(x)
+            loss, agree = set_cross_entropy(q, ok)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+            opt.step()
+            update += 1
+            a, l = float(agree), loss.item()
+            agree_ema = a if agree_ema != agree_ema else 0.98 * agree_ema + 0.02 * a
+            loss_ema = l if loss_ema != loss_ema else 0.98 * loss_ema + 0.02 * l
+            if update % 50 == 0:
+                writer.add_scalar("losses/set_cross_entropy", loss_ema, update)
+                writer.add_scalar("losses/agreement", agree_ema, update)
+        timings["update_s"] += time.perf_counter() - t0
+        rounds_done += 1
+        if cfg.val_flights:
+            t0 = time.perf_counter()
+            recs = fly(envs, range(cfg.val_seed_start, cfg.val_seed_start + cfg.val_flights), encoder, net, rng, label=False, desc="validation")
+            timings["val_s"] += time.perf_counter() - t0
+            val = flight_stats(recs)
+            for k, v in val.items():
+                writer.add_scalar(f"val/{k}", v, update)
+            with curve_path.open("a") as f:
+                f.write(f"{update},{val['return']:.4f},{val['success']:.4f},{agree_ema:.4f},{len(data)}\n")
+            print(json.dumps({"round": rounds_done, "update": update, "states": len(data), "agreement": round(agree_ema, 4), **val}))
+        checkpoint()
+    writer.close()
+    for env in envs:
+        env.close()
+    result = {"run": str(run), "updates": update, "states": len(data), "wall_s": round(wall(), 1), "train_agreement": agree_ema,
+              **{k: round(v, 1) for k, v in timings.items()}, **{f"val_{k}": v for k, v in val.items()}}
+    (run / "train_result.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    cfg = cfglib.parse(AvoidImitateConfig, argv, prog="python -m train avoid-imitate")
+    print(json.dumps(train(cfg)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
