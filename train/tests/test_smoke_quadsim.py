@@ -228,6 +228,7 @@ def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(s
     assert export.main(["--init", "checkpoint", "--models", "avoid_policy", "--checkpoint", str(ckpt), "--out", str(sim / "exp-ai")]) == 0
     card = json.loads((sim / "exp-ai" / "avoid_policy.card.json").read_text())
     assert card["training"]["method"].startswith("imitation") and card["training"]["steps"] == 6
-    assert ai.main(["--algo", "dqn", "--expert-data", str(runs / "ai" / "dataset.npz"), "--rounds", "2", "--updates-per-round", "2",
+    assert ai.main(["--algo", "dqn", "--expert-data", str(runs / "ai" / "dataset.npz"), "--rounds", "1", "--updates-per-round", "4",
                     "--batch-size", "4", "--val-flights", "0", "--threads", "1", "--run-root", str(runs), "--run-name", "ai-dqn"]) == 0
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["updates"] == 4
+    done = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert done["updates"] == 4 and done["states"] == last["states"] and done["fly_s"] == 0.0

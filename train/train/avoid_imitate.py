@@ -34,7 +34,6 @@ from tqdm import tqdm
 from train import config as cfglib
 from train import networks, simenv, spec
 from train.common import load_checkpoint, save_checkpoint, seed_everything
-from train.plan_imitate import set_cross_entropy
 from train.vision import load_frozen_encoder, preprocess
 
 FAMILIES = ("forest", "dense", "urban")
@@ -62,9 +61,15 @@ class AvoidImitateConfig:
     """probability of a random action in the expert's round (DART)"""
     dagger_expert_share: float = 0.2
     """probability that the expert, not the net, flies a decision in DAgger rounds"""
-    label_tolerance: float = 0.1
+    label_tolerance: float = 0.02
     """actions within this of the best expert score are all correct (score: model steps survived
-    + mean clearance / 4, so 0.1 ~ 0.4 m of mean clearance at equal survival)"""
+    + mean clearance / 4, so 0.02 ~ 0.08 m of mean clearance at equal survival). Labels are made
+    from the stored scores at training time, so a dataset can be refitted with another value.
+    With 0.1, 78 % of the states of a first run had all five actions correct and always-straight
+    agreed with the labels on 0.93 of held-out states: the fit learnt little but straight"""
+    critical_weight: float = 4.0
+    """loss weight of states where some action is wrong at that tolerance (the rest weigh 1):
+    the decisions that decide a flight are the few where the expert turns away"""
     updates_per_round: int = 600
     """gradient steps after each round"""
     batch_size: int = 64
@@ -86,7 +91,9 @@ class AvoidImitateConfig:
     resume: bool = True
     """continue from runs/<run>/checkpoint.pt and dataset.npz when they exist"""
     expert_data: Path | None = None
-    """train on another run's dataset.npz (same states, e.g. for the baselines) instead of flying"""
+    """start from another run's dataset.npz instead of the expert's round: round 0 then only
+    trains on it (the baselines use --rounds 1: the same states, no flying), later rounds fly
+    the net (DAgger) on seeds after seed_start + flights_per_round"""
     env_id: str = "QuadAvoid-v0"
     """Gymnasium env id"""
 
@@ -213,6 +220,17 @@ class Dataset:
         return d
 
 
+def weighted_set_cross_entropy(q: torch.Tensor, ok: torch.Tensor, critical_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """``-log sum_{a in ok} softmax(q)_a`` per row, rows where some action is not ok weighted by
+    ``critical_weight`` (a weighted mean), and the fraction of rows whose argmax is ok."""
+    q, ok = q.reshape(-1, q.shape[-1]), ok.reshape(-1, ok.shape[-1])
+    logp = torch.log_softmax(q, dim=-1)
+    nll = -torch.logsumexp(logp.masked_fill(~ok, float("-inf")), dim=-1)
+    w = torch.where(ok.all(dim=-1), 1.0, critical_weight)
+    agree = ok.gather(1, q.argmax(dim=-1, keepdim=True)).float().mean()
+    return (w * nll).sum() / w.sum(), agree
+
+
 # ---------------------------------------------------------------- the loop
 
 
@@ -244,9 +262,14 @@ def train(cfg: AvoidImitateConfig) -> dict:
         print(f"resumed {run} after round {rounds_done}, update {update}, {len(data)} states")
     elif cfg.expert_data is not None:
         data = Dataset.load(Path(cfg.expert_data))
+    data_from = None
+    if cfg.expert_data is not None:
+        src = Path(cfg.expert_data).parent / "checkpoint.pt"
+        src_ck = load_checkpoint(src) if src.exists() else {}
+        data_from = {"dataset": str(cfg.expert_data), "run": src_ck.get("run_name"), "wall_s": src_ck.get("wall_s"), "states": len(data)}
     if not curve_path.exists() or rounds_done == 0:
         curve_path.write_text("step,return,success,agreement,states\n")
-    envs = [simenv.make(cfg.env_id, family=FAMILIES[k % 3]) for k in range(cfg.envs)] if cfg.expert_data is None or cfg.val_flights else []
+    envs = [simenv.make(cfg.env_id, family=FAMILIES[k % 3]) for k in range(cfg.envs)] if cfg.expert_data is None or cfg.val_flights or cfg.rounds > 1 else []
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(run))
@@ -264,14 +287,13 @@ def train(cfg: AvoidImitateConfig) -> dict:
             "model": {k: v.cpu() for k, v in net.state_dict().items()}, "optimizer": opt.state_dict(),
             "encoder": {k: v.cpu() for k, v in encoder.encoder.state_dict().items()}, "encoder_source": encoder.source,
             "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": update, "rounds_done": rounds_done,
-            "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data),
+            "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data), "data_from": data_from,
             "numpy_rng_state": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
         })
 
     agree_ema, loss_ema, val = float("nan"), float("nan"), {}
-    total_rounds = 1 if cfg.expert_data is not None else cfg.rounds
-    while rounds_done < total_rounds:
-        if cfg.expert_data is None:
+    while rounds_done < cfg.rounds:
+        if cfg.expert_data is None or rounds_done > 0:
             s0 = cfg.seed_start + rounds_done * cfg.flights_per_round
             t0 = time.perf_counter()
             flights = fly(envs, range(s0, s0 + cfg.flights_per_round), encoder, None if rounds_done == 0 else net, rng,
@@ -283,12 +305,11 @@ def train(cfg: AvoidImitateConfig) -> dict:
             writer.add_scalar("rounds/flight_success", st["success"], update)
             writer.add_scalar("perf/decisions_per_s", sum(f["decisions"] for f in flights) / max(time.perf_counter() - t0, 1e-9), update)
         t0 = time.perf_counter()
-        n_up = cfg.updates_per_round * (cfg.rounds if cfg.expert_data is not None else 1)
-        for _ in tqdm(range(n_up), desc=f"round {rounds_done} updates", unit="upd", mininterval=2.0):
+        for _ in tqdm(range(cfg.updates_per_round), desc=f"round {rounds_done} updates", unit="upd", mininterval=2.0):
             ends = rng.integers(len(data), size=cfg.batch_size)
             x, ok = data.batch(ends, cfg.label_tolerance)
             q, _ = net.q_steps(x)
-            loss, agree = set_cross_entropy(q, ok)
+            loss, agree = weighted_set_cross_entropy(q, ok, cfg.critical_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)

@@ -48,6 +48,8 @@ class EvalAvoidConfig:
     """folder for table.md, results.json and learning_curve.png; default <run>/eval or runs/eval-avoid__<policy>"""
     compare: str = ""
     """comma-separated other run folders whose curve.csv join the learning-curve plot (Fig. 13)"""
+    merge: str = ""
+    """comma-separated results.json of other policies whose rows join table.md (Table 9)"""
     seed: int = 0
     """seed for the random baseline"""
     json: bool = False
@@ -133,7 +135,8 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
     run = Path(ckpt["run_dir"]) if ckpt and ckpt.get("run_dir") else None
     out = Path(cfg.out) if cfg.out else (run / "eval" if run else Path("runs") / f"eval-avoid__{cfg.policy}")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "table.md").write_text(table_9(result, families))
+    others = [json.loads(Path(p.strip()).read_text()) for p in cfg.merge.split(",") if p.strip()]
+    (out / "table.md").write_text(table_9(others + [result], families))
     if run is not None:
         curves = {label: run / "curve.csv", **{Path(r).name: Path(r) / "curve.csv" for r in cfg.compare.split(",") if r.strip()}}
         png = learning_curve_png(curves, out / "learning_curve.png", f"obstacle avoidance, {label}")

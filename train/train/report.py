@@ -35,8 +35,9 @@ def _fmt(x, digits=3) -> str:
     return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
 
 
-def table_9(ours: dict, families: Sequence[str]) -> str:
+def table_9(ours: dict | Sequence[dict], families: Sequence[str]) -> str:
     """Paper Table 9 with our row(s) appended; per-family success rates in extra columns."""
+    rows = [ours] if isinstance(ours, dict) else list(ours)
     fam_cols = " | ".join(f"SR {f}" for f in families)
     lines = [
         f"| Policy | Source | Training Time | Execution Frequency | Success Rate | {fam_cols} | Episodes |",
@@ -45,10 +46,11 @@ def table_9(ours: dict, families: Sequence[str]) -> str:
     blank = " | ".join("-" for _ in families)
     for name, tt, hz, sr in PAPER_TABLE_9:
         lines.append(f"| {name} | paper | {tt} | {hz} | {sr:.3f} | {blank} | 2000 |")
-    per = " | ".join(_fmt(ours["per_family"].get(f, {}).get("success_rate")) for f in families)
-    tt = "-" if ours.get("training_h") is None else f"{ours['training_h']:.2f} h"
-    hz = "-" if ours.get("execution_hz") is None else f"{ours['execution_hz']:.1f} Hz"
-    lines.append(f"| {ours['policy']} | ours | {tt} | {hz} | {ours['success_rate']:.3f} | {per} | {ours['episodes']} |")
+    for row in rows:
+        per = " | ".join(_fmt(row["per_family"].get(f, {}).get("success_rate")) for f in families)
+        tt = "-" if row.get("training_h") is None else f"{row['training_h']:.2f} h"
+        hz = "-" if row.get("execution_hz") is None else f"{row['execution_hz']:.1f} Hz"
+        lines.append(f"| {row['policy']} | ours | {tt} | {hz} | {row['success_rate']:.3f} | {per} | {row['episodes']} |")
     return "\n".join(lines) + "\n"
 
 
