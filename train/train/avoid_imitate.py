@@ -33,7 +33,8 @@ from tqdm import tqdm
 
 from train import config as cfglib
 from train import networks, simenv, spec
-from train.common import load_checkpoint, save_checkpoint, seed_everything
+from train.common import ArrayStore, load_checkpoint, save_checkpoint, seed_everything
+from train.plan_imitate import set_cross_entropy
 from train.vision import load_frozen_encoder, preprocess
 
 FAMILIES = ("forest", "dense", "urban")
@@ -177,8 +178,10 @@ def flight_stats(recs: list[dict]) -> dict:
 # ---------------------------------------------------------------- data
 
 
-class Dataset:
+class Dataset(ArrayStore):
     """Features of every labelled decision, its flight's first index, and the expert values."""
+
+    FIELDS = ("features", "values", "traj_start")
 
     def __init__(self) -> None:
         self.features = np.zeros((0, spec.FEATURES), np.float16)
@@ -206,29 +209,6 @@ class Dataset:
         x = torch.from_numpy(self.features[j].astype(np.float32))
         ok = torch.from_numpy(self.correct(j.reshape(-1), tol).reshape(len(ends), spec.WINDOW, -1))
         return x, ok
-
-    def save(self, path: Path) -> None:
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, features=self.features, values=self.values, traj_start=self.traj_start)
-        tmp.replace(path)
-
-    @classmethod
-    def load(cls, path: Path) -> "Dataset":
-        d, z = cls(), np.load(path)
-        for k in ("features", "values", "traj_start"):
-            setattr(d, k, z[k])
-        return d
-
-
-def weighted_set_cross_entropy(q: torch.Tensor, ok: torch.Tensor, critical_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """``-log sum_{a in ok} softmax(q)_a`` per row, rows where some action is not ok weighted by
-    ``critical_weight`` (a weighted mean), and the fraction of rows whose argmax is ok."""
-    q, ok = q.reshape(-1, q.shape[-1]), ok.reshape(-1, ok.shape[-1])
-    logp = torch.log_softmax(q, dim=-1)
-    nll = -torch.logsumexp(logp.masked_fill(~ok, float("-inf")), dim=-1)
-    w = torch.where(ok.all(dim=-1), 1.0, critical_weight)
-    agree = ok.gather(1, q.argmax(dim=-1, keepdim=True)).float().mean()
-    return (w * nll).sum() / w.sum(), agree
 
 
 # ---------------------------------------------------------------- the loop
@@ -309,7 +289,7 @@ def train(cfg: AvoidImitateConfig) -> dict:
             ends = rng.integers(len(data), size=cfg.batch_size)
             x, ok = data.batch(ends, cfg.label_tolerance)
             q, _ = net.q_steps(x)
-            loss, agree = weighted_set_cross_entropy(q, ok, cfg.critical_weight)
+            loss, agree = set_cross_entropy(q, ok, cfg.critical_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)

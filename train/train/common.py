@@ -57,6 +57,25 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     return ckpt
 
 
+class ArrayStore:
+    """Datasets held as named NumPy arrays (``FIELDS``), saved atomically to one ``.npz``."""
+
+    FIELDS: tuple[str, ...] = ()
+
+    def save(self, path: Path) -> None:
+        path = Path(path)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **{k: getattr(self, k) for k in self.FIELDS})
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path):
+        d, z = cls(), np.load(path)
+        for k in cls.FIELDS:
+            setattr(d, k, z[k])
+        return d
+
+
 def write_json(path: Path, obj: Any) -> None:
     Path(path).write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
 

@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from train import config as cfglib
 from train import networks, plan_fly, simenv, spec
-from train.common import load_checkpoint, save_checkpoint, seed_everything
+from train.common import ArrayStore, load_checkpoint, save_checkpoint, seed_everything
 
 MAP_H, MAP_W = 120, 160
 PLANE = MAP_H * MAP_W
@@ -156,9 +156,11 @@ def label_episode(job: tuple) -> dict:
     }
 
 
-class Dataset:
+class Dataset(ArrayStore):
     """Labelled states, trajectory by trajectory (contiguous), with the runtime's window rule:
     the window ending at state i holds states i-4 .. i of its flight, padded with the first."""
+
+    FIELDS = ("obst", "goal", "state_map", "traj_start", "pos_idx", "costs")
 
     def __init__(self) -> None:
         self.obst = np.zeros((0, PLANE // 8), np.uint8)
@@ -216,27 +218,19 @@ class Dataset:
                     opt[sel] = opt[sel][..., perm]
         return torch.from_numpy(np.ascontiguousarray(x)), torch.from_numpy(opt)
 
-    def save(self, path: Path) -> None:
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, obst=self.obst, goal=self.goal, state_map=self.state_map, traj_start=self.traj_start, pos_idx=self.pos_idx, costs=self.costs)
-        tmp.replace(path)
 
-    @classmethod
-    def load(cls, path: Path) -> "Dataset":
-        d, z = cls(), np.load(path)
-        for k in ("obst", "goal", "state_map", "traj_start", "pos_idx", "costs"):
-            setattr(d, k, z[k])
-        return d
-
-
-def set_cross_entropy(q: torch.Tensor, optimal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``-log sum_{a in E} softmax(q)_a`` averaged over rows (E = optimal headings, often several),
-    and the fraction of rows whose argmax is in E."""
+def set_cross_entropy(q: torch.Tensor, optimal: torch.Tensor, critical_weight: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """``-log sum_{a in E} softmax(q)_a`` over rows (E = the correct actions, often several), as a
+    weighted mean where rows with some incorrect action weigh ``critical_weight`` and rows where
+    every action is correct weigh 1; and the fraction of rows whose argmax is in E."""
     q, optimal = q.reshape(-1, q.shape[-1]), optimal.reshape(-1, optimal.shape[-1])
     logp = torch.log_softmax(q, dim=-1)
-    loss = -torch.logsumexp(logp.masked_fill(~optimal, float("-inf")), dim=-1).mean()
+    nll = -torch.logsumexp(logp.masked_fill(~optimal, float("-inf")), dim=-1)
     agree = optimal.gather(1, q.argmax(dim=-1, keepdim=True)).float().mean()
-    return loss, agree
+    if critical_weight == 1.0:
+        return nll.mean(), agree
+    w = torch.where(optimal.all(dim=-1), 1.0, critical_weight)
+    return (w * nll).sum() / w.sum(), agree
 
 
 # ---------------------------------------------------------------- greedy flights (train.plan_fly)
