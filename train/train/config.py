@@ -100,7 +100,7 @@ def build_parser(cls: type, prog: str | None = None, description: str | None = N
             default = f.default_factory()  # type: ignore[misc]
         else:
             default = None
-        helptext = docs.get(f.name, "")
+        helptext = docs.get(f.name, "").replace("%", "%%")  # argparse %-formats help strings
         required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING  # type: ignore[misc]
         if tp is bool and not optional:
             parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=default, help=helptext)
