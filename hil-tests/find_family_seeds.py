@@ -10,10 +10,11 @@ ones `test_family_flights.py` uses (it imports `fly` and `problems` from here), 
 finds is a seed that test passes on, as long as the binaries, the models and the world
 generator are the ones the search ran with.
 
-Why a search: the untrained test models do not avoid anything, so on most scenarios they
-collide. A seed they happen to survive still exercises the whole flight pipeline (runtime,
-link, camera, SITL dynamics, collision detection, decision count) deterministically; it says
-nothing about policy quality.
+Why a search: the untrained test models do not avoid anything, and the shipped policy does
+not avoid everything (0.43 success held-out), so on many scenarios they collide. A seed they
+survive still exercises the whole flight pipeline (runtime, link, camera, SITL dynamics,
+collision detection, decision count) deterministically; it says nothing about policy quality
+(`sitl_success_rate.py` does).
 """
 from __future__ import annotations
 

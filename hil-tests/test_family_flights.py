@@ -8,9 +8,8 @@ at least 50 decisions counted by flightd, none with a bad model output; and flig
 Hold, i.e. the avoid phase ran to its end. `find_family_seeds.problems` is the verdict, the
 same one the seed search uses.
 
-Models: the shipped models in onnx-models/ once they exist, on the first held-out evaluation
-seed (1,000,000) of each family; until then the seeded untrained test models
-($FLIGHTD_TEST_MODELS) on the seeds in TEST_MODEL_SEEDS below.
+Models: the shipped models in onnx-models/ on the seeds in SHIPPED_MODEL_SEEDS, and the seeded
+untrained test models ($FLIGHTD_TEST_MODELS) on the seeds in TEST_MODEL_SEEDS below.
 """
 from __future__ import annotations
 
@@ -18,38 +17,43 @@ import hashlib
 
 import pytest
 
-from find_family_seeds import EVAL_SEED_START, FAMILIES, TEST_MODELS, fly, problems, shipped_models
+from find_family_seeds import FAMILIES, TEST_MODELS, fly, problems, shipped_models
 
-# Chosen by `hil-tests/find_family_seeds.py` (the first evaluation seed, from 1,000,000 up, on
-# which the untrained test models happen to survive 50 decisions; they do not avoid anything:
-# they hold one action, +0.25 rad/s at 2 m/s, a circle of radius 8 m, and crash on most seeds).
-# With these models the test guards determinism and the flight pipeline (runtime, link,
-# camera, SITL dynamics, collision detection, decision count), not policy quality. The forest
-# flight passes 0.39 m from a tree: a change to the binaries, the test models or the world
-# generator can move it into one; rerun the search then and update the seeds.
-# None: no seed among the first 40 (1,000,000 .. 1,000,039) survives, so that family is
-# skipped until the shipped models exist. Once onnx-models/ ships encoder.onnx and
-# avoid_policy.onnx, every family flies those on seed 1,000,000 instead.
-TEST_MODEL_SEEDS = {"forest": 1_000_013, "dense": None, "urban": None}
-SEARCHED = 40
+# Chosen by `hil-tests/find_family_seeds.py --models onnx-models` (the first evaluation seed,
+# from 1,000,000 up, on which the shipped models survive 50 decisions in the SITL). The shipped
+# avoidance policy (session 5, `results/avoid/`) scores 0.427 in eval-avoid (forest 0.76, dense
+# 0.34, urban 0.18), so it does not survive every seed: it survived forest and dense 1,000,000 at
+# the first try, urban 1,000,001 after a collision on 1,000,000. These flights guard that the
+# trained stack (runtime, models, link, camera, SITL dynamics) still flies what it flew; the success
+# rate over 100 such flights is `hil-tests/sitl_success_rate.py`'s job. Shipping new models
+# changes the flights: rerun the search then and update the seeds.
+SHIPPED_MODEL_SEEDS = {"forest": 1_000_000, "dense": 1_000_000, "urban": 1_000_001}
+
+# The untrained test models hold one action, +0.25 rad/s at 2 m/s (a circle of radius 8 m) and
+# crash on most seeds; forest 1,000,013 is the first they survive (same search, --models
+# target/test-models). Their flight guards determinism and the flight pipeline with models that
+# do not depend on training. It passes 0.39 m from a tree: a change to the binaries, the test
+# models or the world generator can move it into one; rerun the search then.
+TEST_MODEL_SEEDS = {"forest": 1_000_013}
 
 
-def flight_plan(family: str):
-    shipped = shipped_models()
-    if shipped is not None:
-        return shipped, EVAL_SEED_START
+def flight_plan(models: str, family: str):
+    if models == "shipped":
+        shipped = shipped_models()
+        if shipped is None:
+            pytest.fail("onnx-models/ lacks encoder.onnx or avoid_policy.onnx: they are shipped with the repository")
+        return shipped, SHIPPED_MODEL_SEEDS[family]
     if not (TEST_MODELS / "encoder.onnx").exists():
         pytest.fail(f"no test models in {TEST_MODELS}: run `.venv/bin/python -m train export --init random --seed 0 --out {TEST_MODELS}`")
-    seed = TEST_MODEL_SEEDS[family]
-    if seed is None:
-        pytest.skip(f"{family}: the untrained test models collide on all of the first {SEARCHED} evaluation seeds "
-                    f"(find_family_seeds.py); this family needs the shipped models in onnx-models/")
-    return TEST_MODELS.resolve(), seed
+    return TEST_MODELS.resolve(), TEST_MODEL_SEEDS[family]
 
 
-@pytest.mark.parametrize("family", FAMILIES)
-def test_flightd_flies_50_decisions_without_collision(family, tmp_path):
-    models, seed = flight_plan(family)
+FLIGHTS = [("shipped", f) for f in FAMILIES] + [("test-models", f) for f in TEST_MODEL_SEEDS]
+
+
+@pytest.mark.parametrize("which,family", FLIGHTS, ids=[f"{m}-{f}" for m, f in FLIGHTS])
+def test_flightd_flies_50_decisions_without_collision(which, family, tmp_path):
+    models, seed = flight_plan(which, family)
     f = fly(family, seed, models, tmp_path, timeout_s=300.0)
     digest = hashlib.sha256(b"".join(f"{r['t_s']},{r['x_m']},{r['y_m']},{r['z_m']}\n".encode() for r in f.rows)).hexdigest()[:16]
     print(f"{family} seed {seed} ({models.name}): {f.line()}, trajectory sha256 {digest}")

@@ -108,6 +108,11 @@ def test_eval_avoid_prints_table_9_and_json_last(avoid_ckpt, work, capsys):
     assert (eval_dir / "learning_curve.png").stat().st_size > 0
     res = json.loads((eval_dir / "results.json").read_text())
     assert res["execution_hz"] > 0 and set(res["per_family"]) == {"forest", "dense", "urban"}
+    # One line per flight (seed, family, outcome) for paired comparisons; the counts agree with them.
+    assert [f["seed"] for f in res["flights"]] == [1_000_000, 1_000_001, 1_000_002]
+    assert [f["family"] for f in res["flights"]] == ["forest", "dense", "urban"]
+    assert sum(f["success"] for f in res["flights"]) == sum(s["successes"] for s in res["per_family"].values())
+    assert "flights" not in json.loads((avoid_ckpt.parent / "evaluation.json").read_text())  # the card stays small
 
 
 @pytest.mark.parametrize("policy", ["straight", "random"])
@@ -142,6 +147,8 @@ def test_export_from_checkpoints_matches_the_trained_torch_nets(work, encoder_ck
     card = json.loads((out / "avoid_policy.card.json").read_text())
     assert card["training"]["init"] == "checkpoint" and card["training"]["steps"] == 40
     assert card["evaluation"]["episodes"] == 1 and "success_rate" in card["evaluation"]
+    enc_card = json.loads((out / "encoder.card.json").read_text())
+    assert enc_card["training"]["method"].startswith("contrastive"), enc_card["training"]["method"]  # not Q-learning
     sess = ort.InferenceSession(str(out / "avoid_policy.onnx"), providers=["CPUExecutionProvider"])
     x = np.load(out / "avoid_policy.ref" / "input_features.npy")
     from train import networks

@@ -232,3 +232,9 @@ def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(s
                     "--batch-size", "4", "--val-flights", "0", "--threads", "1", "--run-root", str(runs), "--run-name", "ai-dqn"]) == 0
     done = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert done["updates"] == 4 and done["states"] == last["states"] and done["fly_s"] == 0.0
+    # Features from one encoder, flown or fitted with another (here a random encoder of another
+    # seed, as when --encoder-checkpoint is forgotten): refused, naming the fix.
+    with pytest.raises(ValueError, match="--encoder-checkpoint"):
+        ai.main(["--algo", "dqn", "--seed", "2", "--expert-data", str(runs / "ai" / "dataset.npz"), "--rounds", "1",
+                 "--updates-per-round", "4", "--batch-size", "4", "--val-flights", "0", "--threads", "1",
+                 "--run-root", str(runs), "--run-name", "ai-dqn-other-encoder"])

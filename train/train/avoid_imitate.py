@@ -35,7 +35,7 @@ from train import config as cfglib
 from train import networks, simenv, spec
 from train.common import ArrayStore, load_checkpoint, save_checkpoint, seed_everything
 from train.plan_imitate import set_cross_entropy
-from train.vision import load_frozen_encoder, preprocess
+from train.vision import load_frozen_encoder, preprocess, weights_digest
 
 FAMILIES = ("forest", "dense", "urban")
 
@@ -181,12 +181,31 @@ def flight_stats(recs: list[dict]) -> dict:
 class Dataset(ArrayStore):
     """Features of every labelled decision, its flight's first index, and the expert values."""
 
-    FIELDS = ("features", "values", "traj_start")
+    FIELDS = ("features", "values", "traj_start", "encoder_digest")
 
     def __init__(self) -> None:
         self.features = np.zeros((0, spec.FEATURES), np.float16)
         self.values = np.zeros((0, spec.AVOID_N_ACTIONS), np.float32)
         self.traj_start = np.zeros(0, np.int64)
+        self.encoder_digest = np.array("")
+        """``vision.weights_digest`` of the encoder that made ``features`` ("" before any flight,
+        and in datasets written before this field existed)."""
+
+    @classmethod
+    def load(cls, path: Path) -> "Dataset":
+        d, z = cls(), np.load(path)
+        for k in cls.FIELDS:
+            if k in z.files:
+                setattr(d, k, z[k])
+        return d
+
+    def check_encoder(self, digest: str, path: Path, source: str) -> None:
+        """Refuse to mix features of two encoders (they would be garbage to the policy)."""
+        have = str(self.encoder_digest)
+        if have and have != digest:
+            raise ValueError(f"{path}: its features were made by encoder {have}, but this run's encoder ({source}) is {digest}; "
+                             f"pass the --encoder-checkpoint that made the dataset")
+        self.encoder_digest = np.array(digest)
 
     def __len__(self) -> int:
         return len(self.values)
@@ -243,10 +262,14 @@ def train(cfg: AvoidImitateConfig) -> dict:
     elif cfg.expert_data is not None:
         data = Dataset.load(Path(cfg.expert_data))
     data_from = None
+    digest = weights_digest(encoder.encoder.state_dict())
     if cfg.expert_data is not None:
         src = Path(cfg.expert_data).parent / "checkpoint.pt"
         src_ck = load_checkpoint(src) if src.exists() else {}
+        if not str(data.encoder_digest) and "encoder" in src_ck:  # older datasets: the run's checkpoint knows
+            data.encoder_digest = np.array(weights_digest(src_ck["encoder"]))
         data_from = {"dataset": str(cfg.expert_data), "run": src_ck.get("run_name"), "wall_s": src_ck.get("wall_s"), "states": len(data)}
+    data.check_encoder(digest, Path(cfg.expert_data or data_path), encoder.source)
     if not curve_path.exists() or rounds_done == 0:
         curve_path.write_text("step,return,success,agreement,states\n")
     envs = [simenv.make(cfg.env_id, family=FAMILIES[k % 3]) for k in range(cfg.envs)] if cfg.expert_data is None or cfg.val_flights or cfg.rounds > 1 else []

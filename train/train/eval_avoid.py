@@ -4,7 +4,8 @@ Table 9).
 Flight ``k`` uses scenario seed ``seed_start + k`` (the env's evaluation range by default, never
 trained on) and family ``families[k % 3]``; a flight succeeds when it makes 50 decisions without
 a collision. The success rate is the mean of the per-family rates, as in the paper. Writes
-``table.md`` (Table 9 with the paper's rows), ``results.json`` and ``learning_curve.png`` (Fig. 13)
+``table.md`` (Table 9 with the paper's rows), ``results.json`` (with one line per flight, for
+paired comparisons such as eval-avoid vs the SITL on the same seeds) and ``learning_curve.png`` (Fig. 13)
 into ``--out``; ``--json`` prints ``{"success_rate": ..., "episodes": ...}`` as the last line.
 """
 
@@ -90,7 +91,7 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
     envs = {fam: simenv.make(cfg.env_id, family=fam) for fam in families}
     window = Window(spec.WINDOW)
     per_family = {f: {"episodes": 0, "successes": 0, "collisions": 0, "decisions": 0} for f in families}
-    decide_s, decisions = 0.0, 0
+    decide_s, decisions, flights = 0.0, 0, []
     for k in tqdm(range(cfg.episodes), desc=f"eval-avoid {label}", unit="flight", mininterval=2.0):
         fam = families[k % len(families)]
         obs, info = envs[fam].reset(seed=seed_start + k)
@@ -114,6 +115,7 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         s["successes"] += int(bool(info.get("success", truncated and not terminated)))
         s["collisions"] += int(bool(info.get("collision", terminated)))
         s["decisions"] += steps
+        flights.append({"seed": seed_start + k, "family": fam, "success": bool(info.get("success", truncated and not terminated)), "decisions": steps})
     for env in envs.values():
         env.close()
     for s in per_family.values():
@@ -131,6 +133,7 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         "training_h": (ckpt.get("wall_s", 0.0) / 3600.0) if ckpt else None,
         "checkpoint": str(cfg.checkpoint) if ckpt else None,
         "training_steps": ckpt.get("step") if ckpt else None,
+        "flights": flights,
     }
     run = Path(ckpt["run_dir"]) if ckpt and ckpt.get("run_dir") else None
     out = Path(cfg.out) if cfg.out else (run / "eval" if run else Path("runs") / f"eval-avoid__{cfg.policy}")
@@ -141,7 +144,7 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         curves = {label: run / "curve.csv", **{Path(r).name: Path(r) / "curve.csv" for r in cfg.compare.split(",") if r.strip()}}
         png = learning_curve_png(curves, out / "learning_curve.png", f"obstacle avoidance, {label}")
         result["learning_curve_png"] = str(png) if png else None
-        write_json(run / "evaluation.json", {k: v for k, v in result.items() if k != "learning_curve_png"})
+        write_json(run / "evaluation.json", {k: v for k, v in result.items() if k not in ("learning_curve_png", "flights")})
     write_json(out / "results.json", result)
     result["out"] = str(out)
     return result

@@ -246,6 +246,11 @@ def run_onnxruntime(path: Path, feeds: dict[str, np.ndarray]) -> dict[str, np.nd
 # ----------------------------------------------------------------------------- building models
 
 
+_DEFAULT_METHOD = {"encoder": "contrastive learning, eq. 8, on the five augmentations of section 3.3.1"}
+"""What a checkpoint that names no training method was trained by, per kind (the Q-learning
+trainers and the encoder trainer predate the ``method`` key; the imitation trainers write it)."""
+
+
 def _training_info(ckpt: dict[str, Any] | None, seed: int) -> dict[str, Any]:
     if ckpt is None:
         return {"init": "random", "config": None, "seeds": [seed], "steps": 0}
@@ -255,7 +260,7 @@ def _training_info(ckpt: dict[str, Any] | None, seed: int) -> dict[str, Any]:
         "seeds": [ckpt.get("seed")],
         "steps": ckpt.get("step"),
         "run": ckpt.get("run_name"),
-        "method": ckpt.get("method", "Q-learning (Algorithm 1 / 2)"),
+        "method": ckpt.get("method", _DEFAULT_METHOD.get(ckpt.get("kind"), "Q-learning (Algorithm 1 / 2)")),
         "wall_s": ckpt.get("wall_s"),
         **({"fine_tuned_from": ckpt["init"]} if ckpt.get("init") else {}),
     }
@@ -271,7 +276,7 @@ def _evaluation(ckpt: dict[str, Any] | None) -> dict[str, Any]:
         found.update(json.loads((Path(run) / "evaluation.json").read_text()))
     if run and (Path(run) / "evaluation_no_mask.json").exists():  # eval-plan --no-mask: the raw network
         found["no_mask"] = json.loads((Path(run) / "evaluation_no_mask.json").read_text())
-    per_map = ("steps_per_map", "final_px_per_map", "drawn")  # eval-plan's per-map lists stay in its results.json
+    per_map = ("steps_per_map", "final_px_per_map", "drawn", "flights")  # eval-plan's per-map lists stay in its results.json
     for d in (found, found.get("no_mask") or {}):
         for k in per_map:
             d.pop(k, None)

@@ -97,6 +97,18 @@ class FrozenEncoder:
         return 1000.0 * self.seconds / max(self.calls, 1)
 
 
+def weights_digest(state_dict: dict) -> str:
+    """Short sha256 of a module's weights: names which encoder made a set of stored features,
+    so features from one encoder are never fitted or flown with another."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k in sorted(state_dict):
+        h.update(k.encode())
+        h.update(state_dict[k].detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
 def load_frozen_encoder(checkpoint, seed: int, device: str = "cpu") -> FrozenEncoder:
     """From an ``encoder`` checkpoint, or a seeded random encoder when ``checkpoint`` is None."""
     from train.common import load_checkpoint

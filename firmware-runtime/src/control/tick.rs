@@ -3,7 +3,7 @@
 //! 1. **Frame wait.** Frame clock: block until the next camera frame (lockstep SITL sends one
 //!    per 1/15 s of sim time after each setpoint), at most two periods. Wall clock: sleep to
 //!    the next 1/rate deadline, keeping the newest frame that arrived meanwhile.
-//! 2. **Time.** Frame clock: the frame's sim time (0 before the first frame; extrapolated by
+//! 2. **Time.** Frame clock: the frame's sim time (0 until a frame after t = 0; extrapolated by
 //!    wall time while frames are missing); wall clock: seconds since start. Monotonic either way.
 //! 3. **Link in.** Drain received MAVLink into [`Controller::observe`] (heartbeats, altitude,
 //!    yaw, acks, operator commands): phase transitions and heartbeat-loss failsafe (with the
@@ -13,8 +13,9 @@
 //!    window; once the window is full the window goes back for the policy; the argmax action
 //!    is held until the next decision. Results later than `control.inference_wait_s` (default 0.05 s) are applied on the
 //!    tick they arrive.
-//! 5. **Link out.** [`Controller::outputs`]: the setpoint (re-sent every tick), a retried
-//!    command, our 1 Hz heartbeat; serialised on the stack and sent.
+//! 5. **Link out.** [`Controller::outputs`]: our 1 Hz heartbeat, a retried command, then the
+//!    setpoint (re-sent every tick; last, because a lockstep SITL advances on it); serialised
+//!    on the stack and sent.
 //! 6. **Schedule.** Wall clock: an overrun is counted and the next deadline is the next slot
 //!    on the original grid (no catch-up burst).
 //!
@@ -146,11 +147,13 @@ impl Ticker {
         let raw_now_s = match (self.mode, new_frame, self.last_frame_sim_s) {
             (ClockMode::Wall, _, _) => (tick_start - self.start).as_secs_f64(),
             (ClockMode::Frame, Some(frame), _) => frame.sim_time_us as f64 * 1e-6,
-            (ClockMode::Frame, None, Some(sim_s)) => sim_s + (tick_start - self.last_frame_wall).as_secs_f64(),
-            // No frame yet: sim time has not started. Holding it at 0 (rather than letting
-            // wall time stand in) keeps lockstep runs deterministic: a wall-clock start-up
-            // delay would otherwise become a floor under the first frames' sim times.
-            (ClockMode::Frame, None, None) => 0.0,
+            (ClockMode::Frame, None, Some(sim_s)) if sim_s > 0.0 => sim_s + (tick_start - self.last_frame_wall).as_secs_f64(),
+            // No frame yet, or only frame 0: sim time has not started (a lockstep SITL sits at
+            // t = 0, heartbeating once per wall-clock second, until our first setpoint). Holding
+            // it at 0 rather than letting wall time stand in keeps lockstep runs deterministic:
+            // the wall-clock moment the first heartbeat lands would otherwise become the sim
+            // time the handshake starts at, and every later phase change would move with it.
+            (ClockMode::Frame, None, _) => 0.0,
         };
         let now_s = raw_now_s.max(self.last_now_s);
         self.last_now_s = now_s;
@@ -199,12 +202,14 @@ impl Ticker {
         if let Some(active) = outputs.heartbeat {
             self.count(io.link.send_heartbeat(active));
         }
+        // The setpoint goes last: a lockstep SITL advances as soon as it has one, so a command
+        // sent after it would land before or after that advance depending on wall timing.
         if let Some(target) = outputs.target {
-            if let Some(setpoint) = &outputs.setpoint {
-                self.count(io.link.send_setpoint(target, setpoint, time_boot_ms));
-            }
             if let Some(command) = outputs.command {
                 self.count(io.link.send_command(target, command));
+            }
+            if let Some(setpoint) = &outputs.setpoint {
+                self.count(io.link.send_setpoint(target, setpoint, time_boot_ms));
             }
         }
         let end = Instant::now();
