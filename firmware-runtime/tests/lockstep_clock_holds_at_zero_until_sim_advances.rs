@@ -6,18 +6,19 @@
 //! later and the same scenario flew two different flights. Once sim time has advanced, a
 //! missing frame must still move time on by wall time (the camera-stall failsafe needs it).
 
+mod common;
+
 use std::time::{Duration, Instant};
 
 use firmware_runtime::config::Config;
 use firmware_runtime::control::flight::{Controller, Phase};
 use firmware_runtime::control::ports::{
-    AutopilotCommand, AutopilotEvent, AutopilotHeartbeat, AutopilotPort, EventBuf, FrameMeta, FramePort, FramedSetpoint,
-    InferenceOutput, InferencePort, LinkError,
+    AutopilotCommand, AutopilotEvent, AutopilotHeartbeat, AutopilotPort, EventBuf, FrameMeta, FramePort, FramedSetpoint, LinkError,
 };
+use common::IdleInference;
 use firmware_runtime::control::tick::{ClockMode, TickIo, Ticker};
-use firmware_runtime::control::window::WindowTensor;
 
-/// A PX4-like autopilot that heartbeats only once `heartbeat_from_tick` polls have passed (the
+/// A PX4-like autopilot that heartbeats only from poll `heartbeat_from_poll` on (the
 /// wall-clock delay before the SITL's first heartbeat lands).
 struct LateHeartbeat {
     polls: u32,
@@ -58,24 +59,6 @@ impl FramePort for Frames {
     }
 }
 
-/// Inference that is never asked for anything before the avoid phase.
-struct Idle;
-
-impl InferencePort for Idle {
-    fn submit_encode(&mut self, _: &FrameMeta) -> bool {
-        false
-    }
-    fn submit_policy(&mut self, _: &WindowTensor) -> bool {
-        false
-    }
-    fn busy(&self) -> bool {
-        false
-    }
-    fn wait(&mut self, _: Instant) -> Option<InferenceOutput> {
-        None
-    }
-}
-
 /// Tick time at which the controller leaves WaitHeartbeat, with the heartbeat landing after
 /// `late_polls` ticks spaced `gap` apart in wall time.
 fn handshake_start_s(late_polls: u32, gap: Duration) -> f64 {
@@ -83,7 +66,7 @@ fn handshake_start_s(late_polls: u32, gap: Duration) -> f64 {
     let mut ticker = Ticker::new(ClockMode::Frame, 15.0);
     let mut link = LateHeartbeat { polls: 0, heartbeat_from_poll: late_polls };
     let mut frames = Frames { sim_times_us: vec![0], next: 0 };
-    let mut inference = Idle;
+    let mut inference = IdleInference;
     for _ in 0..late_polls + 1 {
         std::thread::sleep(gap);
         let report = ticker.tick(&mut ctl, &mut TickIo { link: &mut link, frames: &mut frames, inference: &mut inference });
@@ -110,7 +93,7 @@ fn a_missing_frame_after_sim_time_advanced_still_moves_time_on_by_wall_time() {
     let mut ticker = Ticker::new(ClockMode::Frame, 15.0);
     let mut link = LateHeartbeat { polls: 0, heartbeat_from_poll: 1 };
     let mut frames = Frames { sim_times_us: vec![0, 66_667], next: 0 };
-    let mut inference = Idle;
+    let mut inference = IdleInference;
     let mut io = TickIo { link: &mut link, frames: &mut frames, inference: &mut inference };
     assert_eq!(ticker.tick(&mut ctl, &mut io).now_s, 0.0);
     assert!((ticker.tick(&mut ctl, &mut io).now_s - 0.066_667).abs() < 1e-9);
@@ -153,7 +136,7 @@ fn a_tick_sends_its_command_before_its_setpoint() {
     let mut ticker = Ticker::new(ClockMode::Frame, 15.0);
     let mut link = Recorder { sent: Vec::new() };
     let mut frames = Frames { sim_times_us: (0..100).map(|k| k * 66_667).collect(), next: 0 };
-    let mut inference = Idle;
+    let mut inference = IdleInference;
     let mut commanded = 0;
     for _ in 0..100 {
         link.sent.clear();

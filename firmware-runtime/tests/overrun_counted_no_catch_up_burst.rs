@@ -3,14 +3,16 @@
 //! of back-to-back catch-up ticks (which would send a flurry of stale setpoints and skew the
 //! 6-ticks-per-decision timing).
 
+mod common;
+
 use std::time::{Duration, Instant};
 
 use firmware_runtime::control::flight::Controller;
 use firmware_runtime::control::ports::{
-    AutopilotCommand, AutopilotPort, EventBuf, FrameMeta, FramePort, FramedSetpoint, InferenceOutput, InferencePort, LinkError,
+    AutopilotCommand, AutopilotPort, EventBuf, FrameMeta, FramePort, FramedSetpoint, LinkError,
 };
+use common::IdleInference;
 use firmware_runtime::control::tick::{ClockMode, TickIo, Ticker};
-use firmware_runtime::control::window::WindowTensor;
 
 struct SlowOnce {
     polls: u32,
@@ -45,29 +47,12 @@ impl FramePort for NoFrames {
     }
 }
 
-struct Idle;
-
-impl InferencePort for Idle {
-    fn submit_encode(&mut self, _: &FrameMeta) -> bool {
-        false
-    }
-    fn submit_policy(&mut self, _: &WindowTensor) -> bool {
-        false
-    }
-    fn busy(&self) -> bool {
-        false
-    }
-    fn wait(&mut self, _: Instant) -> Option<InferenceOutput> {
-        None
-    }
-}
-
 #[test]
 fn overrun_counted_no_catch_up_burst() {
     let period = Duration::from_secs_f64(1.0 / 15.0);
     let mut ctl = Controller::new(firmware_runtime::config::Config::default().flight());
     let mut ticker = Ticker::new(ClockMode::Wall, 15.0);
-    let (mut link, mut frames, mut inference) = (SlowOnce { polls: 0 }, NoFrames, Idle);
+    let (mut link, mut frames, mut inference) = (SlowOnce { polls: 0 }, NoFrames, IdleInference);
     let start = Instant::now();
     let mut ends = vec![];
     for _ in 0..20 {

@@ -110,3 +110,22 @@ pub fn fly_to_avoid(ctl: &mut Controller, ap: &mut SimAutopilot) -> f64 {
     }
     panic!("never reached Avoid; phase {:?}", ctl.phase());
 }
+
+/// Inference that never runs a job: for loop tests that stop before the avoid phase, or that
+/// only exercise the clock and the link.
+pub struct IdleInference;
+
+impl firmware_runtime::control::ports::InferencePort for IdleInference {
+    fn submit_encode(&mut self, _: &firmware_runtime::control::ports::FrameMeta) -> bool {
+        false
+    }
+    fn submit_policy(&mut self, _: &firmware_runtime::control::window::WindowTensor) -> bool {
+        false
+    }
+    fn busy(&self) -> bool {
+        false
+    }
+    fn wait(&mut self, _: std::time::Instant) -> Option<firmware_runtime::control::ports::InferenceOutput> {
+        None
+    }
+}
