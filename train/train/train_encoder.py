@@ -49,6 +49,9 @@ class EncoderConfig:
     """run folder name; default encoder__<negatives>__s<seed>"""
     checkpoint_every: int = 500
     """steps between resumable checkpoints (and one at the end)"""
+    checkpoint_minutes: float = 5.0
+    """also checkpoint once this much wall time has passed since the last one: on a CPU a step
+    takes 10-40 s, so 500 steps would be hours of work lost to an interruption"""
     resume: bool = True
     """continue from runs/<run>/checkpoint.pt when it exists"""
     log_every: int = 10
@@ -140,6 +143,7 @@ def train(cfg: EncoderConfig) -> dict:
     aug = augmentation()
     writer = SummaryWriter(str(out))
     t_start = time.perf_counter() - wall
+    last_save = time.perf_counter()
     timing = {"augment_s": 0.0, "fwd_bwd_s": 0.0, "steps": 0}
     last = {}
     bar = tqdm(total=cfg.steps, initial=step, desc=_name(cfg), unit="step", mininterval=2.0)
@@ -179,9 +183,10 @@ def train(cfg: EncoderConfig) -> dict:
             writer.add_scalar("perf/augment_s_per_batch", t1 - t0, step)
             writer.add_scalar("perf/images_per_s", (3 if vj is not None else 2) * cfg.batch_size / (t2 - t0), step)
             bar.set_postfix(loss=f"{last['loss']:.3f}", pos=f"{last['positive_dif']:.3f}", neg=f"{last['negative_dif']:.3f}")
-        if step % cfg.checkpoint_every == 0:
+        if step % cfg.checkpoint_every == 0 or time.perf_counter() - last_save >= 60.0 * cfg.checkpoint_minutes:
             wall = time.perf_counter() - t_start
             save(last)
+            last_save = time.perf_counter()
     bar.close()
     wall = time.perf_counter() - t_start
     save(last)
