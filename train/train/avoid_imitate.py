@@ -182,6 +182,7 @@ class Dataset(ArrayStore):
     """Features of every labelled decision, its flight's first index, and the expert values."""
 
     FIELDS = ("features", "values", "traj_start", "encoder_digest")
+    OPTIONAL = ("encoder_digest",)
 
     def __init__(self) -> None:
         self.features = np.zeros((0, spec.FEATURES), np.float16)
@@ -190,14 +191,6 @@ class Dataset(ArrayStore):
         self.encoder_digest = np.array("")
         """``vision.weights_digest`` of the encoder that made ``features`` ("" before any flight,
         and in datasets written before this field existed)."""
-
-    @classmethod
-    def load(cls, path: Path) -> "Dataset":
-        d, z = cls(), np.load(path)
-        for k in cls.FIELDS:
-            if k in z.files:
-                setattr(d, k, z[k])
-        return d
 
     def check_encoder(self, digest: str, path: Path, source: str) -> None:
         """Refuse to mix features of two encoders (they would be garbage to the policy)."""

@@ -61,6 +61,9 @@ class ArrayStore:
     """Datasets held as named NumPy arrays (``FIELDS``), saved atomically to one ``.npz``."""
 
     FIELDS: tuple[str, ...] = ()
+    OPTIONAL: tuple[str, ...] = ()
+    """Fields added after files were written: absent from an older file, they keep the value
+    ``__init__`` gives them. Every other field must be in the file."""
 
     def save(self, path: Path) -> None:
         path = Path(path)
@@ -72,7 +75,8 @@ class ArrayStore:
     def load(cls, path: Path):
         d, z = cls(), np.load(path)
         for k in cls.FIELDS:
-            setattr(d, k, z[k])
+            if k in z.files or k not in cls.OPTIONAL:
+                setattr(d, k, z[k])
         return d
 
 

@@ -111,11 +111,12 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
             steps += 1
             done = bool(terminated or truncated)
         s = per_family[fam]
+        ok = bool(info.get("success", truncated and not terminated))
         s["episodes"] += 1
-        s["successes"] += int(bool(info.get("success", truncated and not terminated)))
+        s["successes"] += int(ok)
         s["collisions"] += int(bool(info.get("collision", terminated)))
         s["decisions"] += steps
-        flights.append({"seed": seed_start + k, "family": fam, "success": bool(info.get("success", truncated and not terminated)), "decisions": steps})
+        flights.append({"seed": seed_start + k, "family": fam, "success": ok, "decisions": steps})
     for env in envs.values():
         env.close()
     for s in per_family.values():
