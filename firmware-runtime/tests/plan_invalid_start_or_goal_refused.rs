@@ -71,6 +71,9 @@ fn plan_missing_or_malformed_input_refused() {
     run.assert_refused(&["--margin-m", "--scenario footprints only"]);
     let run = flightd_plan(&dir, &["--map", &map, "--start", "0", "-30", "--goal", "0", "30", "--m-per-px", "0"]);
     run.assert_refused(&["--m-per-px", "> 0"]);
+    let run = flightd_plan(&dir, &["--map", &map, "--start", "0", "-30", "--goal", "0", "30", "--rules", "masked"]);
+    assert!(!run.success && !run.stderr.contains("panicked"), "{}", run.stderr);
+    assert!(run.stderr.contains("--rules") && run.stderr.contains("\"masked\"") && run.stderr.contains("all"), "{}", run.stderr);
 
     // A picture of the wrong size names the size the planner needs.
     let small = dir.join("small.png");

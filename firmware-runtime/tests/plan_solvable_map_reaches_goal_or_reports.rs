@@ -14,7 +14,7 @@ use std::path::Path;
 use firmware_runtime::plan::model::TractPlanner;
 use firmware_runtime::plan::rollout::{greedy_rollout, HeadingQ, Outcome, OBS_LEN, PLAN_WINDOW};
 use firmware_runtime::plan::{prepare, PlanCmdError};
-use nav_core::plan::{heading_delta, GOAL_RADIUS_PX, HEADINGS, STEP_PX};
+use nav_core::plan::{heading_delta, PlanRules, GOAL_RADIUS_PX, HEADINGS, STEP_PX};
 use nav_core::raster::{GridMap, MapFrame, MAP_H, MAP_W};
 use plan_support::*;
 
@@ -171,7 +171,7 @@ fn plan_rollout_follows_the_argmax_heading_with_training_window() {
     let problem = prepare(&parse_args(&["--map", map.to_str().unwrap(), "--start", "0", "-30", "--goal", "0", "30"])).unwrap();
     let path = nav_core::plan::astar(&problem.map.grid, problem.start_px, problem.goal_px).unwrap();
     let mut oracle = Oracle { actions: path.actions.clone(), windows: vec![] };
-    let roll = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, false, &mut oracle).unwrap();
+    let roll = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, PlanRules::NONE, &mut oracle).unwrap();
     assert_eq!(roll.outcome, Outcome::Reached);
     assert_eq!(roll.steps, problem.astar_steps);
     assert_eq!(roll.positions_px, path.positions);
@@ -197,7 +197,7 @@ fn plan_rollout_follows_the_argmax_heading_with_training_window() {
 
     // A step budget shorter than the path stops with max_steps.
     let mut oracle = Oracle { actions: path.actions.clone(), windows: vec![] };
-    let short = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 3, false, &mut oracle).unwrap();
+    let short = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 3, PlanRules::NONE, &mut oracle).unwrap();
     assert_eq!((short.outcome, short.steps, short.positions_px.len()), (Outcome::MaxSteps, 3, 4));
 }
 
@@ -255,13 +255,74 @@ fn plan_mask_never_steps_into_a_known_obstacle_and_counts_its_overrides() {
     let grid = wall_with_gap();
     let map = write_map(&dir, "map.png", &grid);
     let problem = prepare(&parse_args(&["--map", map.to_str().unwrap(), "--start", "0", "-30", "--goal", "0", "30"])).unwrap();
-    let raw = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, false, &mut EastOnly).unwrap();
-    assert_eq!((raw.outcome, raw.mask_overrides, raw.masked), (Outcome::Collided, 0, false), "the raw argmax hits the wall");
-    let masked = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, true, &mut EastOnly).unwrap();
+    let raw = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, PlanRules::NONE, &mut EastOnly).unwrap();
+    assert_eq!((raw.outcome, raw.mask_overrides, raw.rules.mask), (Outcome::Collided, 0, false), "the raw argmax hits the wall");
+    let masked = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, PlanRules::MASK, &mut EastOnly).unwrap();
     assert_ne!(masked.outcome, Outcome::Collided);
-    assert!(masked.masked && masked.mask_overrides > 0, "{masked:?}");
+    assert!(masked.rules.mask && masked.mask_overrides > 0, "{masked:?}");
     assert!(masked.positions_px.len() > raw.positions_px.len(), "the mask let it fly on past the wall's face");
     for w in masked.positions_px.windows(2) {
         assert!(grid.segment_free(w[0], w[1]), "step {:?} -> {:?} crosses a known obstacle", w[0], w[1]);
     }
+}
+
+/// A network that swings east and west on alternate steps: greedy, it loops between two cells.
+struct Pendulum;
+
+impl HeadingQ for Pendulum {
+    fn q(&mut self, _window: &[f32], step: usize) -> Result<[f32; HEADINGS], PlanCmdError> {
+        let mut q = [0.0; HEADINGS];
+        q[if step % 2 == 0 { 3 } else { 9 }] = 3.0;
+        q[1] = 2.0; // north-east by 30 deg: its second choice
+        Ok(q)
+    }
+    fn model(&self) -> &Path {
+        Path::new("pendulum")
+    }
+}
+
+#[test]
+fn plan_rules_all_never_flies_a_position_twice_where_the_mask_alone_loops() {
+    let dir = scratch("pendulum");
+    let map = write_map(&dir, "map.png", &GridMap::new());
+    let problem = prepare(&parse_args(&["--map", map.to_str().unwrap(), "--start", "-20", "-30", "--goal", "20", "30"])).unwrap();
+    let looped = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 30, PlanRules::MASK, &mut Pendulum).unwrap();
+    assert_eq!(looped.outcome, Outcome::MaxSteps);
+    let distinct = |p: &[(f32, f32)]| p.iter().enumerate().filter(|(i, a)| p[..*i].iter().all(|b| (a.0 - b.0).hypot(a.1 - b.1) > 1.0)).count();
+    assert_eq!(distinct(&looped.positions_px), 2, "the mask alone swings between two cells: {:?}", looped.positions_px);
+    let ruled = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 30, PlanRules::ALL, &mut Pendulum).unwrap();
+    assert!(ruled.no_revisit_overrides > 0, "{ruled:?}");
+    assert_eq!(distinct(&ruled.positions_px), ruled.positions_px.len(), "a position was flown twice: {:?}", ruled.positions_px);
+    for w in ruled.positions_px.windows(2) {
+        assert!(problem.map.grid.segment_free(w[0], w[1]), "step {:?} -> {:?} leaves the map", w[0], w[1]);
+    }
+}
+
+/// A network that always prefers west, away from a goal one step east.
+struct WestOnly;
+
+impl HeadingQ for WestOnly {
+    fn q(&mut self, _window: &[f32], _step: usize) -> Result<[f32; HEADINGS], PlanCmdError> {
+        let mut q = [0.0; HEADINGS];
+        q[9] = 3.0;
+        Ok(q)
+    }
+    fn model(&self) -> &Path {
+        Path::new("west-only")
+    }
+}
+
+#[test]
+fn plan_goal_step_reaches_a_goal_one_step_away_that_the_network_flies_past() {
+    let dir = scratch("goal-step");
+    let map = write_map(&dir, "map.png", &GridMap::new());
+    // 3.5 m at 0.5 m/px = 7 px: one step east
+    let problem = prepare(&parse_args(&["--map", map.to_str().unwrap(), "--start", "0", "0", "--goal", "0", "3.5"])).unwrap();
+    let away = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 5, PlanRules::MASK, &mut WestOnly).unwrap();
+    assert_ne!(away.outcome, Outcome::Reached);
+    let ruled = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 5, PlanRules::ALL, &mut WestOnly).unwrap();
+    assert_eq!((ruled.outcome, ruled.steps, ruled.goal_step_overrides), (Outcome::Reached, 1, 1), "{ruled:?}");
+    let end = ruled.positions_px[1];
+    let (g, d) = (problem.goal_px, heading_delta(ruled.headings[0]));
+    assert!((end.0 - g.0).hypot(end.1 - g.1) <= GOAL_RADIUS_PX && d.1 > 0.0, "one eastward step into the goal radius: {ruled:?}");
 }

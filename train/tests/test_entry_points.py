@@ -113,6 +113,9 @@ def test_eval_avoid_prints_table_9_and_json_last(avoid_ckpt, work, capsys):
     assert [f["family"] for f in res["flights"]] == ["forest", "dense", "urban"]
     assert sum(f["success"] for f in res["flights"]) == sum(s["successes"] for s in res["per_family"].values())
     assert "flights" not in json.loads((avoid_ckpt.parent / "evaluation.json").read_text())  # the card stays small
+    # Flights on training seeds do not replace the held-out evaluation the card is made from.
+    assert eval_avoid.main([*argv[:argv.index("--seed-start")], "--seed-start", "5", "--out", str(work / "avoid-train-seeds")]) == 0
+    assert json.loads((avoid_ckpt.parent / "evaluation.json").read_text())["seed_start"] == 1_000_000
 
 
 @pytest.mark.parametrize("policy", ["straight", "random"])
@@ -132,6 +135,11 @@ def test_plan_trains_and_eval_plan_reports_table_6(plan_ckpt, capsys):
     assert set(last) == {"sr30", "sr50", "sr100", "avg_steps", "astar_ratio"}
     assert last["sr30"] <= last["sr50"] <= last["sr100"] <= 1.0
     assert (plan_ckpt.parent / "eval" / "paths.png").stat().st_size > 0
+    held_out = json.loads((plan_ckpt.parent / "evaluation.json").read_text())
+    assert (held_out["seed_start"], held_out["rules"]) == (1_000_000, "all")
+    # Validation maps (below the held-out range) leave the card's evaluation alone.
+    assert eval_plan.main(["--env-id", "FakeQuadPlan-v0", "--checkpoint", str(plan_ckpt), "--episodes", "2", "--seed-start", "900000", "--out", str(plan_ckpt.parent / "val")]) == 0
+    assert json.loads((plan_ckpt.parent / "evaluation.json").read_text())["seed_start"] == 1_000_000
 
 
 @pytest.mark.parametrize("algo", ["dqn", "d3qn"])

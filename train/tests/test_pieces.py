@@ -207,3 +207,16 @@ def test_set_cross_entropy_is_zero_when_the_optimal_set_holds_all_mass_and_log_k
     q2 = q.clone()
     q2[0, 3], q2[0, 5] = 0.0, 50.0  # all mass on a non-optimal heading: a large loss
     assert set_cross_entropy(q2, opt)[0].item() > 20.0
+
+
+def test_plan_imitate_cosine_schedule_starts_at_lr_ends_at_lr_final_and_is_constant_without_one():
+    from train.plan_imitate import ImitateConfig, learning_rate
+
+    cfg = ImitateConfig(lr=1e-4, lr_final=1e-6, updates=101)
+    assert learning_rate(cfg, 0) == pytest.approx(1e-4)
+    assert learning_rate(cfg, 50) == pytest.approx(0.5 * (1e-4 + 1e-6))
+    assert learning_rate(cfg, 100) == pytest.approx(1e-6)
+    rates = [learning_rate(cfg, u) for u in range(101)]
+    assert all(a >= b for a, b in zip(rates, rates[1:]))  # monotone: a resumed run never jumps back up
+    assert learning_rate(ImitateConfig(lr=3e-4), 77) == 3e-4
+

@@ -145,7 +145,8 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         curves = {label: run / "curve.csv", **{Path(r).name: Path(r) / "curve.csv" for r in cfg.compare.split(",") if r.strip()}}
         png = learning_curve_png(curves, out / "learning_curve.png", f"obstacle avoidance, {label}")
         result["learning_curve_png"] = str(png) if png else None
-        write_json(run / "evaluation.json", {k: v for k, v in result.items() if k not in ("learning_curve_png", "flights")})
+        if seed_start >= simenv.eval_seed_start():  # only held-out flights speak for the model (its card)
+            write_json(run / "evaluation.json", {k: v for k, v in result.items() if k not in ("learning_curve_png", "flights")})
     write_json(out / "results.json", result)
     result["out"] = str(out)
     return result

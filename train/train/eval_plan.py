@@ -31,6 +31,11 @@ from train.report import learning_curve_png, table_6
 
 MAX_STEPS = 100
 SR_AT = (30, 50, 100)
+RULE_LABELS = {"all": " + rules", "mask": " + mask", "none": ""}
+"""what a network row's policy name says about its known-map rules (train.plan_fly.RULES)"""
+EVALUATION_FILE = {"all": "evaluation.json", "mask": "evaluation_mask.json", "none": "evaluation_no_mask.json"}
+"""where a checkpoint's run keeps each rule set's evaluation (export puts them on the card;
+evaluation.json is the default rules, the ones `flightd plan` flies)"""
 
 
 @dataclass
@@ -64,9 +69,10 @@ class EvalPlanConfig:
     """print {"sr30","sr50","sr100","avg_steps","astar_ratio"} as JSON on the last line"""
     threads: int = 1
     """torch CPU threads"""
-    mask: bool = True
-    """network policies: never take a heading whose step hits a known obstacle (the best-scored
-    free heading instead), as `flightd plan` does by default; --no-mask scores the raw argmax"""
+    rules: Literal["all", "mask", "none"] = "all"
+    """network policies' known-map rules, as `flightd plan --rules`: all (default) = never step
+    into a known obstacle, take a step that reaches the goal, leave a loop for a position not
+    yet flown; mask = the obstacle mask alone; none = the raw argmax (the paper's policy)"""
     vs: Path | None = None
     """another eval-plan run's results.json (same --seed-start, e.g. RRT's): draw both policies'
     paths on the same maps into vs.png (Fig. 11 style)"""
@@ -99,11 +105,11 @@ def _classical(policy: str, env, obs, info, seed: int) -> list[int] | None:
     return None if path is None else [int(a) for a in path]
 
 
-def _flightd_plan(cfg: EvalPlanConfig, env, obs, info, scratch: Path) -> tuple[list[int], float]:
+def _flightd_plan(cfg: EvalPlanConfig, env, obs, info, scratch: Path) -> tuple[list[int], float, dict[str, int]]:
     """``flightd plan`` on this map (a PNG of the env's occupancy at 1 m per px, the map's
     north-west corner at the NED origin, so NED (north, east) = (-row, col) m, exact in f32,
     and nine significant digits carry the env's f32 positions bit for bit): the headings it
-    chose and the planner network's tract time, s (model load excluded)."""
+    chose, the planner network's tract time, s (model load excluded), and its overrides by rule."""
     from PIL import Image
 
     occ = plan_fly.occupancy_of(env, obs)
@@ -111,13 +117,13 @@ def _flightd_plan(cfg: EvalPlanConfig, env, obs, info, scratch: Path) -> tuple[l
     Image.fromarray(np.where(occ > 0, 0, 255).astype(np.uint8), mode="L").save(png)
     ned = lambda p: [format(-float(np.float32(p[0])), ".9g"), format(float(np.float32(p[1])), ".9g")]  # noqa: E731
     cmd = [str(cfg.flightd), "plan", "--map", str(png), "--m-per-px", "1", "--centre", "-60", "80", "--start", *ned(info["position_px"]),
-           "--goal", *ned(info["goal_px"]), "--model", str(cfg.model), "--max-steps", str(MAX_STEPS), "--png", str(scratch / "path.png")] + ([] if cfg.mask else ["--no-mask"])
+           "--goal", *ned(info["goal_px"]), "--model", str(cfg.model), "--max-steps", str(MAX_STEPS), "--png", str(scratch / "path.png"), "--rules", cfg.rules]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     lines = [ln for ln in run.stdout.splitlines() if ln.startswith("{")]
     if not lines:
         raise RuntimeError(f"flightd plan printed no JSON (exit {run.returncode}): {' '.join(cmd)}\n{run.stderr[-2000:]}")
     report = json.loads(lines[-1])
-    return [int(h) for h in report["headings"]], float(report["planning_ms"]) / 1000.0, int(report["mask_overrides"])
+    return [int(h) for h in report["headings"]], float(report["planning_ms"]) / 1000.0, {c: int(report[f"{c}_overrides"]) for c in plan_fly.CHOOSERS}
 
 
 def evaluate(cfg: EvalPlanConfig) -> dict:
@@ -144,8 +150,8 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         label = f"{str(card.get('algo', 'planner')).upper()} (flightd plan, tract)"
     else:
         label = ckpt["algo"].upper() if ckpt else {"random": "Random", "astar": "A*", "rrt": "RRT"}[cfg.policy]
-    if cfg.policy in ("checkpoint", "flightd") and cfg.mask:
-        label += " + mask"
+    if cfg.policy in ("checkpoint", "flightd") and cfg.rules != "none":
+        label += RULE_LABELS[cfg.rules]
     scratch = Path(tempfile.mkdtemp(prefix="eval-plan-flightd-")) if cfg.policy == "flightd" else None
     env = simenv.make(cfg.env_id)
     plan_s: list[float] = []
@@ -153,8 +159,8 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
     final_px: list[list[float]] = []
     ratios: list[float] = []
     drawn = []
-    overrides = 0
-    flown = plan_fly.fly(net, range(seed_start, seed_start + cfg.episodes), MAX_STEPS, cfg.mask, cfg.env_id, cfg.batch) if net is not None else None
+    overrides = dict.fromkeys(plan_fly.CHOOSERS, 0)
+    flown = plan_fly.fly(net, range(seed_start, seed_start + cfg.episodes), MAX_STEPS, cfg.rules, cfg.env_id, cfg.batch) if net is not None else None
     for k in tqdm(range(cfg.episodes), desc=f"eval-plan {label}", unit="map", mininterval=2.0, disable=flown is not None):
         obs, info = env.reset(seed=seed_start + k)
         first_obs, astar_steps = obs, info.get("astar_steps")
@@ -164,12 +170,12 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         plan_s.append(time.perf_counter() - t0)
         if cfg.policy == "flightd":
             plan, plan_s[-1], n = _flightd_plan(cfg, env, obs, info, scratch)
-            overrides += n
+            overrides = {c: overrides[c] + n[c] for c in overrides}
         reached, steps = None, 0
         if flown is not None:  # the network flew every map already (plan_fly, batched)
             rec = flown[k]
             plan_s[-1] = rec["net_s"]
-            overrides += rec["overrides"]
+            overrides = {c: overrides[c] + rec["overrides"][c] for c in overrides}
             steps, reached = rec["steps"], (rec["steps"] if rec["success"] else None)
             path = [_rc(p) for p in rec["path_px"]]
             info = {"position_px": rec["path_px"][-1], "goal_px": info["goal_px"]}
@@ -209,8 +215,9 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         "plan_ms_backend": {"checkpoint": f"torch ({cfg.threads} thread(s), {cfg.batch} maps per forward pass, per-map share)", "flightd": "tract (flightd plan)", "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
         "checkpoint": str(cfg.checkpoint) if ckpt else None,
         "training_steps": ckpt.get("step") if ckpt else None,
-        "masked": cfg.mask if cfg.policy in ("checkpoint", "flightd") else None,
-        "mask_overrides": overrides if cfg.policy in ("checkpoint", "flightd") else None,
+        "rules": cfg.rules if cfg.policy in ("checkpoint", "flightd") else None,
+        "masked": cfg.rules != "none" if cfg.policy in ("checkpoint", "flightd") else None,
+        **{f"{c}_overrides": (overrides[c] if cfg.policy in ("checkpoint", "flightd") else None) for c in plan_fly.CHOOSERS},
         "steps_per_map": steps_to_goal,
         "final_px_per_map": final_px,
         "training_method": ckpt.get("method", "Q-learning (Algorithm 1)") if ckpt else None,
@@ -230,7 +237,8 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         curves = {label: run / "curve.csv", **{Path(r).name: Path(r) / "curve.csv" for r in cfg.compare.split(",") if r.strip()}}
         png = learning_curve_png(curves, out / "learning_curve.png", f"global planning, {label}")
         result["learning_curve_png"] = str(png) if png else None
-        write_json(run / ("evaluation.json" if cfg.mask else "evaluation_no_mask.json"), result)
+        if seed_start >= simenv.eval_seed_start():  # only held-out maps speak for the model (its card)
+            write_json(run / EVALUATION_FILE[cfg.rules], result)
     write_json(out / "results.json", result)
     result["out"] = str(out)
     return result

@@ -274,10 +274,11 @@ def _evaluation(ckpt: dict[str, Any] | None) -> dict[str, Any]:
     run = ckpt.get("run_dir")
     if run and (Path(run) / "evaluation.json").exists():
         found.update(json.loads((Path(run) / "evaluation.json").read_text()))
-    if run and (Path(run) / "evaluation_no_mask.json").exists():  # eval-plan --no-mask: the raw network
-        found["no_mask"] = json.loads((Path(run) / "evaluation_no_mask.json").read_text())
+    for key, name in (("no_mask", "evaluation_no_mask.json"), ("mask_only", "evaluation_mask.json")):  # eval-plan --rules none / mask
+        if run and (Path(run) / name).exists():
+            found[key] = json.loads((Path(run) / name).read_text())
     per_map = ("steps_per_map", "final_px_per_map", "drawn", "flights")  # eval-plan's per-map lists stay in its results.json
-    for d in (found, found.get("no_mask") or {}):
+    for d in (found, found.get("no_mask") or {}, found.get("mask_only") or {}):
         for k in per_map:
             d.pop(k, None)
     return found

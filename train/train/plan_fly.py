@@ -3,8 +3,9 @@
 
 Why batched: one Table 1 forward pass on a 5-map window costs about as much for 1 map as for
 64 on this CPU, and a masked 1000-map evaluation flown map by map took 25-60 min. The window
-rule is the runtime's (the first map repeated until 5 have been seen), and the known-map mask is
-``quadsim.masked_argmax``, the same Rust function ``flightd plan`` calls.
+rule is the runtime's (the first map repeated until 5 have been seen), and the known-map rules
+(mask, goal step, no revisit) are ``quadsim.choose_heading``, the same Rust function
+``flightd plan`` calls.
 """
 
 from __future__ import annotations
@@ -30,14 +31,23 @@ def _px(p) -> tuple[float, float]:
     return float(p[0]), float(p[1])
 
 
+RULES = ("all", "mask", "none")
+"""known-map rule sets (``nav_core::plan::PlanRules::NAMED``): all = mask + goal step + no
+revisit (what ``flightd plan`` flies by default), mask = the obstacle mask alone, none = raw argmax"""
+CHOOSERS = ("mask", "goal_step", "no_revisit")
+"""the rules that can override the network's argmax, as ``quadsim.choose_heading`` names them"""
+
+
 @torch.no_grad()
-def fly(net: networks.PlannerQNet, seeds: Sequence[int], max_steps: int, mask: bool, env_id: str = "QuadPlan-v0",
+def fly(net: networks.PlannerQNet, seeds: Sequence[int], max_steps: int, rules: str, env_id: str = "QuadPlan-v0",
         batch: int = 64, window: int = spec.WINDOW) -> list[dict]:
-    """Fly ``net`` greedily on each map seed; with ``mask`` the best-scored heading whose step is
-    free on the known map replaces a colliding argmax (all colliding: the raw argmax). Per map:
-    ``seed``, ``actions``, ``success``, ``steps``, ``astar_steps``, ``return`` (eq. 7),
-    ``path_px`` (row, col floats, start included), ``goal_px``, ``overrides`` (mask
-    replacements) and ``net_s`` (this map's share of the forward passes, s)."""
+    """Fly ``net`` greedily on each map seed under the known-map ``rules`` (``RULES``; with every
+    heading colliding, the raw argmax). Per map: ``seed``, ``actions``, ``success``, ``steps``,
+    ``astar_steps``, ``return`` (eq. 7), ``path_px`` (row, col floats, start included),
+    ``goal_px``, ``overrides`` (per rule of ``CHOOSERS``: steps it replaced the argmax) and
+    ``net_s`` (this map's share of the forward passes, s)."""
+    if rules not in RULES:
+        raise ValueError(f"rules {rules!r}: use one of {', '.join(RULES)}")
     qs = simenv.quadsim()
     was_training = net.training
     net.eval()
@@ -55,7 +65,7 @@ def fly(net: networks.PlannerQNet, seeds: Sequence[int], max_steps: int, mask: b
                 infos.append(info)
                 astar = info.get("astar_steps")
                 recs.append({"seed": s, "actions": [], "success": False, "steps": 0, "astar_steps": None if astar is None else int(astar),
-                             "return": 0.0, "path_px": [_px(info["position_px"])], "goal_px": _px(info["goal_px"]), "overrides": 0, "net_s": 0.0})
+                             "return": 0.0, "path_px": [_px(info["position_px"])], "goal_px": _px(info["goal_px"]), "overrides": dict.fromkeys(CHOOSERS, 0), "net_s": 0.0})
             live = list(range(len(chunk)))
             for _ in range(max_steps):
                 if not live:
@@ -64,12 +74,13 @@ def fly(net: networks.PlannerQNet, seeds: Sequence[int], max_steps: int, mask: b
                 q = net(torch.from_numpy(wins[live])).numpy().astype(np.float32)
                 acts = []
                 for row, k in zip(q, live):
-                    pick = qs.masked_argmax(occs[k], _px(infos[k]["position_px"]), recs[k]["goal_px"], row.tolist(), mask)
+                    pick = qs.choose_heading(occs[k], _px(infos[k]["position_px"]), recs[k]["goal_px"], row.tolist(), recs[k]["path_px"], rules)
                     if pick is None:  # every heading collides (or a score is not finite): the raw argmax
                         acts.append(int(np.argmax(row)))
                     else:
                         acts.append(int(pick[0]))
-                        recs[k]["overrides"] += int(pick[1])
+                        if pick[1] != "network":
+                            recs[k]["overrides"][pick[1]] += 1
                 share = (time.perf_counter() - t0) / len(live)
                 still = []
                 for k, a in zip(live, acts):

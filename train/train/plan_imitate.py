@@ -21,6 +21,7 @@ held-out range). Checkpoints (``kind: planner``) are what ``eval-plan`` and ``ex
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing as mp
 import time
 from dataclasses import dataclass
@@ -69,6 +70,10 @@ class ImitateConfig:
     """windows per gradient step (Table 5)"""
     lr: float = 3e-4
     """Adam learning rate (Table 5 uses 5e-5 for TD learning; a supervised fit can go faster)"""
+    lr_final: float | None = None
+    """with a value, the learning rate follows a cosine from ``lr`` down to this over the run
+    (computed from the update count, so a resumed run keeps its schedule); None keeps ``lr``
+    constant. A constant rate left the fine-tune at 0.964 training agreement: it underfits"""
     max_grad_norm: float = 10.0
     """gradient-norm clip"""
     dagger_rounds: int = 3
@@ -94,8 +99,8 @@ class ImitateConfig:
     resume: bool = True
     """continue from runs/<run>/checkpoint.pt and dataset.npz when they exist"""
     mask: bool = False
-    """DAgger and validation flights use the known-map mask (as `flightd plan` flies), so the
-    states labelled are the ones the shipped, masked planner visits"""
+    """DAgger and validation flights use the known-obstacle mask (`flightd plan --rules mask`),
+    so the states labelled are the ones a masked planner visits"""
     flip: bool = False
     """augment every window with a random left-right and up-down mirror (headings permuted to
     match): the map family is symmetric, and 4 mirror images give 4x the maps"""
@@ -233,6 +238,15 @@ def set_cross_entropy(q: torch.Tensor, optimal: torch.Tensor, critical_weight: f
     return (w * nll).sum() / w.sum(), agree
 
 
+def learning_rate(cfg: ImitateConfig, update: int) -> float:
+    """The rate for gradient step ``update`` (0-based): ``cfg.lr``, or the cosine from ``cfg.lr``
+    at step 0 to ``cfg.lr_final`` at the last step."""
+    if cfg.lr_final is None:
+        return cfg.lr
+    frac = min(max(update / max(cfg.updates - 1, 1), 0.0), 1.0)
+    return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1.0 + math.cos(math.pi * frac))
+
+
 # ---------------------------------------------------------------- greedy flights (train.plan_fly)
 
 
@@ -327,7 +341,7 @@ def train(cfg: ImitateConfig) -> dict:
     while update < cfg.updates:
         if rounds_done < cfg.dagger_rounds and update >= rounds_at[rounds_done]:
             s0 = dagger0 + rounds_done * cfg.dagger_maps
-            flights = plan_fly.fly(net, range(s0, s0 + cfg.dagger_maps), cfg.rollout_steps, cfg.mask)
+            flights = plan_fly.fly(net, range(s0, s0 + cfg.dagger_maps), cfg.rollout_steps, "mask" if cfg.mask else "none")
             jobs = [(f["seed"], f["actions"], 0.0, 0, len(f["actions"])) for f in flights]
             data.add(_label(jobs, cfg.workers, f"DAgger round {rounds_done + 1}"))
             data.save(data_path)
@@ -336,6 +350,9 @@ def train(cfg: ImitateConfig) -> dict:
             st = flight_stats(flights)
             writer.add_scalar("dagger/sr30_on_new_maps", st["sr30"], update)
             checkpoint()
+        lr_now = learning_rate(cfg, update)
+        for g in opt.param_groups:
+            g["lr"] = lr_now
         ends = pool[rng.integers(len(pool), size=cfg.batch_size)]
         x, optimal = data.batch(ends, spec.WINDOW, rng if cfg.flip else None)
         q, _ = net.q_steps(x)
@@ -352,10 +369,11 @@ def train(cfg: ImitateConfig) -> dict:
         if update % 50 == 0:
             writer.add_scalar("losses/set_cross_entropy", loss_ema, update)
             writer.add_scalar("losses/agreement", agree_ema, update)
+            writer.add_scalar("charts/learning_rate", lr_now, update)
             writer.add_scalar("perf/updates_per_s", update / max(wall(), 1e-9), update)
             bar.set_postfix(loss=f"{loss_ema:.3f}", agree=f"{agree_ema:.3f}", states=len(data), **{k: f"{v:.3f}" for k, v in val.items()})
         if update % cfg.val_every == 0 or update == cfg.updates:
-            val = flight_stats(plan_fly.fly(net, range(cfg.val_seed_start, cfg.val_seed_start + cfg.val_maps), 30, cfg.mask))
+            val = flight_stats(plan_fly.fly(net, range(cfg.val_seed_start, cfg.val_seed_start + cfg.val_maps), 30, "mask" if cfg.mask else "none"))
             for k, v in val.items():
                 writer.add_scalar(f"val/{k}", v, update)
             with curve_path.open("a") as f:

@@ -89,6 +89,95 @@ pub fn masked_argmax(map: &GridMap, pos: (f32, f32), goal: (f32, f32), q: &[f32;
     best(&free).map(|k| (k, true))
 }
 
+/// A step landing within this distance of a position already flown counts as a revisit, px.
+/// Lattice positions of a loop coincide to float rounding, so 1 px only catches real repeats.
+pub const REVISIT_RADIUS_PX: f32 = 1.0;
+
+/// Rules on the known map that the planner applies on top of the network's scores. The network
+/// still ranks the headings; a rule only decides among them with facts the map gives exactly.
+/// Why: the raw argmax of the shipped D3RQN collides, circles a goal one step away, and
+/// oscillates between two cells on some maps (results/plan/README.md measures each rule).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct PlanRules {
+    /// Never take a step into a known obstacle or off the map (see [`masked_argmax`]).
+    pub mask: bool,
+    /// When some free heading's step ends within [`GOAL_RADIUS_PX`] of the goal, take the
+    /// best-scored such heading: no other step can be shorter.
+    pub goal_step: bool,
+    /// Skip free headings whose step lands within [`REVISIT_RADIUS_PX`] of a position already
+    /// flown, while a free heading that does not exists: a greedy loop never ends by itself.
+    pub no_revisit: bool,
+}
+
+impl PlanRules {
+    /// Every rule: what `flightd plan` and `eval-plan` fly by default.
+    pub const ALL: PlanRules = PlanRules { mask: true, goal_step: true, no_revisit: true };
+    /// The known-obstacle mask alone (the planner up to session 6).
+    pub const MASK: PlanRules = PlanRules { mask: true, goal_step: false, no_revisit: false };
+    /// The network's raw argmax (Table 6's policy as the paper flies it).
+    pub const NONE: PlanRules = PlanRules { mask: false, goal_step: false, no_revisit: false };
+    /// The names `flightd plan --rules` and `eval-plan --rules` accept, with their rules.
+    pub const NAMED: [(&'static str, PlanRules); 3] = [("all", PlanRules::ALL), ("mask", PlanRules::MASK), ("none", PlanRules::NONE)];
+
+    /// The rules called `name` (see [`PlanRules::NAMED`]).
+    pub fn from_name(name: &str) -> Result<PlanRules, UnknownRules> {
+        PlanRules::NAMED.iter().find(|(n, _)| *n == name).map(|&(_, r)| r).ok_or_else(|| UnknownRules(name.to_string()))
+    }
+
+    /// This set's name in [`PlanRules::NAMED`], if it has one.
+    pub fn name(&self) -> Option<&'static str> {
+        PlanRules::NAMED.iter().find(|(_, r)| r == self).map(|&(n, _)| n)
+    }
+}
+
+/// A rule-set name that [`PlanRules::from_name`] does not know.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown planner rules {0:?}: use all (mask + goal step + no revisit), mask (known-obstacle mask only) or none (the raw argmax)")]
+pub struct UnknownRules(pub String);
+
+/// Which rule chose a heading other than the network's argmax.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Chooser {
+    /// The network's own argmax was flown.
+    Network,
+    /// The argmax steps into a known obstacle; the best-scored free heading was flown.
+    Mask,
+    /// A heading whose step reaches the goal was flown instead.
+    GoalStep,
+    /// The argmax revisits a position; the best-scored free, new heading was flown.
+    NoRevisit,
+}
+
+/// The heading the planner flies under `rules`, and which rule chose it. `visited`: positions
+/// already flown, start included (the current one too, px); only `no_revisit` reads it.
+/// `None` if a score is not finite, or `mask` is on and every heading collides.
+/// Order: goal step, then no-revisit (among free headings), then the mask or the raw argmax.
+pub fn choose_heading(map: &GridMap, pos: (f32, f32), goal: (f32, f32), q: &[f32; HEADINGS], visited: &[(f32, f32)], rules: PlanRules) -> Option<(usize, Chooser)> {
+    if !q.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let raw = (0..HEADINGS).fold(0, |b, k| if q[k] > q[b] { k } else { b });
+    let best = |ok: &dyn Fn(usize) -> bool| (0..HEADINGS).filter(|&k| ok(k)).fold(None, |b: Option<usize>, k| match b {
+        Some(j) if q[j] >= q[k] => Some(j),
+        _ => Some(k),
+    });
+    let steps: [PlanStep; HEADINGS] = core::array::from_fn(|k| plan_step(map, pos, goal, k));
+    let tag = |k: usize, rule: Chooser| (k, if k == raw { Chooser::Network } else { rule });
+    if rules.goal_step {
+        if let Some(k) = best(&|k| steps[k].outcome == PlanOutcome::Reached) {
+            return Some(tag(k, Chooser::GoalStep));
+        }
+    }
+    if rules.no_revisit {
+        let new = |k: usize| steps[k].outcome != PlanOutcome::Collided && visited.iter().all(|&v| dist(v, steps[k].next) > REVISIT_RADIUS_PX);
+        if let Some(k) = best(&new) {
+            let raw_collides = steps[raw].outcome == PlanOutcome::Collided;
+            return Some(tag(k, if raw_collides { Chooser::Mask } else { Chooser::NoRevisit }));
+        }
+    }
+    masked_argmax(map, pos, goal, q, rules.mask).map(|(k, over)| (k, if over { Chooser::Mask } else { Chooser::Network }))
+}
+
 /// A lattice path: the headings taken and the positions visited (start first), px.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LatticePath {
@@ -334,6 +423,70 @@ mod tests {
         assert_eq!(masked_argmax(&boxed, pos, goal, &[0.0; HEADINGS], true), None);
         // ties: the lower index, as argmax
         assert_eq!(masked_argmax(&GridMap::new(), pos, goal, &[1.0; HEADINGS], true), Some((0, false)));
+    }
+
+    #[test]
+    fn goal_step_takes_a_heading_that_reaches_the_goal_over_a_higher_scored_one() {
+        let map = GridMap::new();
+        let (pos, goal) = ((60.0, 80.0), (60.0, 87.0)); // the goal is one step east
+        let mut q = [0.0f32; HEADINGS];
+        q[9] = 5.0; // west: away from the goal
+        q[3] = 1.0; // east: reaches it
+        assert_eq!(choose_heading(&map, pos, goal, &q, &[pos], PlanRules::ALL), Some((3, Chooser::GoalStep)));
+        assert_eq!(choose_heading(&map, pos, goal, &q, &[pos], PlanRules::MASK), Some((9, Chooser::Network)));
+        q[3] = 9.0; // the network already picks it: no override to report
+        assert_eq!(choose_heading(&map, pos, goal, &q, &[pos], PlanRules::ALL), Some((3, Chooser::Network)));
+        // a reaching step through an obstacle is not taken
+        let mut walled = GridMap::new();
+        walled.fill_rect_px(50, 83, 70, 85);
+        q[3] = 1.0;
+        assert_eq!(plan_step(&walled, pos, goal, 3).outcome, PlanOutcome::Collided);
+        assert_eq!(choose_heading(&walled, pos, goal, &q, &[pos], PlanRules::ALL).map(|c| c.0 == 3), Some(false));
+    }
+
+    #[test]
+    fn no_revisit_breaks_a_two_cell_loop_and_falls_back_when_every_free_step_revisits() {
+        let map = GridMap::new();
+        let (goal, a) = ((10.0, 150.0), (60.0, 80.0));
+        let b = plan_step(&map, a, goal, 3).next; // one step east of a
+        let mut q = [0.0f32; HEADINGS];
+        q[9] = 5.0; // west, back onto a
+        q[0] = 2.0; // north: new ground
+        let visited = [a, b];
+        assert_eq!(choose_heading(&map, b, goal, &q, &visited, PlanRules::ALL), Some((0, Chooser::NoRevisit)));
+        assert_eq!(choose_heading(&map, b, goal, &q, &visited, PlanRules::MASK), Some((9, Chooser::Network)));
+        // every free heading lands on a flown position: the plain mask decides
+        let ring: Vec<(f32, f32)> = (0..HEADINGS).map(|k| plan_step(&map, b, goal, k).next).collect();
+        assert_eq!(choose_heading(&map, b, goal, &q, &ring, PlanRules::ALL), Some((9, Chooser::Network)));
+        // the raw argmax collides and the chosen heading is new: the mask gets the credit
+        let mut walled = GridMap::new();
+        walled.fill_rect_px(0, 0, 120, b.1 as i32 - 2);
+        assert_eq!(plan_step(&walled, b, goal, 9).outcome, PlanOutcome::Collided);
+        assert_eq!(choose_heading(&walled, b, goal, &q, &visited, PlanRules::ALL), Some((0, Chooser::Mask)));
+    }
+
+    #[test]
+    fn plan_rules_names_round_trip_and_an_unknown_name_lists_the_known_ones() {
+        for (name, rules) in PlanRules::NAMED {
+            assert_eq!(PlanRules::from_name(name), Ok(rules));
+            assert_eq!(rules.name(), Some(name));
+        }
+        let err = PlanRules::from_name("masked").unwrap_err().to_string();
+        assert!(err.contains("\"masked\"") && err.contains("all") && err.contains("none"), "{err}");
+    }
+
+    #[test]
+    fn choose_heading_without_rules_is_the_raw_argmax_and_refuses_non_finite_scores() {
+        let mut map = GridMap::new();
+        map.fill_rect_px(20, 78, 120, 84);
+        let (pos, goal) = ((100.0, 73.0), (100.0, 120.0));
+        let mut q = [0.0f32; HEADINGS];
+        q[3] = 5.0;
+        q[0] = 1.0;
+        assert_eq!(choose_heading(&map, pos, goal, &q, &[pos], PlanRules::NONE), Some((3, Chooser::Network)));
+        assert_eq!(choose_heading(&map, pos, goal, &q, &[pos], PlanRules::MASK), Some((0, Chooser::Mask)));
+        q[7] = f32::INFINITY;
+        assert_eq!(choose_heading(&map, pos, goal, &q, &[pos], PlanRules::ALL), None);
     }
 
     #[test]

@@ -75,11 +75,13 @@ pub struct PlanArgs {
     /// Scenarios only; default 0.5.
     #[arg(long, value_name = "M")]
     pub margin_m: Option<f32>,
-    /// Fly the network's raw argmax even into a known obstacle (ends the plan as `collided`).
-    /// Default: a heading whose step hits a known obstacle is never taken; the best-scored
-    /// free heading is flown instead and counted in `mask_overrides`.
-    #[arg(long)]
-    pub no_mask: bool,
+    /// Known-map rules on top of the network's scores: `all` (default) never steps into a
+    /// known obstacle (`mask_overrides`), takes a step that reaches the goal
+    /// (`goal_step_overrides`) and leaves a loop for a position not yet flown
+    /// (`no_revisit_overrides`); `mask` is the obstacle mask alone; `none` flies the raw
+    /// argmax even into an obstacle (the plan ends `collided`).
+    #[arg(long, value_name = "all|mask|none", default_value = "all", value_parser = |s: &str| nav_core::plan::PlanRules::from_name(s))]
+    pub rules: nav_core::plan::PlanRules,
     /// Where to write the picture of the map, start, goal and path (PNG, 640 x 480).
     #[arg(long, value_name = "FILE.png", default_value = "plan.png")]
     pub png: PathBuf,
@@ -259,10 +261,16 @@ pub struct PlanReport {
     pub frame: nav_core::raster::MapFrame,
     /// Wall time of the planner network in tract, summed over steps, ms (load excluded).
     pub planning_ms: f64,
-    /// Whether headings into known obstacles were masked (`--no-mask` turns it off).
+    /// The known-map rules flown (`--rules`): all, mask or none.
+    pub rules: &'static str,
+    /// Whether headings into known obstacles were masked (`--rules none` turns it off).
     pub masked: bool,
     /// Steps where the mask replaced the network's colliding choice.
     pub mask_overrides: usize,
+    /// Steps where a heading reaching the goal replaced the network's choice.
+    pub goal_step_overrides: usize,
+    /// Steps where a heading to a position not yet flown replaced the network's choice.
+    pub no_revisit_overrides: usize,
     /// Wall time to load and optimise the model, ms.
     pub model_load_ms: f64,
     /// The planner model file.
@@ -358,8 +366,8 @@ pub fn prepare(args: &PlanArgs) -> Result<Problem, PlanCmdError> {
 }
 
 /// Plan with `planner` on a prepared problem and build the report (no printing, no picture).
-pub fn plan_with(problem: &Problem, planner: &mut dyn rollout::HeadingQ, max_steps: usize, mask: bool) -> Result<rollout::Rollout, PlanCmdError> {
-    rollout::greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, max_steps, mask, planner)
+pub fn plan_with(problem: &Problem, planner: &mut dyn rollout::HeadingQ, max_steps: usize, rules: nav_core::plan::PlanRules) -> Result<rollout::Rollout, PlanCmdError> {
+    rollout::greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, max_steps, rules, planner)
 }
 
 /// The report of a rollout on a problem.
@@ -384,8 +392,11 @@ pub fn report(problem: &Problem, roll: &rollout::Rollout, model: &Path, model_lo
         m_per_px: frame.m_per_px,
         frame,
         planning_ms: roll.inference_ms,
-        masked: roll.masked,
+        rules: roll.rules.name().unwrap_or("custom"),
+        masked: roll.rules.mask,
         mask_overrides: roll.mask_overrides,
+        goal_step_overrides: roll.goal_step_overrides,
+        no_revisit_overrides: roll.no_revisit_overrides,
         model_load_ms,
         model: model.display().to_string(),
         png: png.display().to_string(),
@@ -400,7 +411,7 @@ pub fn run(args: &PlanArgs) -> Result<(), PlanCmdError> {
     let t0 = std::time::Instant::now();
     let mut planner = model::TractPlanner::load(&model)?;
     let model_load_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let roll = plan_with(&problem, &mut planner, args.max_steps as usize, !args.no_mask)?;
+    let roll = plan_with(&problem, &mut planner, args.max_steps as usize, args.rules)?;
     let report = report(&problem, &roll, &model, model_load_ms, &args.png);
     picture::write_plan_png(&args.png, &problem, &roll)?;
     eprintln!(

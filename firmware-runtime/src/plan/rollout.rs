@@ -9,7 +9,7 @@ use std::fmt;
 use std::path::Path;
 use std::time::Instant;
 
-use nav_core::plan::{masked_argmax, plan_step, GOAL_RADIUS_PX, HEADINGS};
+use nav_core::plan::{choose_heading, plan_step, Chooser, PlanRules, GOAL_RADIUS_PX, HEADINGS};
 use nav_core::raster::{GridMap, MAP_C, MAP_H, MAP_W};
 use nav_core::reward::PlanOutcome;
 
@@ -92,10 +92,14 @@ pub struct Rollout {
     pub outcome: Outcome,
     /// Wall time inside [`HeadingQ::q`], summed, ms.
     pub inference_ms: f64,
-    /// Whether the known-map mask was on.
-    pub masked: bool,
+    /// The known-map rules flown (`nav_core::plan::PlanRules`).
+    pub rules: PlanRules,
     /// Steps where the known-map mask replaced a colliding choice of the network.
     pub mask_overrides: usize,
+    /// Steps where a heading reaching the goal replaced the network's choice.
+    pub goal_step_overrides: usize,
+    /// Steps where a new position replaced the network's revisiting choice.
+    pub no_revisit_overrides: usize,
 }
 
 /// Index of the largest Q (the first on ties, like `argmax`); `None` if any is not finite.
@@ -113,11 +117,22 @@ fn dist(a: (f32, f32), b: (f32, f32)) -> f32 {
 /// Greedy rollout from `start` to `goal` (map px) on `map`, at most `max_steps` decisions.
 /// A start already within the goal radius is reached in 0 steps without asking the network.
 ///
-/// `mask`: never take a step into a known obstacle (`nav_core::plan::masked_argmax`); the
-/// network's choice is replaced by its best-scored free heading and counted in
-/// `mask_overrides`. Without it a colliding choice ends the rollout (`Collided`).
-pub fn greedy_rollout(map: &GridMap, start: (f32, f32), goal: (f32, f32), max_steps: usize, mask: bool, net: &mut dyn HeadingQ) -> Result<Rollout, PlanCmdError> {
-    let mut roll = Rollout { positions_px: vec![start], headings: Vec::new(), steps: 0, outcome: Outcome::MaxSteps, inference_ms: 0.0, masked: mask, mask_overrides: 0 };
+/// `rules`: the known-map rules of `nav_core::plan::choose_heading` (the mask never steps into
+/// a known obstacle; the goal step takes a step that reaches the goal; no-revisit leaves a
+/// loop). Each override is counted by rule. Without the mask a colliding choice ends the
+/// rollout (`Collided`).
+pub fn greedy_rollout(map: &GridMap, start: (f32, f32), goal: (f32, f32), max_steps: usize, rules: PlanRules, net: &mut dyn HeadingQ) -> Result<Rollout, PlanCmdError> {
+    let mut roll = Rollout {
+        positions_px: vec![start],
+        headings: Vec::new(),
+        steps: 0,
+        outcome: Outcome::MaxSteps,
+        inference_ms: 0.0,
+        rules,
+        mask_overrides: 0,
+        goal_step_overrides: 0,
+        no_revisit_overrides: 0,
+    };
     if dist(start, goal) <= GOAL_RADIUS_PX {
         roll.outcome = Outcome::Reached;
         return Ok(roll);
@@ -133,13 +148,18 @@ pub fn greedy_rollout(map: &GridMap, start: (f32, f32), goal: (f32, f32), max_st
         if !q.iter().all(|v| v.is_finite()) {
             return Err(PlanCmdError::NonFiniteQ { path: net.model().to_path_buf(), step: roll.steps, q: q.to_vec() });
         }
-        let Some((k, overrode)) = masked_argmax(map, pos, goal, &q, mask) else {
+        let Some((k, chooser)) = choose_heading(map, pos, goal, &q, &roll.positions_px, rules) else {
             // every heading runs into a known obstacle: fly the network's own choice into it
             roll.steps += 1;
             roll.outcome = Outcome::Collided;
             return Ok(roll);
         };
-        roll.mask_overrides += usize::from(overrode);
+        match chooser {
+            Chooser::Network => {}
+            Chooser::Mask => roll.mask_overrides += 1,
+            Chooser::GoalStep => roll.goal_step_overrides += 1,
+            Chooser::NoRevisit => roll.no_revisit_overrides += 1,
+        }
         let step = plan_step(map, pos, goal, k);
         roll.steps += 1;
         if step.outcome == PlanOutcome::Collided {

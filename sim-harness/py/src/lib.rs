@@ -174,16 +174,26 @@ fn heading_costs(occupancy: PyReadonlyArray2<'_, u8>, position: (f32, f32), goal
     Ok(nav_core::plan::heading_costs(&g, position, goal).to_vec())
 }
 
-/// The heading flown from network scores `q` (12): the best-scored one whose step does not hit
-/// a known obstacle (mask=True) or the plain argmax (mask=False), and whether the mask overrode
-/// the argmax; None if a score is not finite or every heading collides. The one rule that
-/// `flightd plan` applies; see `nav_core::plan::masked_argmax`.
+/// The heading flown from network scores `q` (12) under the named planner rules ("all",
+/// "mask" or "none"; see `nav_core::plan::PlanRules`), given the positions already flown
+/// (start and current included, px): `(heading, chooser)` with chooser "network", "mask",
+/// "goal_step" or "no_revisit", or None if a score is not finite or every heading collides.
+/// The one decision `flightd plan` makes; see `nav_core::plan::choose_heading`.
 #[pyfunction]
-#[pyo3(signature = (occupancy, position, goal, q, mask=true))]
-fn masked_argmax(occupancy: PyReadonlyArray2<'_, u8>, position: (f32, f32), goal: (f32, f32), q: Vec<f32>, mask: bool) -> PyResult<Option<(usize, bool)>> {
+#[pyo3(signature = (occupancy, position, goal, q, visited, rules="all"))]
+fn choose_heading(occupancy: PyReadonlyArray2<'_, u8>, position: (f32, f32), goal: (f32, f32), q: Vec<f32>, visited: Vec<(f32, f32)>, rules: &str) -> PyResult<Option<(usize, &'static str)>> {
+    use nav_core::plan::{Chooser, PlanRules};
     let g = grid(&occupancy)?;
+    let rules = PlanRules::from_name(rules).map_err(|e| PyValueError::new_err(e.to_string()))?;
     let q: [f32; nav_core::plan::HEADINGS] = q.try_into().map_err(|v: Vec<f32>| PyValueError::new_err(format!("q has {} scores; the planner has {} headings", v.len(), nav_core::plan::HEADINGS)))?;
-    Ok(nav_core::plan::masked_argmax(&g, position, goal, &q, mask))
+    Ok(nav_core::plan::choose_heading(&g, position, goal, &q, &visited, rules).map(|(k, c)| {
+        (k, match c {
+            Chooser::Network => "network",
+            Chooser::Mask => "mask",
+            Chooser::GoalStep => "goal_step",
+            Chooser::NoRevisit => "no_revisit",
+        })
+    }))
 }
 
 /// RRT heading sequence on the same lattice, or None if it found no path in its budget.
@@ -226,7 +236,7 @@ fn quadsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(astar, m)?)?;
     m.add_function(wrap_pyfunction!(rrt, m)?)?;
     m.add_function(wrap_pyfunction!(heading_costs, m)?)?;
-    m.add_function(wrap_pyfunction!(masked_argmax, m)?)?;
+    m.add_function(wrap_pyfunction!(choose_heading, m)?)?;
     m.add_function(wrap_pyfunction!(scenario_json, m)?)?;
     m.add_function(wrap_pyfunction!(render_spawn_view, m)?)?;
     m.add("EVAL_SEED_START", EVAL_SEED_START)?;
