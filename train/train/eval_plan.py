@@ -31,9 +31,9 @@ from train.report import learning_curve_png, table_6
 
 MAX_STEPS = 100
 SR_AT = (30, 50, 100)
-RULE_LABELS = {"all": " + rules", "mask": " + mask", "none": ""}
+RULE_LABELS = {"all": " + rules", "mask-goal": " + mask + goal step", "mask": " + mask", "none": ""}
 """what a network row's policy name says about its known-map rules (train.plan_fly.RULES)"""
-EVALUATION_FILE = {"all": "evaluation.json", "mask": "evaluation_mask.json", "none": "evaluation_no_mask.json"}
+EVALUATION_FILE = {"all": "evaluation.json", "mask-goal": "evaluation_mask_goal.json", "mask": "evaluation_mask.json", "none": "evaluation_no_mask.json"}
 """where a checkpoint's run keeps each rule set's evaluation (export puts them on the card;
 evaluation.json is the default rules, the ones `flightd plan` flies)"""
 
@@ -69,10 +69,11 @@ class EvalPlanConfig:
     """print {"sr30","sr50","sr100","avg_steps","astar_ratio"} as JSON on the last line"""
     threads: int = 1
     """torch CPU threads"""
-    rules: Literal["all", "mask", "none"] = "all"
+    rules: Literal["all", "mask-goal", "mask", "none"] = "all"
     """network policies' known-map rules, as `flightd plan --rules`: all (default) = never step
     into a known obstacle, take a step that reaches the goal, leave a loop for a position not
-    yet flown; mask = the obstacle mask alone; none = the raw argmax (the paper's policy)"""
+    yet flown; mask-goal = the first two; mask = the obstacle mask alone; none = the raw argmax
+    (the paper's policy)"""
     vs: Path | None = None
     """another eval-plan run's results.json (same --seed-start, e.g. RRT's): draw both policies'
     paths on the same maps into vs.png (Fig. 11 style)"""

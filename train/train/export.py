@@ -274,11 +274,11 @@ def _evaluation(ckpt: dict[str, Any] | None) -> dict[str, Any]:
     run = ckpt.get("run_dir")
     if run and (Path(run) / "evaluation.json").exists():
         found.update(json.loads((Path(run) / "evaluation.json").read_text()))
-    for key, name in (("no_mask", "evaluation_no_mask.json"), ("mask_only", "evaluation_mask.json")):  # eval-plan --rules none / mask
+    for key, name in (("no_mask", "evaluation_no_mask.json"), ("mask_only", "evaluation_mask.json"), ("mask_goal", "evaluation_mask_goal.json")):  # eval-plan --rules none / mask / mask-goal
         if run and (Path(run) / name).exists():
             found[key] = json.loads((Path(run) / name).read_text())
     per_map = ("steps_per_map", "final_px_per_map", "drawn", "flights")  # eval-plan's per-map lists stay in its results.json
-    for d in (found, found.get("no_mask") or {}, found.get("mask_only") or {}):
+    for d in (found, *(found.get(k) or {} for k in ("no_mask", "mask_only", "mask_goal"))):
         for k in per_map:
             d.pop(k, None)
     return found

@@ -31,9 +31,10 @@ def _px(p) -> tuple[float, float]:
     return float(p[0]), float(p[1])
 
 
-RULES = ("all", "mask", "none")
+RULES = ("all", "mask-goal", "mask", "none")
 """known-map rule sets (``nav_core::plan::PlanRules::NAMED``): all = mask + goal step + no
-revisit (what ``flightd plan`` flies by default), mask = the obstacle mask alone, none = raw argmax"""
+revisit (what ``flightd plan`` flies by default), mask-goal = mask + goal step, mask = the
+obstacle mask alone, none = raw argmax"""
 CHOOSERS = ("mask", "goal_step", "no_revisit")
 """the rules that can override the network's argmax, as ``quadsim.choose_heading`` names them"""
 

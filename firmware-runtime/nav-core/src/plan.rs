@@ -112,12 +112,16 @@ pub struct PlanRules {
 impl PlanRules {
     /// Every rule: what `flightd plan` and `eval-plan` fly by default.
     pub const ALL: PlanRules = PlanRules { mask: true, goal_step: true, no_revisit: true };
+    /// The mask and the goal step, without no-revisit: paths stay shortest-like (no-revisit
+    /// rescues maps by long detours), at a lower success rate.
+    pub const MASK_GOAL: PlanRules = PlanRules { mask: true, goal_step: true, no_revisit: false };
     /// The known-obstacle mask alone (the planner up to session 6).
     pub const MASK: PlanRules = PlanRules { mask: true, goal_step: false, no_revisit: false };
     /// The network's raw argmax (Table 6's policy as the paper flies it).
     pub const NONE: PlanRules = PlanRules { mask: false, goal_step: false, no_revisit: false };
     /// The names `flightd plan --rules` and `eval-plan --rules` accept, with their rules.
-    pub const NAMED: [(&'static str, PlanRules); 3] = [("all", PlanRules::ALL), ("mask", PlanRules::MASK), ("none", PlanRules::NONE)];
+    pub const NAMED: [(&'static str, PlanRules); 4] =
+        [("all", PlanRules::ALL), ("mask-goal", PlanRules::MASK_GOAL), ("mask", PlanRules::MASK), ("none", PlanRules::NONE)];
 
     /// The rules called `name` (see [`PlanRules::NAMED`]).
     pub fn from_name(name: &str) -> Result<PlanRules, UnknownRules> {
@@ -132,7 +136,7 @@ impl PlanRules {
 
 /// A rule-set name that [`PlanRules::from_name`] does not know.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown planner rules {0:?}: use all (mask + goal step + no revisit), mask (known-obstacle mask only) or none (the raw argmax)")]
+#[error("unknown planner rules {0:?}: use all (mask + goal step + no revisit), mask-goal (mask + goal step), mask (known-obstacle mask only) or none (the raw argmax)")]
 pub struct UnknownRules(pub String);
 
 /// Which rule chose a heading other than the network's argmax.

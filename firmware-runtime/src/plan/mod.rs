@@ -78,9 +78,9 @@ pub struct PlanArgs {
     /// Known-map rules on top of the network's scores: `all` (default) never steps into a
     /// known obstacle (`mask_overrides`), takes a step that reaches the goal
     /// (`goal_step_overrides`) and leaves a loop for a position not yet flown
-    /// (`no_revisit_overrides`); `mask` is the obstacle mask alone; `none` flies the raw
-    /// argmax even into an obstacle (the plan ends `collided`).
-    #[arg(long, value_name = "all|mask|none", default_value = "all", value_parser = |s: &str| nav_core::plan::PlanRules::from_name(s))]
+    /// (`no_revisit_overrides`); `mask-goal` the first two; `mask` is the obstacle mask
+    /// alone; `none` flies the raw argmax even into an obstacle (the plan ends `collided`).
+    #[arg(long, value_name = "all|mask-goal|mask|none", default_value = "all", value_parser = |s: &str| nav_core::plan::PlanRules::from_name(s))]
     pub rules: nav_core::plan::PlanRules,
     /// Where to write the picture of the map, start, goal and path (PNG, 640 x 480).
     #[arg(long, value_name = "FILE.png", default_value = "plan.png")]
@@ -261,7 +261,7 @@ pub struct PlanReport {
     pub frame: nav_core::raster::MapFrame,
     /// Wall time of the planner network in tract, summed over steps, ms (load excluded).
     pub planning_ms: f64,
-    /// The known-map rules flown (`--rules`): all, mask or none.
+    /// The known-map rules flown (`--rules`): all, mask-goal, mask or none.
     pub rules: &'static str,
     /// Whether headings into known obstacles were masked (`--rules none` turns it off).
     pub masked: bool,

@@ -175,7 +175,7 @@ fn heading_costs(occupancy: PyReadonlyArray2<'_, u8>, position: (f32, f32), goal
 }
 
 /// The heading flown from network scores `q` (12) under the named planner rules ("all",
-/// "mask" or "none"; see `nav_core::plan::PlanRules`), given the positions already flown
+/// "mask-goal", "mask" or "none"; see `nav_core::plan::PlanRules`), given the positions already flown
 /// (start and current included, px): `(heading, chooser)` with chooser "network", "mask",
 /// "goal_step" or "no_revisit", or None if a score is not finite or every heading collides.
 /// The one decision `flightd plan` makes; see `nav_core::plan::choose_heading`.
