@@ -232,21 +232,47 @@ fn plan_trained_model_reaches_goal_on_a_simple_map() {
     assert!(reached, "the shipped planner must reach the goal on an open map; stderr:\n{}", run.stderr);
 }
 
-/// A network that always scores east highest, then its neighbours: it flies into the wall.
-struct EastOnly;
+/// A test network whose scores depend only on the step number.
+struct Scripted {
+    name: &'static str,
+    scores: fn(usize) -> [f32; HEADINGS],
+}
 
-impl HeadingQ for EastOnly {
-    fn q(&mut self, _window: &[f32], _step: usize) -> Result<[f32; HEADINGS], PlanCmdError> {
-        let mut q = [0.0; HEADINGS];
-        q[3] = 3.0;
-        q[2] = 2.0;
-        q[4] = 2.0;
-        q[1] = 1.0;
-        Ok(q)
+impl HeadingQ for Scripted {
+    fn q(&mut self, _window: &[f32], step: usize) -> Result<[f32; HEADINGS], PlanCmdError> {
+        Ok((self.scores)(step))
     }
     fn model(&self) -> &Path {
-        Path::new("east-only")
+        Path::new(self.name)
     }
+}
+
+/// Scores east highest, then its neighbours: it flies into the wall.
+fn east_only() -> Scripted {
+    Scripted { name: "east-only", scores: |_| {
+        let mut q = [0.0; HEADINGS];
+        (q[3], q[2], q[4], q[1]) = (3.0, 2.0, 2.0, 1.0);
+        q
+    } }
+}
+
+/// Swings east and west on alternate steps, north-east second: greedy, it loops between two cells.
+fn pendulum() -> Scripted {
+    Scripted { name: "pendulum", scores: |step| {
+        let mut q = [0.0; HEADINGS];
+        q[if step % 2 == 0 { 3 } else { 9 }] = 3.0;
+        q[1] = 2.0;
+        q
+    } }
+}
+
+/// Always prefers west, away from a goal one step east.
+fn west_only() -> Scripted {
+    Scripted { name: "west-only", scores: |_| {
+        let mut q = [0.0; HEADINGS];
+        q[9] = 3.0;
+        q
+    } }
 }
 
 #[test]
@@ -255,9 +281,9 @@ fn plan_mask_never_steps_into_a_known_obstacle_and_counts_its_overrides() {
     let grid = wall_with_gap();
     let map = write_map(&dir, "map.png", &grid);
     let problem = prepare(&parse_args(&["--map", map.to_str().unwrap(), "--start", "0", "-30", "--goal", "0", "30"])).unwrap();
-    let raw = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, PlanRules::NONE, &mut EastOnly).unwrap();
+    let raw = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, PlanRules::NONE, &mut east_only()).unwrap();
     assert_eq!((raw.outcome, raw.mask_overrides, raw.rules.mask), (Outcome::Collided, 0, false), "the raw argmax hits the wall");
-    let masked = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, PlanRules::MASK, &mut EastOnly).unwrap();
+    let masked = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 100, PlanRules::MASK, &mut east_only()).unwrap();
     assert_ne!(masked.outcome, Outcome::Collided);
     assert!(masked.rules.mask && masked.mask_overrides > 0, "{masked:?}");
     assert!(masked.positions_px.len() > raw.positions_px.len(), "the mask let it fly on past the wall's face");
@@ -266,49 +292,20 @@ fn plan_mask_never_steps_into_a_known_obstacle_and_counts_its_overrides() {
     }
 }
 
-/// A network that swings east and west on alternate steps: greedy, it loops between two cells.
-struct Pendulum;
-
-impl HeadingQ for Pendulum {
-    fn q(&mut self, _window: &[f32], step: usize) -> Result<[f32; HEADINGS], PlanCmdError> {
-        let mut q = [0.0; HEADINGS];
-        q[if step % 2 == 0 { 3 } else { 9 }] = 3.0;
-        q[1] = 2.0; // north-east by 30 deg: its second choice
-        Ok(q)
-    }
-    fn model(&self) -> &Path {
-        Path::new("pendulum")
-    }
-}
-
 #[test]
 fn plan_rules_all_never_flies_a_position_twice_where_the_mask_alone_loops() {
     let dir = scratch("pendulum");
     let map = write_map(&dir, "map.png", &GridMap::new());
     let problem = prepare(&parse_args(&["--map", map.to_str().unwrap(), "--start", "-20", "-30", "--goal", "20", "30"])).unwrap();
-    let looped = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 30, PlanRules::MASK, &mut Pendulum).unwrap();
+    let looped = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 30, PlanRules::MASK, &mut pendulum()).unwrap();
     assert_eq!(looped.outcome, Outcome::MaxSteps);
     let distinct = |p: &[(f32, f32)]| p.iter().enumerate().filter(|(i, a)| p[..*i].iter().all(|b| (a.0 - b.0).hypot(a.1 - b.1) > 1.0)).count();
     assert_eq!(distinct(&looped.positions_px), 2, "the mask alone swings between two cells: {:?}", looped.positions_px);
-    let ruled = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 30, PlanRules::ALL, &mut Pendulum).unwrap();
+    let ruled = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 30, PlanRules::ALL, &mut pendulum()).unwrap();
     assert!(ruled.no_revisit_overrides > 0, "{ruled:?}");
     assert_eq!(distinct(&ruled.positions_px), ruled.positions_px.len(), "a position was flown twice: {:?}", ruled.positions_px);
     for w in ruled.positions_px.windows(2) {
         assert!(problem.map.grid.segment_free(w[0], w[1]), "step {:?} -> {:?} leaves the map", w[0], w[1]);
-    }
-}
-
-/// A network that always prefers west, away from a goal one step east.
-struct WestOnly;
-
-impl HeadingQ for WestOnly {
-    fn q(&mut self, _window: &[f32], _step: usize) -> Result<[f32; HEADINGS], PlanCmdError> {
-        let mut q = [0.0; HEADINGS];
-        q[9] = 3.0;
-        Ok(q)
-    }
-    fn model(&self) -> &Path {
-        Path::new("west-only")
     }
 }
 
@@ -318,9 +315,9 @@ fn plan_goal_step_reaches_a_goal_one_step_away_that_the_network_flies_past() {
     let map = write_map(&dir, "map.png", &GridMap::new());
     // 3.5 m at 0.5 m/px = 7 px: one step east
     let problem = prepare(&parse_args(&["--map", map.to_str().unwrap(), "--start", "0", "0", "--goal", "0", "3.5"])).unwrap();
-    let away = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 5, PlanRules::MASK, &mut WestOnly).unwrap();
+    let away = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 5, PlanRules::MASK, &mut west_only()).unwrap();
     assert_ne!(away.outcome, Outcome::Reached);
-    let ruled = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 5, PlanRules::ALL, &mut WestOnly).unwrap();
+    let ruled = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, 5, PlanRules::ALL, &mut west_only()).unwrap();
     assert_eq!((ruled.outcome, ruled.steps, ruled.goal_step_overrides), (Outcome::Reached, 1, 1), "{ruled:?}");
     let end = ruled.positions_px[1];
     let (g, d) = (problem.goal_px, heading_delta(ruled.headings[0]));
