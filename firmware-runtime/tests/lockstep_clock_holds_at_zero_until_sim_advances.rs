@@ -15,32 +15,20 @@ use firmware_runtime::control::flight::{Controller, Phase};
 use firmware_runtime::control::ports::{
     AutopilotCommand, AutopilotEvent, AutopilotHeartbeat, AutopilotPort, EventBuf, FrameMeta, FramePort, FramedSetpoint, LinkError,
 };
-use common::IdleInference;
+use common::{IdleInference, PollingLink};
 use firmware_runtime::control::tick::{ClockMode, TickIo, Ticker};
 
 /// A PX4-like autopilot that heartbeats only from poll `heartbeat_from_poll` on (the
 /// wall-clock delay before the SITL's first heartbeat lands).
-struct LateHeartbeat {
-    polls: u32,
-    heartbeat_from_poll: u32,
-}
-
-impl AutopilotPort for LateHeartbeat {
-    fn poll(&mut self, events: &mut EventBuf) {
-        self.polls += 1;
-        if self.polls >= self.heartbeat_from_poll {
-            let hb = AutopilotHeartbeat { system_id: 1, component_id: 1, base_mode: 1, custom_mode: 3 << 16 };
-            let _ = events.push(AutopilotEvent::Heartbeat(hb));
-        }
-    }
-    fn send_setpoint(&mut self, _: (u8, u8), _: &FramedSetpoint, _: u32) -> Result<(), LinkError> {
-        Ok(())
-    }
-    fn send_command(&mut self, _: (u8, u8), _: AutopilotCommand) -> Result<(), LinkError> {
-        Ok(())
-    }
-    fn send_heartbeat(&mut self, _: bool) -> Result<(), LinkError> {
-        Ok(())
+fn late_heartbeat(heartbeat_from_poll: u32) -> PollingLink<impl FnMut(u32, &mut EventBuf)> {
+    PollingLink {
+        polls: 0,
+        on_poll: move |poll, events: &mut EventBuf| {
+            if poll >= heartbeat_from_poll {
+                let hb = AutopilotHeartbeat { system_id: 1, component_id: 1, base_mode: 1, custom_mode: 3 << 16 };
+                let _ = events.push(AutopilotEvent::Heartbeat(hb));
+            }
+        },
     }
 }
 
@@ -64,7 +52,7 @@ impl FramePort for Frames {
 fn handshake_start_s(late_polls: u32, gap: Duration) -> f64 {
     let mut ctl = Controller::new(Config::default().flight());
     let mut ticker = Ticker::new(ClockMode::Frame, 15.0);
-    let mut link = LateHeartbeat { polls: 0, heartbeat_from_poll: late_polls };
+    let mut link = late_heartbeat(late_polls);
     let mut frames = Frames { sim_times_us: vec![0], next: 0 };
     let mut inference = IdleInference;
     for _ in 0..late_polls + 1 {
@@ -91,7 +79,7 @@ fn lockstep_clock_holds_at_zero_until_sim_advances() {
 fn a_missing_frame_after_sim_time_advanced_still_moves_time_on_by_wall_time() {
     let mut ctl = Controller::new(Config::default().flight());
     let mut ticker = Ticker::new(ClockMode::Frame, 15.0);
-    let mut link = LateHeartbeat { polls: 0, heartbeat_from_poll: 1 };
+    let mut link = late_heartbeat(1);
     let mut frames = Frames { sim_times_us: vec![0, 66_667], next: 0 };
     let mut inference = IdleInference;
     let mut io = TickIo { link: &mut link, frames: &mut frames, inference: &mut inference };

@@ -8,33 +8,9 @@ mod common;
 use std::time::{Duration, Instant};
 
 use firmware_runtime::control::flight::Controller;
-use firmware_runtime::control::ports::{
-    AutopilotCommand, AutopilotPort, EventBuf, FrameMeta, FramePort, FramedSetpoint, LinkError,
-};
-use common::IdleInference;
+use firmware_runtime::control::ports::{EventBuf, FrameMeta, FramePort};
+use common::{IdleInference, PollingLink};
 use firmware_runtime::control::tick::{ClockMode, TickIo, Ticker};
-
-struct SlowOnce {
-    polls: u32,
-}
-
-impl AutopilotPort for SlowOnce {
-    fn poll(&mut self, _events: &mut EventBuf) {
-        self.polls += 1;
-        if self.polls == 10 {
-            std::thread::sleep(Duration::from_millis(170)); // ~2.5 periods
-        }
-    }
-    fn send_setpoint(&mut self, _: (u8, u8), _: &FramedSetpoint, _: u32) -> Result<(), LinkError> {
-        Ok(())
-    }
-    fn send_command(&mut self, _: (u8, u8), _: AutopilotCommand) -> Result<(), LinkError> {
-        Ok(())
-    }
-    fn send_heartbeat(&mut self, _: bool) -> Result<(), LinkError> {
-        Ok(())
-    }
-}
 
 struct NoFrames;
 
@@ -52,7 +28,18 @@ fn overrun_counted_no_catch_up_burst() {
     let period = Duration::from_secs_f64(1.0 / 15.0);
     let mut ctl = Controller::new(firmware_runtime::config::Config::default().flight());
     let mut ticker = Ticker::new(ClockMode::Wall, 15.0);
-    let (mut link, mut frames, mut inference) = (SlowOnce { polls: 0 }, NoFrames, IdleInference);
+    let (mut link, mut frames, mut inference) = (
+        PollingLink {
+            polls: 0,
+            on_poll: |poll, _: &mut EventBuf| {
+                if poll == 10 {
+                    std::thread::sleep(Duration::from_millis(170)); // ~2.5 periods
+                }
+            },
+        },
+        NoFrames,
+        IdleInference,
+    );
     let start = Instant::now();
     let mut ends = vec![];
     for _ in 0..20 {

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections import Counter
 import subprocess
 import tempfile
 import time
@@ -160,7 +161,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
     final_px: list[list[float]] = []
     ratios: list[float] = []
     drawn = []
-    overrides = dict.fromkeys(plan_fly.CHOOSERS, 0)
+    overrides: Counter[str] = Counter()
     flown = plan_fly.fly(net, range(seed_start, seed_start + cfg.episodes), MAX_STEPS, cfg.rules, cfg.env_id, cfg.batch) if net is not None else None
     for k in tqdm(range(cfg.episodes), desc=f"eval-plan {label}", unit="map", mininterval=2.0, disable=flown is not None):
         obs, info = env.reset(seed=seed_start + k)
@@ -171,12 +172,12 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         plan_s.append(time.perf_counter() - t0)
         if cfg.policy == "flightd":
             plan, plan_s[-1], n = _flightd_plan(cfg, env, obs, info, scratch)
-            overrides = {c: overrides[c] + n[c] for c in overrides}
+            overrides.update(n)
         reached, steps = None, 0
         if flown is not None:  # the network flew every map already (plan_fly, batched)
             rec = flown[k]
             plan_s[-1] = rec["net_s"]
-            overrides = {c: overrides[c] + rec["overrides"][c] for c in overrides}
+            overrides.update(rec["overrides"])
             steps, reached = rec["steps"], (rec["steps"] if rec["success"] else None)
             path = [_rc(p) for p in rec["path_px"]]
             info = {"position_px": rec["path_px"][-1], "goal_px": info["goal_px"]}

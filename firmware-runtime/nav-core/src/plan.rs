@@ -71,22 +71,8 @@ pub fn heading_costs(map: &GridMap, pos: (f32, f32), goal: (f32, f32)) -> [Optio
 /// whether the mask overrode the network's own argmax; `None` if a score is not finite or every
 /// heading collides. `mask = false` gives the network's plain argmax (Table 6's raw policy).
 pub fn masked_argmax(map: &GridMap, pos: (f32, f32), goal: (f32, f32), q: &[f32; HEADINGS], mask: bool) -> Option<(usize, bool)> {
-    if !q.iter().all(|v| v.is_finite()) {
-        return None;
-    }
-    let best = |ok: &dyn Fn(usize) -> bool| (0..HEADINGS).filter(|&k| ok(k)).fold(None, |b: Option<usize>, k| match b {
-        Some(j) if q[j] >= q[k] => Some(j),
-        _ => Some(k),
-    });
-    let raw = best(&|_| true)?;
-    if !mask {
-        return Some((raw, false));
-    }
-    let free = |k: usize| plan_step(map, pos, goal, k).outcome != PlanOutcome::Collided;
-    if free(raw) {
-        return Some((raw, false));
-    }
-    best(&free).map(|k| (k, true))
+    let rules = if mask { PlanRules::MASK } else { PlanRules::NONE };
+    choose_heading(map, pos, goal, q, &[], rules).map(|(k, by)| (k, by == Chooser::Mask))
 }
 
 /// A step landing within this distance of a position already flown counts as a revisit, px.
@@ -179,7 +165,10 @@ pub fn choose_heading(map: &GridMap, pos: (f32, f32), goal: (f32, f32), q: &[f32
             return Some(tag(k, if raw_collides { Chooser::Mask } else { Chooser::NoRevisit }));
         }
     }
-    masked_argmax(map, pos, goal, q, rules.mask).map(|(k, over)| (k, if over { Chooser::Mask } else { Chooser::Network }))
+    if !rules.mask || steps[raw].outcome != PlanOutcome::Collided {
+        return Some((raw, Chooser::Network));
+    }
+    best(&|k| steps[k].outcome != PlanOutcome::Collided).map(|k| (k, Chooser::Mask))
 }
 
 /// A lattice path: the headings taken and the positions visited (start first), px.

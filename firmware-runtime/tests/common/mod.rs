@@ -129,3 +129,28 @@ impl firmware_runtime::control::ports::InferencePort for IdleInference {
         None
     }
 }
+
+/// An autopilot link that accepts every send and runs `on_poll(poll_number, events)` on each
+/// poll (1-based): for loop tests that only script what the autopilot says, and when.
+pub struct PollingLink<F: FnMut(u32, &mut firmware_runtime::control::ports::EventBuf)> {
+    /// Polls so far.
+    pub polls: u32,
+    /// What the autopilot does on each poll.
+    pub on_poll: F,
+}
+
+impl<F: FnMut(u32, &mut firmware_runtime::control::ports::EventBuf)> firmware_runtime::control::ports::AutopilotPort for PollingLink<F> {
+    fn poll(&mut self, events: &mut firmware_runtime::control::ports::EventBuf) {
+        self.polls += 1;
+        (self.on_poll)(self.polls, events);
+    }
+    fn send_setpoint(&mut self, _: (u8, u8), _: &firmware_runtime::control::ports::FramedSetpoint, _: u32) -> Result<(), firmware_runtime::control::ports::LinkError> {
+        Ok(())
+    }
+    fn send_command(&mut self, _: (u8, u8), _: AutopilotCommand) -> Result<(), firmware_runtime::control::ports::LinkError> {
+        Ok(())
+    }
+    fn send_heartbeat(&mut self, _: bool) -> Result<(), firmware_runtime::control::ports::LinkError> {
+        Ok(())
+    }
+}
