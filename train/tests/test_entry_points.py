@@ -136,10 +136,30 @@ def test_plan_trains_and_eval_plan_reports_table_6(plan_ckpt, capsys):
     assert last["sr30"] <= last["sr50"] <= last["sr100"] <= 1.0
     assert (plan_ckpt.parent / "eval" / "paths.png").stat().st_size > 0
     held_out = json.loads((plan_ckpt.parent / "evaluation.json").read_text())
-    assert (held_out["seed_start"], held_out["rules"]) == (1_000_000, "all")
+    assert (held_out["seed_start"], held_out["rules"], held_out["mirror_average"]) == (1_000_000, "all", True)
     # Validation maps (below the held-out range) leave the card's evaluation alone.
     assert eval_plan.main(["--env-id", "FakeQuadPlan-v0", "--checkpoint", str(plan_ckpt), "--episodes", "2", "--seed-start", "900000", "--out", str(plan_ckpt.parent / "val")]) == 0
     assert json.loads((plan_ckpt.parent / "evaluation.json").read_text())["seed_start"] == 1_000_000
+
+
+def test_single_view_evaluation_is_kept_apart_from_the_mirror_averaged_one_and_both_reach_the_card(plan_ckpt, work):
+    """eval-plan --no-mirror scores the network on the window alone; its held-out result must
+    not replace the default (mirror-averaged) one that the exported model flies, and the card
+    carries both, each saying which it is."""
+    base = ["--env-id", "FakeQuadPlan-v0", "--checkpoint", str(plan_ckpt), "--episodes", "2", "--seed-start", "1000000"]
+    assert eval_plan.main([*base, "--out", str(work / "mirror")]) == 0
+    assert eval_plan.main([*base, "--no-mirror", "--out", str(work / "single")]) == 0
+    assert json.loads((plan_ckpt.parent / "evaluation.json").read_text())["mirror_average"] is True
+    single = json.loads((plan_ckpt.parent / "evaluation_single_view.json").read_text())
+    assert single["mirror_average"] is False and "mirror average" not in single["policy"]
+    assert export.main(["--init", "checkpoint", "--models", "planner", "--checkpoint", str(plan_ckpt), "--out", str(work / "exp-views")]) == 0
+    card = json.loads((work / "exp-views" / "planner.card.json").read_text())
+    assert card["mirror_average"] is True and card["evaluation"]["mirror_average"] is True
+    assert card["evaluation"]["single_view"]["mirror_average"] is False
+    assert export.main(["--init", "checkpoint", "--models", "planner", "--no-plan-mirror", "--checkpoint", str(plan_ckpt), "--out", str(work / "exp-single")]) == 0
+    card = json.loads((work / "exp-single" / "planner.card.json").read_text())
+    assert card["mirror_average"] is False and card["evaluation"]["mirror_average"] is False
+    assert card["evaluation"]["mirror_average_view"]["mirror_average"] is True
 
 
 @pytest.mark.parametrize("algo", ["dqn", "d3qn"])

@@ -131,3 +131,20 @@ def test_random_export_is_reproducible_from_the_seed(exported, tmp_path):
 def test_checkpoint_init_without_checkpoint_names_the_fix(tmp_path):
     with pytest.raises(ValueError, match="--checkpoint"):
         export.main(["--init", "checkpoint", "--out", str(tmp_path)])
+
+
+def test_planner_graph_mirrors_by_gather_not_by_reversed_slices(exported):
+    """The exported planner scores four mirror views (card ``mirror_average``). Its mirrors must be
+    Gathers: torch's ``flip`` exports as Slice with step -1, which tract runs as a generic
+    Downsample that cost 55 ms of a 90 ms planner decision (against ~1 ms as Gathers)."""
+    from onnx import numpy_helper
+
+    model = onnx.load(exported / "planner.onnx")
+    consts = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    for node in model.graph.node:
+        if node.op_type == "Constant":
+            consts[node.output[0]] = numpy_helper.to_array(node.attribute[0].t)
+    steps = [consts[n.input[4]] for n in model.graph.node if n.op_type == "Slice" and len(n.input) > 4 and n.input[4] in consts]
+    assert all((s > 0).all() for s in steps), steps
+    assert sum(n.op_type == "Gather" for n in model.graph.node) >= 3
+    assert json.loads((exported / "planner.card.json").read_text())["mirror_average"] is True

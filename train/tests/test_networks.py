@@ -137,3 +137,25 @@ def test_unknown_algorithm_names_the_choices():
         networks.make_avoid_net("ppo")
     with pytest.raises(ValueError, match="d3qn"):
         networks.make_planner_net("drqn")
+
+
+@pytest.mark.parametrize("algo", ["d3rqn", "dqn"])
+def test_mirror_average_is_the_mean_of_the_four_views_and_invariant_under_mirroring_the_map(algo):
+    """MirrorAveraged maps each mirror view's scores back to the original headings. Mirroring the
+    window only reorders the views, so the averaged scores of a mirrored window are the
+    original's, permuted like the headings (spec.PLAN_FLIP_ROWS / PLAN_FLIP_COLS). A wrong or
+    non-inverted permutation breaks this; so would an unmirrored view counted twice."""
+    torch.manual_seed(0)
+    net = networks.make_planner_net(algo).eval()
+    avg = networks.MirrorAveraged(net).eval()
+    x = (torch.rand(2, spec.WINDOW, 3, spec.MAP_HEIGHT, spec.MAP_WIDTH) < 0.1).float()
+    rows, cols = list(spec.PLAN_FLIP_ROWS), list(spec.PLAN_FLIP_COLS)
+    with torch.no_grad():
+        q = avg(x)
+        views = [net(x), net(x.flip(-2))[:, rows], net(x.flip(-1))[:, cols], net(x.flip(-2).flip(-1))[:, rows][:, cols]]
+        assert torch.allclose(q, torch.stack(views).mean(0), atol=1e-5)
+        assert not torch.allclose(q, views[0], atol=1e-3)  # the views do differ: the mean is not one of them
+        assert torch.allclose(avg(x.flip(-2)), q[:, rows], atol=1e-5)
+        assert torch.allclose(avg(x.flip(-1)), q[:, cols], atol=1e-5)
+        assert torch.allclose(avg(x.flip(-2).flip(-1)), q[:, rows][:, cols], atol=1e-5)
+    assert networks.count_parameters(avg) == networks.count_parameters(net)

@@ -96,7 +96,7 @@ def test_plan_with_astar_expert_labels_each_step_with_the_optimal_heading(sim, c
     capsys.readouterr()
     assert eval_plan.main(["--checkpoint", str(ckpt), "--episodes", "2", "--out", str(sim / "m-net"), "--merge", str(sim / "m-astar" / "results.json")]) == 0
     table = (sim / "m-net" / "table.md").read_text()
-    assert "| A* | ours |" in table and "| D3RQN + rules | ours |" in table
+    assert "| A* | ours |" in table and "| D3RQN, mirror average + rules | ours |" in table
 
 
 def test_plan_imitate_labels_windows_trains_resumes_and_feeds_eval_and_export(sim, capsys):

@@ -34,9 +34,8 @@ MAX_STEPS = 100
 SR_AT = (30, 50, 100)
 RULE_LABELS = {"all": " + rules", "mask-goal": " + mask + goal step", "mask": " + mask", "none": ""}
 """what a network row's policy name says about its known-map rules (train.plan_fly.RULES)"""
-EVALUATION_FILE = {"all": "evaluation.json", "mask-goal": "evaluation_mask_goal.json", "mask": "evaluation_mask.json", "none": "evaluation_no_mask.json"}
-"""where a checkpoint's run keeps each rule set's evaluation (export puts them on the card;
-evaluation.json is the default rules, the ones `flightd plan` flies)"""
+MIRROR_LABEL = ", mirror average"
+"""what a network row's policy name says when its scores are averaged over the map's mirror images"""
 
 
 @dataclass
@@ -75,6 +74,10 @@ class EvalPlanConfig:
     into a known obstacle, take a step that reaches the goal, leave a loop for a position not
     yet flown; mask-goal = the first two; mask = the obstacle mask alone; none = the raw argmax
     (the paper's policy)"""
+    mirror: bool = True
+    """score a checkpoint's network on the map window and its three mirror images and average
+    (``networks.MirrorAveraged``, what export ships by default); --no-mirror scores the window
+    alone. --policy flightd takes this from the model's card"""
     vs: Path | None = None
     """another eval-plan run's results.json (same --seed-start, e.g. RRT's): draw both policies'
     paths on the same maps into vs.png (Fig. 11 style)"""
@@ -143,15 +146,19 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
             raise ValueError(f"{cfg.checkpoint}: a {ckpt.get('kind')!r} checkpoint, not a planner")
         net = networks.make_planner_net(ckpt["algo"])
         net.load_state_dict(ckpt["model"])
-        net.eval()
+        net = (networks.MirrorAveraged(net) if cfg.mirror else net).eval()
+    mirror = cfg.mirror if cfg.policy == "checkpoint" else None
     if cfg.policy == "flightd":
         for f, fix in ((cfg.flightd, "build it: cargo build --release -p firmware-runtime"), (cfg.model, "export one: python -m train export")):
             if not Path(f).exists():
                 raise FileNotFoundError(f"{f}: not found ({fix})")
         card = json.loads(Path(cfg.model).with_suffix(".card.json").read_text())
+        mirror = bool(card.get("mirror_average", False))
         label = f"{str(card.get('algo', 'planner')).upper()} (flightd plan, tract)"
     else:
         label = ckpt["algo"].upper() if ckpt else {"random": "Random", "astar": "A*", "rrt": "RRT"}[cfg.policy]
+    if mirror:
+        label += MIRROR_LABEL
     if cfg.policy in ("checkpoint", "flightd") and cfg.rules != "none":
         label += RULE_LABELS[cfg.rules]
     scratch = Path(tempfile.mkdtemp(prefix="eval-plan-flightd-")) if cfg.policy == "flightd" else None
@@ -218,6 +225,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         "checkpoint": str(cfg.checkpoint) if ckpt else None,
         "training_steps": ckpt.get("step") if ckpt else None,
         "rules": cfg.rules if cfg.policy in ("checkpoint", "flightd") else None,
+        "mirror_average": mirror,
         "masked": cfg.rules != "none" if cfg.policy in ("checkpoint", "flightd") else None,
         **{f"{c}_overrides": (overrides[c] if cfg.policy in ("checkpoint", "flightd") else None) for c in plan_fly.CHOOSERS},
         "steps_per_map": steps_to_goal,
@@ -240,7 +248,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         png = learning_curve_png(curves, out / "learning_curve.png", f"global planning, {label}")
         result["learning_curve_png"] = str(png) if png else None
         if seed_start >= simenv.eval_seed_start():  # only held-out maps speak for the model (its card)
-            write_json(run / EVALUATION_FILE[cfg.rules], result)
+            write_json(run / plan_fly.evaluation_file(cfg.rules, bool(mirror)), result)
     write_json(out / "results.json", result)
     result["out"] = str(out)
     return result

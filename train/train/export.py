@@ -34,7 +34,7 @@ import torch
 from torch import nn
 
 from train import config as cfglib
-from train import networks, spec
+from train import networks, plan_fly, spec
 from train.common import load_checkpoint, seed_everything, write_json
 
 OPSET = 17
@@ -62,6 +62,10 @@ class ExportConfig:
     """architecture of a randomly initialised avoidance policy (checkpoints carry their own)"""
     plan_algo: Literal["dqn", "d3qn", "d3rqn"] = "d3rqn"
     """architecture of a randomly initialised planner (checkpoints carry their own)"""
+    plan_mirror: bool = True
+    """export the planner scored on the map window and its three mirror images, scores averaged
+    (``networks.MirrorAveraged``, what eval-plan flies by default); the graph keeps the input
+    ``maps`` [1, 5, 3, 120, 160] and the output ``q`` [1, 12], so the runtime is unchanged"""
     fp16_weights: bool = True
     """store float32 initialisers with at least --fp16-min-elements elements as float16 + Cast"""
     fp16_min_elements: int = 1024
@@ -100,6 +104,26 @@ class _PolicyGraph(nn.Module):
         if state is None:
             return q[:, -1]
         return q[:, -1], state[0], state[1]
+
+
+class _MirroredPlannerGraph(nn.Module):
+    """``networks.MirrorAveraged`` as a graph: the four views run as one batch of 4 from a zero
+    LSTM state; ``h_n``/``c_n`` are the unmirrored view's final state (outputs only, so tract
+    carries no state)."""
+
+    def __init__(self, net: networks.PlannerQNet) -> None:
+        super().__init__()
+        self.avg = networks.MirrorAveraged(net)
+
+    def forward(self, x: torch.Tensor):
+        state = None
+        if self.avg.recurrent:
+            zeros = torch.zeros(1, networks.MirrorAveraged.VIEWS, self.avg.hidden_size)
+            state = (zeros, zeros)
+        q, state = self.avg.scores(x, state)
+        if state is None:
+            return q
+        return q, state[0][:, :1], state[1][:, :1]
 
 
 @dataclass
@@ -266,19 +290,28 @@ def _training_info(ckpt: dict[str, Any] | None, seed: int) -> dict[str, Any]:
     }
 
 
-def _evaluation(ckpt: dict[str, Any] | None) -> dict[str, Any]:
-    """A checkpoint's evaluation: its own, or ``evaluation.json`` that eval-* wrote into its run."""
+def _evaluation(ckpt: dict[str, Any] | None, mirror: bool | None = None) -> dict[str, Any]:
+    """A checkpoint's evaluation: its own, or ``evaluation.json`` that eval-* wrote into its run.
+    For a planner (``mirror`` set), the files of its view (mirror-averaged or single view, see
+    ``plan_fly.evaluation_file``) under each rule set, plus the other view's default-rules one."""
     if ckpt is None:
         return {}
     found = dict(ckpt.get("evaluation") or {})
     run = ckpt.get("run_dir")
-    if run and (Path(run) / "evaluation.json").exists():
-        found.update(json.loads((Path(run) / "evaluation.json").read_text()))
-    for key, name in (("no_mask", "evaluation_no_mask.json"), ("mask_only", "evaluation_mask.json"), ("mask_goal", "evaluation_mask_goal.json")):  # eval-plan --rules none / mask / mask-goal
+    files = {None: "evaluation.json"}
+    if mirror is not None:
+        files = {None: plan_fly.evaluation_file("all", mirror), "no_mask": plan_fly.evaluation_file("none", mirror),
+                 "mask_only": plan_fly.evaluation_file("mask", mirror), "mask_goal": plan_fly.evaluation_file("mask-goal", mirror),
+                 "single_view" if mirror else "mirror_average_view": plan_fly.evaluation_file("all", not mirror)}
+    for key, name in files.items():
         if run and (Path(run) / name).exists():
-            found[key] = json.loads((Path(run) / name).read_text())
+            got = json.loads((Path(run) / name).read_text())
+            if key is None:
+                found.update(got)
+            else:
+                found[key] = got
     per_map = ("steps_per_map", "final_px_per_map", "drawn", "flights")  # eval-plan's per-map lists stay in its results.json
-    for d in (found, *(found.get(k) or {} for k in ("no_mask", "mask_only", "mask_goal"))):
+    for d in (found, *(found.get(k) or {} for k in files if k)):
         for k in per_map:
             d.pop(k, None)
     return found
@@ -319,6 +352,9 @@ _PLAN_ARCH = {
 }
 
 
+MIRROR_ARCH = "; scored on the window and its up-down, left-right and doubly mirrored images (one batch of 4), scores mapped back to the original headings and averaged"
+
+
 def _policy_outputs(net: networks.QNet) -> list[str]:
     return ["q", "h_n", "c_n"] if net.recurrent else ["q"]
 
@@ -353,7 +389,7 @@ def build_avoid(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpec:
     )
 
 
-def build_planner(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpec:
+def build_planner(ckpt: dict[str, Any] | None, seed: int, algo: str, mirror: bool = True) -> ModelSpec:
     algo = ckpt.get("algo", algo) if ckpt else algo
     torch.manual_seed(seed + 2)
     net = networks.make_planner_net(algo)
@@ -362,16 +398,17 @@ def build_planner(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpe
     return ModelSpec(
         name="planner",
         kind="planner",
-        graph=_PolicyGraph(net),
+        graph=_MirroredPlannerGraph(net) if mirror else _PolicyGraph(net),
         core=net,
-        architecture=_PLAN_ARCH[algo],
+        architecture=_PLAN_ARCH[algo] + (MIRROR_ARCH if mirror else ""),
         inputs=[("maps", (1, spec.WINDOW, spec.MAP_CHANNELS, spec.MAP_HEIGHT, spec.MAP_WIDTH))],
         outputs=_policy_outputs(net),
         training={"algo": algo, **_training_info(ckpt, seed)},
-        evaluation=_evaluation(ckpt),
+        evaluation=_evaluation(ckpt, mirror),
         extra_card={
             "algo": algo,
             "recurrent": net.recurrent,
+            "mirror_average": mirror,
             # Not "action_table": the runtime reads that key as avoidance actions (forward_mps, yaw_rate_rps).
             "headings": [dict(index=i, **h) for i, h in enumerate(spec.plan_headings())],
             "action_frame": "heading 0 = north (-row), clockwise in 30-degree steps (3 = east), step 7 px",
@@ -492,7 +529,7 @@ def export_all(cfg: ExportConfig) -> dict[str, dict[str, Any]]:
     builders = {
         "encoder": lambda c: build_encoder(c, cfg.seed),
         "avoid_policy": lambda c: build_avoid(c, cfg.seed, cfg.avoid_algo),
-        "planner": lambda c: build_planner(c, cfg.seed, cfg.plan_algo),
+        "planner": lambda c: build_planner(c, cfg.seed, cfg.plan_algo, cfg.plan_mirror),
     }
     cards = {}
     for name in wanted:

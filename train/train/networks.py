@@ -185,6 +185,47 @@ class PlannerQNet(QNet):
         return self.head(z), state
 
 
+class MirrorAveraged(nn.Module):
+    """A planner scored on the map window and its three mirror images (up-down, left-right,
+    both), the scores mapped back to the original headings and averaged.
+
+    Why: the map family is symmetric and the planners are trained with mirror augmentation, so
+    the four views are four estimates of the same heading scores from the same weights; their
+    mean flies straighter than one view (validation maps 900,200..901,199, D3RQN + rules: 0.98
+    of maps reached within 30 steps against 0.952). It costs 4 forward passes per decision. The
+    weights, and so the parameter count, are the wrapped network's."""
+
+    VIEWS = 4
+
+    def __init__(self, net: PlannerQNet) -> None:
+        super().__init__()
+        self.net = net
+        self.recurrent = net.recurrent
+        self.hidden_size = net.hidden_size
+        perms = [tuple(range(net.n_actions)), spec.PLAN_FLIP_ROWS, spec.PLAN_FLIP_COLS, tuple(spec.PLAN_FLIP_ROWS[j] for j in spec.PLAN_FLIP_COLS)]
+        # view v's output j scores original heading perms[v][j]; each perm is its own inverse
+        self.register_buffer("perms", torch.tensor(perms, dtype=torch.long), persistent=False)
+        # Mirrors as gathers with reversed indices, not x.flip: ONNX exports flip as a Slice with
+        # step -1, which tract runs ~10x slower than the whole network (measured: 55 of 90 ms)
+        self.register_buffer("rev_rows", torch.arange(spec.MAP_HEIGHT - 1, -1, -1), persistent=False)
+        self.register_buffer("rev_cols", torch.arange(spec.MAP_WIDTH - 1, -1, -1), persistent=False)
+
+    def scores(self, x: torch.Tensor, state=None):
+        """Averaged scores at the last step ``[B, A]`` and the views' final LSTM state (batch
+        ``4 B``: view-major, the unmirrored view first; None for feed-forward nets). ``state``:
+        initial LSTM state for the ``4 B`` views, zero if None."""
+        b = x.shape[0]
+        rows = x.index_select(-2, self.rev_rows)
+        views = torch.cat([x, rows, x.index_select(-1, self.rev_cols), rows.index_select(-1, self.rev_cols)])
+        q, state = self.net.q_steps(views, state)
+        q = q[:, -1].reshape(self.VIEWS, b, -1)
+        back = torch.stack([q[v][:, self.perms[v]] for v in range(self.VIEWS)])
+        return back.mean(0), state
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.scores(x)[0]
+
+
 def make_avoid_net(algo: str) -> AvoidQNet:
     """dqn: 4 FC; d3qn: 3 FC + dueling; drqn: FC, FC, LSTM, FC; d3rqn: Table 3."""
     if algo == "dqn":

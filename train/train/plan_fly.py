@@ -37,6 +37,14 @@ revisit (what ``flightd plan`` flies by default), mask-goal = mask + goal step, 
 obstacle mask alone, none = raw argmax"""
 CHOOSERS = ("mask", "goal_step", "no_revisit")
 """the rules that can override the network's argmax, as ``quadsim.choose_heading`` names them"""
+_RULES_FILE = {"all": "evaluation", "mask-goal": "evaluation_mask_goal", "mask": "evaluation_mask", "none": "evaluation_no_mask"}
+
+
+def evaluation_file(rules: str, mirror: bool) -> str:
+    """Where a planner run keeps eval-plan's held-out result for one rule set and view (export
+    puts them on the model card): ``evaluation.json`` is what `flightd plan` flies by default
+    (all rules, mirror-averaged); single-view results carry ``_single_view``."""
+    return _RULES_FILE[rules] + ("" if mirror else "_single_view") + ".json"
 
 
 @torch.no_grad()

@@ -38,10 +38,8 @@ from train.common import ArrayStore, load_checkpoint, save_checkpoint, seed_ever
 
 MAP_H, MAP_W = 120, 160
 PLANE = MAP_H * MAP_W
-FLIP_ROWS = np.array([(6 - k) % 12 for k in range(12)])
-"""heading of a row-mirrored map that matches heading k of the original (north <-> south)"""
-FLIP_COLS = np.array([(12 - k) % 12 for k in range(12)])
-"""heading of a column-mirrored map that matches heading k of the original (east <-> west)"""
+FLIP_ROWS = np.array(spec.PLAN_FLIP_ROWS)
+FLIP_COLS = np.array(spec.PLAN_FLIP_COLS)
 POS_SLOTS = 32
 """flat indices of the position disc per state (radius 2 px covers at most 16 cells)"""
 

@@ -42,6 +42,12 @@ PLAN_N_ACTIONS = 12
 """Planner headings, 30 degrees apart (3.2.3)."""
 PLAN_STEP_PX = 7.0
 """Planner step length, px (Table 5)."""
+PLAN_FLIP_ROWS = tuple((6 - k) % PLAN_N_ACTIONS for k in range(PLAN_N_ACTIONS))
+"""heading of an up-down mirrored map (rows reversed) that matches heading k of the original:
+north <-> south, so 30 k degrees -> 180 - 30 k"""
+PLAN_FLIP_COLS = tuple((PLAN_N_ACTIONS - k) % PLAN_N_ACTIONS for k in range(PLAN_N_ACTIONS))
+"""heading of a left-right mirrored map (columns reversed) that matches heading k: east <-> west,
+so 30 k degrees -> -30 k"""
 
 
 def plan_headings() -> list[dict[str, float]]:
