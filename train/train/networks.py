@@ -191,8 +191,9 @@ class MirrorAveraged(nn.Module):
 
     Why: the map family is symmetric and the planners are trained with mirror augmentation, so
     the four views are four estimates of the same heading scores from the same weights; their
-    mean flies straighter than one view (validation maps 900,200..901,199, D3RQN + rules: 0.98
-    of maps reached within 30 steps against 0.952). It costs 4 forward passes per decision. The
+    mean flies straighter than one view (D3RQN + rules, maps reached within 30 steps: 0.980 vs
+    0.952 on validation maps 900,200..901,199, where it was picked; 0.979 vs 0.957 held out).
+    It costs 4 forward passes per decision, one batch. The
     weights, and so the parameter count, are the wrapped network's."""
 
     VIEWS = 4
@@ -206,7 +207,8 @@ class MirrorAveraged(nn.Module):
         # view v's output j scores original heading perms[v][j]; each perm is its own inverse
         self.register_buffer("perms", torch.tensor(perms, dtype=torch.long), persistent=False)
         # Mirrors as gathers with reversed indices, not x.flip: ONNX exports flip as a Slice with
-        # step -1, which tract runs ~10x slower than the whole network (measured: 55 of 90 ms)
+        # step -1, which tract runs as a generic Downsample (measured: 55 ms of a 90 ms decision;
+        # as gathers the decision took 32 ms)
         self.register_buffer("rev_rows", torch.arange(spec.MAP_HEIGHT - 1, -1, -1), persistent=False)
         self.register_buffer("rev_cols", torch.arange(spec.MAP_WIDTH - 1, -1, -1), persistent=False)
 
