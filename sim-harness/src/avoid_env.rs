@@ -60,6 +60,12 @@ pub enum EnvError {
     /// Action outside the action space.
     #[error("action {0} is outside Discrete({1})")]
     BadAction(usize, usize),
+    /// Range-scan bin count that does not divide the image width.
+    #[error("range scan of {0} bins: the bin count must divide the image width {1} (e.g. 32 for 320 px)")]
+    ScanBins(usize, usize),
+    /// Depth buffer of the wrong size for the camera.
+    #[error("depth buffer holds {0} floats; the camera needs width * height = {1}")]
+    DepthBuffer(usize, usize),
     /// Simulator could not be built.
     #[error(transparent)]
     Sim(#[from] SimError),
@@ -72,13 +78,17 @@ pub struct AvoidEnv {
     decisions: u32,
     rgb: Vec<u8>,
     done: bool,
+    /// Per obstacle of the scenario: frames since the camera last showed it at eye level
+    /// (0: the current frame; `u32::MAX`: never), for the visible-only expert.
+    seen_age: Vec<u32>,
+    seen_now: Vec<bool>,
 }
 
 impl AvoidEnv {
     /// A new environment; call `reset` before stepping.
     pub fn new(cfg: AvoidConfig) -> Self {
         let n = cfg.sim.camera.width as usize * cfg.sim.camera.height as usize * 3;
-        AvoidEnv { cfg, sim: None, decisions: 0, rgb: vec![0; n], done: true }
+        AvoidEnv { cfg, sim: None, decisions: 0, rgb: vec![0; n], done: true, seen_age: Vec::new(), seen_now: Vec::new() }
     }
 
     /// Family the seed selects.
@@ -95,10 +105,39 @@ impl AvoidEnv {
         sim.teleport(sp.north_m, sp.east_m, self.cfg.altitude_m, sp.yaw_rad);
         sim.set_command(Command::Velocity { frame: VelFrame::BodyFrd, v_mps: [0.0; 3], yaw_rate_rps: 0.0 });
         sim.render_rgb(&mut self.rgb);
+        self.seen_age = vec![u32::MAX; scenario.obstacles.len()];
+        self.seen_now = vec![false; scenario.obstacles.len()];
         self.sim = Some(sim);
+        self.mark_seen();
         self.decisions = 0;
         self.done = false;
         Ok(())
+    }
+
+    /// Ages every obstacle's last sighting by one frame and resets those the frame shows.
+    fn mark_seen(&mut self) {
+        let Some(sim) = self.sim.as_mut() else { return };
+        self.seen_now.iter_mut().for_each(|f| *f = false);
+        sim.mark_visible(&mut self.seen_now);
+        for (age, now) in self.seen_age.iter_mut().zip(&self.seen_now) {
+            *age = if *now { 0 } else { age.saturating_add(1) };
+        }
+    }
+
+    /// The running scenario cut down to the obstacles the camera showed at eye level in one of
+    /// the last `frames` frames (the current one included): what a policy with a window of
+    /// `frames` images could know. None before `reset`.
+    pub fn visible_scenario(&self, frames: u32) -> Option<Scenario> {
+        let sim = self.sim.as_ref()?;
+        let mut sc = sim.scenario().clone();
+        let ages = &self.seen_age;
+        let mut k = 0;
+        sc.obstacles.retain(|_| {
+            let keep = ages[k] < frames;
+            k += 1;
+            keep
+        });
+        Some(sc)
     }
 
     /// Holds action `a` for one decision interval, then renders the next frame.
@@ -115,6 +154,8 @@ impl AvoidEnv {
         }
         self.decisions += 1;
         sim.render_rgb(&mut self.rgb);
+        self.mark_seen();
+        let sim = self.sim.as_mut().ok_or(EnvError::NotReset)?;
         let d = sim.nearest_obstacle_m();
         let collided = sim.collision().is_some();
         let terminated = collided;
@@ -127,6 +168,39 @@ impl AvoidEnv {
     /// The latest camera frame, RGB8, row-major.
     pub fn frame(&self) -> &[u8] {
         &self.rgb
+    }
+
+    /// Renders the current view's depth into `depth` (width * height floats, m along each
+    /// pixel's ray, sky = the camera's max range), re-rendering the RGB frame alongside (same
+    /// pose, same image). Privileged: for perception probes and depth baselines, never an input
+    /// of the camera policy, which sees `frame` only.
+    pub fn render_depth(&mut self, depth: &mut [f32]) -> Result<(), EnvError> {
+        let sim = self.sim.as_mut().ok_or(EnvError::NotReset)?;
+        let n = sim.camera_width() * sim.camera_height();
+        if depth.len() != n {
+            return Err(EnvError::DepthBuffer(depth.len(), n));
+        }
+        sim.render_rgb_depth(&mut self.rgb, depth);
+        Ok(())
+    }
+
+    /// Eye-level range scan of the current view: the image columns split into `out.len()`
+    /// equal bins, left to right, each the nearest obstacle range over its columns, m (the
+    /// camera's max range where nothing is hit). Privileged (from the true scene): a target for
+    /// perception (the encoder's auxiliary loss) and probes, never a policy input.
+    pub fn range_scan(&mut self, out: &mut [f32]) -> Result<(), EnvError> {
+        let sim = self.sim.as_mut().ok_or(EnvError::NotReset)?;
+        let w = sim.camera_width();
+        if out.is_empty() || w % out.len() != 0 {
+            return Err(EnvError::ScanBins(out.len(), w));
+        }
+        let mut cols = vec![0f32; w];
+        sim.eye_level_ranges(&mut cols);
+        let per_bin = w / out.len();
+        for (o, chunk) in out.iter_mut().zip(cols.chunks(per_bin)) {
+            *o = chunk.iter().copied().fold(f32::INFINITY, f32::min);
+        }
+        Ok(())
     }
 
     /// The simulator of the running episode.

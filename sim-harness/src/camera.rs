@@ -211,22 +211,14 @@ impl Camera {
         [base[0] * k, base[1] * k, base[2] * k]
     }
 
-    /// Renders `scenario` seen from `pose` into `rgb` (w*h*3 bytes) and/or `depth` (w*h
-    /// floats, m along the ray; sky and beyond range = `max_range_m`). Buffers of the wrong
-    /// length are left untouched.
-    pub fn render(&mut self, scenario: &Scenario, pose: &CameraPose, mut rgb: Option<&mut [u8]>, mut depth: Option<&mut [f32]>) {
+    /// Culls `scenario` to the obstacles whose bounding disc lies in the view wedge and range
+    /// of `pose`, with the column range each spans (into `candidates`): shared by `render` and
+    /// `mark_visible`, so both agree on what is in view.
+    fn cull(&mut self, scenario: &Scenario, pose: &CameraPose) {
+        let (ox, oy) = (pose.north_m, pose.east_m);
         let w = self.cfg.width as usize;
-        let h = self.cfg.height as usize;
-        if rgb.as_ref().is_some_and(|b| b.len() != w * h * 3) {
-            rgb = None;
-        }
-        if depth.as_ref().is_some_and(|b| b.len() != w * h) {
-            depth = None;
-        }
-        let (ox, oy, cam_h) = (pose.north_m, pose.east_m, pose.altitude_m);
         let half_fov = 0.5 * self.cfg.hfov_deg.to_radians();
         let max_r = self.cfg.max_range_m;
-        // Cull to the view wedge and range.
         self.candidates.clear();
         let (f, cxp) = (self.focal_px, 0.5 * w as f32);
         let last_col = (w - 1) as f32;
@@ -253,6 +245,75 @@ impl Camera {
             }
             self.candidates.push((i as u32, c0 as u16, c1 as u16));
         }
+    }
+
+    /// For each image column, the nearest obstacle surface on its horizontal ray at the
+    /// camera's height within range, as (range m, obstacle index), occlusion included: what
+    /// the frame shows at eye level. Shared by `mark_visible` and `eye_level_ranges`.
+    fn eye_level_hits(&mut self, scenario: &Scenario, pose: &CameraPose, mut each: impl FnMut(usize, Option<(f32, u32)>)) {
+        self.cull(scenario, pose);
+        let (ox, oy, cam_h) = (pose.north_m, pose.east_m, pose.altitude_m);
+        for c in 0..self.cfg.width as usize {
+            let (dy, dx) = (pose.yaw_rad + self.col_angle[c]).sin_cos();
+            let mut best: Option<(f32, u32)> = None;
+            for &(i, c0, c1) in &self.candidates {
+                if (c as u16) < c0 || (c as u16) > c1 {
+                    continue;
+                }
+                let o = &scenario.obstacles[i as usize];
+                if cam_h < o.bottom_m || cam_h > o.top_m {
+                    continue;
+                }
+                if let Some(hh) = o.footprint.ray_hit(ox, oy, dx, dy) {
+                    if hh.t <= self.cfg.max_range_m && best.is_none_or(|(t, _)| hh.t < t) {
+                        best = Some((hh.t, i));
+                    }
+                }
+            }
+            each(c, best);
+        }
+    }
+
+    /// Marks in `seen` (one flag per obstacle of `scenario`; other lengths are left untouched)
+    /// every obstacle that is the nearest surface on some column's eye-level ray: for the
+    /// visible-only expert (`avoid_expert`), whose labels must not use what the camera cannot show.
+    pub fn mark_visible(&mut self, scenario: &Scenario, pose: &CameraPose, seen: &mut [bool]) {
+        if seen.len() != scenario.obstacles.len() {
+            return;
+        }
+        self.eye_level_hits(scenario, pose, |_, hit| {
+            if let Some((_, i)) = hit {
+                seen[i as usize] = true;
+            }
+        });
+    }
+
+    /// Range to the nearest obstacle on each column's eye-level ray, m (`width` floats; the
+    /// camera's max range where the ray hits nothing; other lengths are left untouched): a
+    /// privileged range scan of what the frame shows, for perception targets and probes.
+    pub fn eye_level_ranges(&mut self, scenario: &Scenario, pose: &CameraPose, ranges: &mut [f32]) {
+        if ranges.len() != self.cfg.width as usize {
+            return;
+        }
+        let max_r = self.cfg.max_range_m;
+        self.eye_level_hits(scenario, pose, |c, hit| ranges[c] = hit.map_or(max_r, |(t, _)| t));
+    }
+
+    /// Renders `scenario` seen from `pose` into `rgb` (w*h*3 bytes) and/or `depth` (w*h
+    /// floats, m along the ray; sky and beyond range = `max_range_m`). Buffers of the wrong
+    /// length are left untouched.
+    pub fn render(&mut self, scenario: &Scenario, pose: &CameraPose, mut rgb: Option<&mut [u8]>, mut depth: Option<&mut [f32]>) {
+        let w = self.cfg.width as usize;
+        let h = self.cfg.height as usize;
+        if rgb.as_ref().is_some_and(|b| b.len() != w * h * 3) {
+            rgb = None;
+        }
+        if depth.as_ref().is_some_and(|b| b.len() != w * h) {
+            depth = None;
+        }
+        let (ox, oy, cam_h) = (pose.north_m, pose.east_m, pose.altitude_m);
+        let max_r = self.cfg.max_range_m;
+        self.cull(scenario, pose);
         let l = self.light;
         let lut_k = FOG_LUT as f32 / max_r;
         for c in 0..w {

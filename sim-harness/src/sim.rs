@@ -296,6 +296,19 @@ impl Sim {
         self.camera.render(&self.scenario, &pose, Some(rgb), Some(depth));
     }
 
+    /// Marks in `seen` the obstacles the current camera view shows at eye level
+    /// (`Camera::mark_visible`; one flag per scenario obstacle).
+    pub fn mark_visible(&mut self, seen: &mut [bool]) {
+        let pose = self.camera_pose();
+        self.camera.mark_visible(&self.scenario, &pose, seen);
+    }
+
+    /// Eye-level range per image column of the current view, m (`Camera::eye_level_ranges`).
+    pub fn eye_level_ranges(&mut self, ranges: &mut [f32]) {
+        let pose = self.camera_pose();
+        self.camera.eye_level_ranges(&self.scenario, &pose, ranges);
+    }
+
     /// Re-seeds the camera's domain randomisation (no effect when it is off).
     pub fn randomise_camera(&mut self, seed: u64) {
         self.camera.randomise(seed);

@@ -30,3 +30,31 @@ fn the_expert_survives_fifty_decisions_in_nearly_every_flight_of_each_family() {
     // 100/100, 99/100, 99/100 on seeds 500,000.. when the defaults were chosen; one miss in 15 is noise.
     assert!(failures.len() <= 1, "expert collided in {failures:?}");
 }
+
+#[test]
+fn the_visible_scenario_holds_only_obstacles_the_camera_showed_within_the_window() {
+    let mut env = AvoidEnv::new(AvoidConfig { family: Some(Family::Dense), ..AvoidConfig::default() });
+    env.reset(600_010).unwrap();
+    let all = env.sim().unwrap().scenario().obstacles.len();
+    let now = env.visible_scenario(1).unwrap().obstacles;
+    assert!(!now.is_empty() && now.len() < all, "{} of {all} obstacles visible at the spawn", now.len());
+    // Everything seen now lies in the 90 deg view ahead (bearing of its disc within 45 deg + its half-width).
+    let st = env.sim().unwrap().state();
+    for o in &now {
+        let (cx, cy) = o.footprint.centre();
+        let (dx, dy) = (cx - st.position_ned_m[0], cy - st.position_ned_m[1]);
+        let d = (dx * dx + dy * dy).sqrt();
+        let rel = (dy.atan2(dx) - st.euler_rad[2] + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
+        let half = (o.footprint.bounding_radius() / d).min(1.0).asin();
+        assert!(rel.abs() <= std::f32::consts::FRAC_PI_4 + half + 0.02, "obstacle at bearing {rel} rad marked visible");
+    }
+    // Turning hard right for 6 decisions (1.2 rad): the window of 5 frames forgets what it saw
+    // at the spawn unless it is still in view; a window of 100 remembers all of it.
+    for _ in 0..6 {
+        env.step(3).unwrap();
+    }
+    let (w1, w5, w100) = (env.visible_scenario(1).unwrap().obstacles, env.visible_scenario(5).unwrap().obstacles, env.visible_scenario(100).unwrap().obstacles);
+    assert!(w1.len() <= w5.len() && w5.len() <= w100.len() && w100.len() <= all);
+    assert!(now.iter().all(|o| w100.contains(o)), "a window of 100 frames forgot an obstacle seen at the spawn");
+    assert!(now.iter().any(|o| !w5.contains(o)), "after a 1.2 rad turn the 5-frame window still holds everything seen at the spawn");
+}

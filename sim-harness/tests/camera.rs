@@ -59,3 +59,51 @@ fn domain_randomisation_changes_the_look_by_seed_but_not_the_depth() {
     assert_ne!(a, b);
     assert_eq!(da, db);
 }
+
+fn pole(north_m: f32, east_m: f32, r: f32) -> Obstacle {
+    Obstacle { kind: ObstacleKind::Pole, known: false, footprint: Footprint::Circle { x: north_m, y: east_m, r }, bottom_m: 0.0, top_m: 5.0, colour: [90, 60, 40], texture: Texture::Plain }
+}
+
+fn scene(obstacles: Vec<Obstacle>) -> Scenario {
+    Scenario { family: None, seed: None, half_extent_m: 40.0, spawn: Spawn { north_m: 0.0, east_m: 0.0, yaw_rad: 0.0 }, goal_ned_m: None, obstacles }
+}
+
+#[test]
+fn eye_level_ranges_equal_the_depth_image_along_the_horizon() {
+    // Two poles ahead, one left of the axis, one right; the horizontal ray at camera height is
+    // the horizon row of the depth image (rows 119 and 120 straddle it: 0.5 px off level).
+    let sc = scene(vec![pole(8.0, -2.0, 0.6), pole(15.0, 3.0, 1.0)]);
+    let mut cam = Camera::new(CameraConfig::default()).unwrap();
+    let pose = CameraPose { north_m: 0.0, east_m: 0.0, altitude_m: 1.5, yaw_rad: 0.0 };
+    let mut depth = vec![0f32; 320 * 240];
+    cam.render(&sc, &pose, None, Some(&mut depth));
+    let mut ranges = vec![0f32; 320];
+    cam.eye_level_ranges(&sc, &pose, &mut ranges);
+    let max_r = CameraConfig::default().max_range_m;
+    let mut hit_cols = 0;
+    for c in 0..320 {
+        let d = depth[120 * 320 + c];
+        if ranges[c] < max_r {
+            hit_cols += 1;
+            // Depth runs along the pixel's ray, 0.5 px (0.18 deg) below level: equal to 1e-4.
+            assert!((d - ranges[c]).abs() < 0.01 * ranges[c], "column {c}: eye-level {} vs depth {d}", ranges[c]);
+        }
+    }
+    assert!(hit_cols > 20, "the poles cover only {hit_cols} columns");
+    // 2 m left at 8 m: 14 deg left of the axis, column 160 - 160 tan(14 deg) = 120; nearest surface 7.65 m.
+    assert!(ranges[110..130].iter().all(|r| (*r - 7.65).abs() < 0.4), "left pole not where it should be: {:?}", &ranges[100..140]);
+}
+
+#[test]
+fn only_obstacles_in_view_and_not_hidden_are_marked_visible() {
+    // 0: ahead; 1: directly behind 0 and smaller (hidden); 2: behind the camera; 3: far right, outside the 90 deg view.
+    let sc = scene(vec![pole(6.0, 0.0, 1.0), pole(12.0, 0.0, 0.5), pole(-6.0, 0.0, 1.0), pole(1.0, 8.0, 0.5)]);
+    let mut cam = Camera::new(CameraConfig::default()).unwrap();
+    let mut seen = vec![false; 4];
+    cam.mark_visible(&sc, &CameraPose { north_m: 0.0, east_m: 0.0, altitude_m: 1.5, yaw_rad: 0.0 }, &mut seen);
+    assert_eq!(seen, vec![true, false, false, false]);
+    // Turned right by 90 deg the fourth comes into view and the first leaves it.
+    let mut seen = vec![false; 4];
+    cam.mark_visible(&sc, &CameraPose { north_m: 0.0, east_m: 0.0, altitude_m: 1.5, yaw_rad: std::f32::consts::FRAC_PI_2 }, &mut seen);
+    assert_eq!(seen, vec![false, false, false, true]);
+}

@@ -45,6 +45,11 @@ class FakeAvoid(gym.Env):
                     best = min(best, t)
         return best
 
+    def range_scan(self, bins: int = 32) -> np.ndarray:
+        """Ranges over a 90 deg view, left to right, one ray per bin centre (12 m: nothing hit)."""
+        half = math.pi / 4
+        return np.array([self._ray(self.yaw - half + (k + 0.5) * 2 * half / bins) for k in range(bins)], np.float32)
+
     def _nearest(self) -> float:
         return min(math.hypot(ox - self.x, oy - self.y) - r for ox, oy, r in self.trees)
 

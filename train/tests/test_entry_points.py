@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from train import __main__ as cli
-from train import avoid, collect, eval_avoid, eval_plan, export, plan, train_encoder
+from train import avoid, collect, encoder_refit, eval_avoid, eval_plan, export, plan, train_encoder
 from train.common import load_checkpoint
 
 TINY_Q = ["--total-steps", "40", "--learning-starts", "12", "--train-frequency", "4", "--batch-size", "4", "--log-every", "10", "--checkpoint-every", "20", "--eps-decay-steps", "30"]
@@ -55,6 +55,45 @@ def test_collect_writes_a_uint8_memmap_with_sidecar(images):
     assert arr.shape == (10, 240, 320, 3) and arr.dtype == np.uint8
     meta = json.loads(images.with_name(images.name + ".json").read_text())
     assert sum(meta["per_family"].values()) == 10 and set(meta["per_family"]) == {"forest", "dense", "urban"}
+
+
+def test_collect_saves_one_range_scan_per_image_from_the_env(images):
+    scans = np.load(collect.scans_path(images))
+    assert scans.shape == (10, 32) and scans.dtype == np.float32
+    assert np.all(scans > 0) and np.all(scans <= 12.0)  # FakeAvoid's rays stop at 12 m
+    assert json.loads(images.with_name(images.name + ".json").read_text())["scans"] == str(collect.scans_path(images))
+
+
+def test_encoder_refit_keeps_the_convs_fits_the_fc_and_reuses_its_cache(work, images, encoder_ckpt):
+    run = work / "runs" / "refit"
+    argv = ["--init", str(encoder_ckpt), "--images", str(images), "--steps", "30", "--batch-size", "4", "--holdout", "3",
+            "--lr", "1e-3", "--chunk", "4", "--run-root", str(work / "runs"), "--run-name", "refit"]
+    assert encoder_refit.main(argv) == 0
+    ck, init = load_checkpoint(run), load_checkpoint(encoder_ckpt)
+    assert ck["kind"] == "encoder" and ck["init"]["checkpoint"] == str(encoder_ckpt)
+    assert all(torch.equal(ck["model"][k], init["model"][k]) for k in init["model"] if k.startswith("convs."))
+    assert not torch.equal(ck["model"]["fc.weight"], init["model"]["fc.weight"])
+    assert ck["aux_head"]["weight"].shape == (32, 256)
+    ev = ck["evaluation"]
+    assert np.isfinite(ev["after"]["holdout_mae_m"]) and np.isfinite(ev["eq8"])
+    # The frozen encoder loads it like any encoder checkpoint.
+    from train.vision import load_frozen_encoder
+
+    assert load_frozen_encoder(run / "checkpoint.pt", 1)(np.zeros((240, 320, 3), np.uint8)).shape == (256,)
+    # A second run with the same encoder, images and seed reuses the conv cache and fits the same weights.
+    stamp = (run / "conv_cache.npz").stat().st_mtime_ns
+    assert encoder_refit.main(argv) == 0
+    assert (run / "conv_cache.npz").stat().st_mtime_ns == stamp
+    assert torch.equal(load_checkpoint(run)["model"]["fc.weight"], ck["model"]["fc.weight"])
+
+
+def test_encoder_refit_refuses_scans_that_do_not_match_the_images(work, images, encoder_ckpt, tmp_path):
+    bad = tmp_path / "scans.npy"
+    np.save(bad, np.ones((9, 32), np.float32))
+    with pytest.raises(ValueError, match="one per image"):
+        encoder_refit.main(["--init", str(encoder_ckpt), "--images", str(images), "--scans", str(bad), "--run-root", str(tmp_path)])
+    with pytest.raises(ValueError, match="--init"):
+        encoder_refit.main(["--images", str(images), "--run-root", str(tmp_path)])
 
 
 def test_encoder_trains_checkpoints_and_resumes(work, images, encoder_ckpt):
@@ -191,7 +230,7 @@ def test_export_from_checkpoints_matches_the_trained_torch_nets(work, encoder_ck
 
 def test_cli_lists_every_command_and_dispatches(capsys):
     assert cli.main([]) == 2
-    assert set(cli.COMMANDS) == {"collect", "encoder", "avoid", "avoid-imitate", "eval-avoid", "plan", "plan-imitate", "eval-plan", "export", "bench", "latency"}
+    assert set(cli.COMMANDS) == {"collect", "encoder", "encoder-refit", "avoid", "avoid-imitate", "eval-avoid", "plan", "plan-imitate", "eval-plan", "export", "bench", "latency"}
     for name in cli.COMMANDS:
         with pytest.raises(SystemExit) as exc:
             cli.main([name, "--help"])

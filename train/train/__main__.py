@@ -13,6 +13,7 @@ from typing import Sequence
 COMMANDS = {
     "collect": ("train.collect", "fly scripted/random policies in QuadAvoid-v0 and save camera images"),
     "encoder": ("train.train_encoder", "train the contrastive encoder (eq. 8) on collected images"),
+    "encoder-refit": ("train.encoder_refit", "re-fit the encoder's FC on its frozen convs with eq. 8 + the auxiliary range-scan loss"),
     "avoid": ("train.avoid", "train the obstacle-avoidance D3RQN (or a baseline) on frozen encoder features"),
     "avoid-imitate": ("train.avoid_imitate", "train an avoidance policy by imitating the privileged lookahead expert (DART + DAgger)"),
     "eval-avoid": ("train.eval_avoid", "evaluate an avoidance policy on held-out flights (Table 9)"),

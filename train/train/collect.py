@@ -42,6 +42,10 @@ class CollectConfig:
     """keep every k-th frame (consecutive frames are near-duplicates)"""
     env_id: str = "QuadAvoid-v0"
     """Gymnasium env id (tests substitute a fake with the same API)"""
+    scan_bins: int = spec.SCAN_BINS
+    """also save each image's privileged eye-level range scan (m, this many bins left to right,
+    `QuadAvoidEnv.range_scan`) to <out>.scans.npy, the target of the encoder's auxiliary loss
+    (`encoder --aux-weight`); 0: images only"""
 
 
 class FlyingPolicy:
@@ -60,6 +64,19 @@ class FlyingPolicy:
         return self.current
 
 
+def scans_path(images: Path) -> Path:
+    """Where the range scans of an image file live: ``<images>.scans.npy``."""
+    return Path(str(images) + ".scans.npy")
+
+
+def range_scan(env, bins: int) -> np.ndarray:
+    """The env's privileged eye-level range scan of its current frame, float32 [bins], m."""
+    fn = getattr(env.unwrapped, "range_scan", None)
+    if fn is None:
+        raise RuntimeError(f"{env.unwrapped.__class__.__name__} has no range_scan(); pass --scan-bins 0 to collect images only")
+    return np.asarray(fn(bins), np.float32)
+
+
 def collect(cfg: CollectConfig) -> dict:
     if cfg.images <= 0 or cfg.keep_every <= 0:
         raise ValueError("--images and --keep-every must be positive")
@@ -74,6 +91,7 @@ def collect(cfg: CollectConfig) -> dict:
     envs = {fam: simenv.make(cfg.env_id, family=fam) for fam in families}
     shape = (cfg.images, spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH, 3)
     images = np.lib.format.open_memmap(out, mode="w+", dtype=np.uint8, shape=shape)
+    scans = np.zeros((cfg.images, cfg.scan_bins), np.float32) if cfg.scan_bins > 0 else None
     n, episode, frame = 0, 0, 0
     per_family = {f: 0 for f in families}
     seeds = []
@@ -90,6 +108,8 @@ def collect(cfg: CollectConfig) -> dict:
                 if obs.shape != shape[1:] or obs.dtype != np.uint8:
                     raise ValueError(f"{cfg.env_id} gave an observation {obs.shape} {obs.dtype}, want {shape[1:]} uint8")
                 images[n] = obs
+                if scans is not None:
+                    scans[n] = range_scan(envs[fam], cfg.scan_bins)
                 n += 1
                 per_family[fam] += 1
                 bar.update(1)
@@ -102,6 +122,8 @@ def collect(cfg: CollectConfig) -> dict:
     bar.close()
     images.flush()
     del images
+    if scans is not None:
+        np.save(scans_path(out), scans)
     for env in envs.values():
         env.close()
     meta = {
@@ -114,6 +136,7 @@ def collect(cfg: CollectConfig) -> dict:
         "episodes": episode,
         "per_family": per_family,
         "train_seeds": [min(seeds), max(seeds)],
+        "scans": str(scans_path(out)) if scans is not None else None,
         "config": cfglib.to_dict(cfg),
     }
     Path(str(out) + ".json").write_text(json.dumps(meta, indent=2) + "\n")

@@ -83,6 +83,12 @@ class QuadAvoidEnv(gym.Env):
     def render(self):
         return None if self._frame is None else self._frame.copy()
 
+    def range_scan(self, bins: int = 32) -> np.ndarray:
+        """Privileged eye-level range scan of the current frame, float32 [bins], m, left to right
+        (nearest obstacle per bin of image columns; 60 m where nothing is hit). The target of the
+        encoder's auxiliary loss (``encoder --aux-weight``), never a policy input."""
+        return self._env.range_scan(bins)
+
     def expert_values(self) -> list[float]:
         """The privileged expert's score of each action in the current state (true obstacles;
         for labelling in ``avoid-imitate``, never an observation). See ``sim_harness::avoid_expert``."""

@@ -14,6 +14,12 @@ IMAGE_WIDTH = 320
 """Camera image width the encoder takes, px."""
 FEATURES = 256
 """Length of one encoder feature vector (Table 2, FC output)."""
+SCAN_BINS = 32
+"""Bins of the privileged eye-level range scan (``QuadAvoidEnv.range_scan``): 10 image columns,
+about 2.8 deg of the 90 deg view, each; the encoder's auxiliary target."""
+SCAN_CAP_M = 15.0
+"""Ranges beyond this are one value to the auxiliary loss, m: 7.5 s of flight at 2 m/s, more
+than the expert's 4.8 s lookahead."""
 WINDOW = 5
 """Observations the recurrent policies see per decision, oldest first (Tables 5 and 8)."""
 DECISION_INTERVAL_S = 0.4

@@ -61,6 +61,26 @@ impl AvoidEnv {
         Ok(PyArray1::from_slice(py, self.env.frame()).reshape([c.height as usize, c.width as usize, 3])?.into_any())
     }
 
+    /// Depth of the current view, float32 (240, 320), m along each pixel's ray (sky: the
+    /// camera's max range). Privileged (for probes and depth baselines): the camera policy
+    /// sees `frame()` only.
+    fn depth<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let c = self.env.config().sim.camera;
+        let mut d = vec![0f32; c.width as usize * c.height as usize];
+        self.env.render_depth(&mut d).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(PyArray1::from_vec(py, d).reshape([c.height as usize, c.width as usize])?.into_any())
+    }
+
+    /// Eye-level range scan of the current view, float32 (bins,), m, left to right: each bin
+    /// the nearest obstacle over its image columns on the horizontal ray at camera height
+    /// (the camera's max range, 60 m, where nothing is hit). Privileged: a perception target.
+    #[pyo3(signature = (bins=32))]
+    fn range_scan<'py>(&mut self, py: Python<'py>, bins: usize) -> PyResult<Bound<'py, PyAny>> {
+        let mut out = vec![0f32; bins];
+        self.env.range_scan(&mut out).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(PyArray1::from_vec(py, out).into_any())
+    }
+
     /// State of the running episode: position_ned (m), nearest_obstacle_m, collision, family, decisions.
     fn info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
@@ -79,8 +99,10 @@ impl AvoidEnv {
     /// model steps survived plus a clearance bonus < 1; see `sim_harness::avoid_expert`).
     /// Uses the true obstacles, so it labels states for imitation; a camera policy never sees it.
     /// `horizon_decisions`, `middle_decisions`, `margin_m`: lookahead settings (None: defaults).
-    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None))]
-    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>) -> PyResult<Vec<f32>> {
+    /// `seen_frames`: None looks ahead over every obstacle; k over only those the camera showed
+    /// at eye level in one of the last k frames (the visible-only expert).
+    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None, seen_frames=None))]
+    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, seen_frames: Option<u32>) -> PyResult<Vec<f32>> {
         let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
         let c = self.env.config();
         let d = ExpertConfig::default();
@@ -91,7 +113,13 @@ impl AvoidEnv {
             margin_m: margin_m.unwrap_or(d.margin_m).max(0.0),
             ..d
         };
-        Ok(cfg.action_values(sim.scenario(), &sim.state()).to_vec())
+        Ok(match seen_frames {
+            None => cfg.action_values(sim.scenario(), &sim.state()).to_vec(),
+            Some(k) => {
+                let sc = self.env.visible_scenario(k.max(1)).ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
+                cfg.action_values(&sc, &sim.state()).to_vec()
+            }
+        })
     }
 
     /// Family the seed selects.
