@@ -13,7 +13,7 @@ import torch
 
 from train import __main__ as cli
 from train import avoid, collect, encoder_refit, eval_avoid, eval_plan, export, plan, train_encoder
-from train.common import load_checkpoint
+from train.common import load_checkpoint, save_checkpoint
 
 TINY_Q = ["--total-steps", "40", "--learning-starts", "12", "--train-frequency", "4", "--batch-size", "4", "--log-every", "10", "--checkpoint-every", "20", "--eps-decay-steps", "30"]
 
@@ -94,6 +94,23 @@ def test_encoder_refit_refuses_scans_that_do_not_match_the_images(work, images, 
         encoder_refit.main(["--init", str(encoder_ckpt), "--images", str(images), "--scans", str(bad), "--run-root", str(tmp_path)])
     with pytest.raises(ValueError, match="--init"):
         encoder_refit.main(["--images", str(images), "--run-root", str(tmp_path)])
+
+
+def test_encoder_with_the_auxiliary_loss_starts_from_a_checkpoint_and_logs_the_scan_error(work, images, encoder_ckpt):
+    argv = ["--images", str(images), "--steps", "2", "--batch-size", "3", "--negatives", "shifted", "--aux-weight", "5", "--holdout", "3",
+            "--init-from", str(encoder_ckpt), "--run-root", str(work / "runs"), "--run-name", "encoder-aux"]
+    assert train_encoder.main(argv) == 0
+    ck = load_checkpoint(work / "runs" / "encoder-aux")
+    assert ck["kind"] == "encoder" and ck["step"] == 2 and ck["aux_head"]["weight"].shape == (32, 256)
+    ev = ck["evaluation"]
+    assert np.isfinite(ev["aux_mse"]) and np.isfinite(ev["holdout_mae_m"]) and np.isfinite(ev["loss"])
+    # Resumes with its head; a run without the auxiliary loss cannot resume it silently.
+    assert train_encoder.main([*argv[: argv.index("--steps") + 1], "3", *argv[argv.index("--steps") + 2 :]]) == 0
+    assert load_checkpoint(work / "runs" / "encoder-aux")["step"] == 3
+    not_an_encoder = work / "policy.pt"
+    save_checkpoint(not_an_encoder, {"kind": "avoid_policy"})
+    with pytest.raises(ValueError, match="--init-from"):
+        train_encoder.main(["--images", str(images), "--steps", "1", "--init-from", str(not_an_encoder), "--run-root", str(work / "runs"), "--run-name", "x"])
 
 
 def test_encoder_trains_checkpoints_and_resumes(work, images, encoder_ckpt):

@@ -63,6 +63,17 @@ class EncoderConfig:
     init: Literal["he", "torch"] = "he"
     """he: He-normal convs and a scaled FC (networks.he_init_encoder); torch: PyTorch's default,
     under which Table 2's depth collapses every feature to the same value (eq. 8 stuck at 1)"""
+    init_from: Path | None = None
+    """start from this encoder checkpoint's weights instead of --init (a new run's step 0)"""
+    aux_weight: float = 0.0
+    """weight of the auxiliary range-scan loss, MSE(head(z), scan / 15 m) on the clean image's
+    features (a stated deviation from 3.3, see train.encoder_refit); 0: eq. 8 alone (the paper).
+    When > 0 the eq. 8 anchor is the clean image (the scan is per image column, and random
+    perspective moves columns) and the positive its augmented view"""
+    scans: Path | None = None
+    """range scans aligned with --images (float32 [N, 32], m); default <images>.scans.npy"""
+    holdout: int = 500
+    """with --aux-weight: the last images, never fitted, on which the head's error is logged"""
 
 
 def _name(cfg: EncoderConfig) -> str:
@@ -95,6 +106,19 @@ def sample_pairs(n: int, batch: int, rng: np.random.Generator) -> tuple[np.ndarr
     return i, j
 
 
+@torch.no_grad()
+def holdout_scan_error(encoder, head, images: np.ndarray, targets: torch.Tensor, n_fit: int, device: torch.device, chunk: int = 50) -> dict:
+    """The aux head's range-scan error on the held-out images ``n_fit ..`` (clean): MAE in m and
+    R^2 against the fitted images' mean scan."""
+    was = encoder.training
+    encoder.eval()
+    preds = [head(encoder(preprocess(np.ascontiguousarray(images[k : min(k + chunk, len(images))])).to(device))) for k in range(n_fit, len(images), chunk)]
+    encoder.train(was)
+    p, t, mean = torch.cat(preds), targets[n_fit:], targets[:n_fit].mean(0)
+    return {"holdout_mae_m": float((p - t).abs().mean()) * spec.SCAN_CAP_M,
+            "holdout_r2": 1.0 - float(((p - t) ** 2).sum()) / max(float(((t - mean) ** 2).sum()), 1e-12)}
+
+
 def train(cfg: EncoderConfig) -> dict:
     from torch.utils.tensorboard import SummaryWriter
 
@@ -106,8 +130,29 @@ def train(cfg: EncoderConfig) -> dict:
     encoder = networks.Encoder()
     if cfg.init == "he":
         networks.he_init_encoder(encoder)
+    if cfg.init_from is not None:
+        src = load_checkpoint(cfg.init_from)
+        if src.get("kind") != "encoder":
+            raise ValueError(f"--init-from {cfg.init_from}: a {src.get('kind')!r} checkpoint, not an encoder")
+        encoder.load_state_dict(src["model"])
     encoder = encoder.to(device)
-    opt = torch.optim.Adam(encoder.parameters(), lr=cfg.lr)
+    head, targets, n_fit = None, None, len(images)
+    if cfg.aux_weight > 0:
+        from train.collect import scans_path
+        from train.encoder_refit import scan_targets
+
+        spath = Path(cfg.scans) if cfg.scans is not None else scans_path(Path(cfg.images))
+        if not spath.exists():
+            raise FileNotFoundError(f"{spath}: no range scans for --aux-weight; collect with scans (`python -m train collect --out {cfg.images}`)")
+        scans = np.load(spath)
+        if scans.shape != (len(images), spec.SCAN_BINS):
+            raise ValueError(f"{spath}: scans are {scans.shape}, want [{len(images)}, {spec.SCAN_BINS}] (one per image of {cfg.images})")
+        if not 0 < cfg.holdout < len(images) - 1:
+            raise ValueError(f"--holdout {cfg.holdout}: must leave images to fit among {len(images)}")
+        targets, n_fit = scan_targets(scans).to(device), len(images) - cfg.holdout
+        head = torch.nn.Linear(spec.FEATURES, spec.SCAN_BINS).to(device)
+    params = list(encoder.parameters()) + (list(head.parameters()) if head is not None else [])
+    opt = torch.optim.Adam(params, lr=cfg.lr)
     step, wall = 0, 0.0
     ckpt_path = out / "checkpoint.pt"
     if cfg.resume and ckpt_path.exists():
@@ -115,6 +160,10 @@ def train(cfg: EncoderConfig) -> dict:
         if ckpt.get("kind") != "encoder":
             raise ValueError(f"{ckpt_path}: holds a {ckpt.get('kind')} checkpoint; pick another --run-name")
         encoder.load_state_dict(ckpt["model"])
+        if head is not None:
+            if "aux_head" not in ckpt:
+                raise ValueError(f"{ckpt_path}: trained without --aux-weight; resume it without, or pick another --run-name")
+            head.load_state_dict(ckpt["aux_head"])
         opt.load_state_dict(ckpt["optimizer"])
         step, wall = ckpt["step"], ckpt["wall_s"]
         set_rng_state(ckpt["rng"], rng)
@@ -135,6 +184,7 @@ def train(cfg: EncoderConfig) -> dict:
                 "run_name": _name(cfg),
                 "run_dir": str(out),
                 "images": str(cfg.images),
+                **({"aux_head": {k: v.cpu() for k, v in head.state_dict().items()}} if head is not None else {}),
                 "rng": rng_state(rng),
                 "evaluation": evaluation,
             },
@@ -149,10 +199,11 @@ def train(cfg: EncoderConfig) -> dict:
     bar = tqdm(total=cfg.steps, initial=step, desc=_name(cfg), unit="step", mininterval=2.0)
     encoder.train()
     while step < cfg.steps:
-        i, j = sample_pairs(len(images), cfg.batch_size, rng)
+        i, j = sample_pairs(n_fit, cfg.batch_size, rng)
         t0 = time.perf_counter()
         x_i = preprocess(np.ascontiguousarray(images[i])).to(device)
-        v1, v2 = augment_batch(aug, x_i), augment_batch(aug, x_i)
+        v1 = x_i if head is not None else augment_batch(aug, x_i)
+        v2 = augment_batch(aug, x_i)
         vj = augment_batch(aug, preprocess(np.ascontiguousarray(images[j])).to(device)) if cfg.negatives == "separate" else None
         _sync(device)
         t1 = time.perf_counter()
@@ -164,6 +215,11 @@ def train(cfg: EncoderConfig) -> dict:
             z = encoder(torch.cat([v1, v2, vj]))
             z_i, z_i2, z_j = z.split(cfg.batch_size)
         loss, pos, neg = contrastive_loss(z_i, z_i2, z_j)
+        eq8 = loss
+        aux = None
+        if head is not None:
+            aux = ((head(z_i) - targets[torch.from_numpy(i).to(device)]) ** 2).mean()
+            loss = eq8 + cfg.aux_weight * aux
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -173,22 +229,32 @@ def train(cfg: EncoderConfig) -> dict:
         timing["augment_s"] += t1 - t0
         timing["fwd_bwd_s"] += t2 - t1
         timing["steps"] += 1
-        last = {"loss": float(loss.item()), "positive_dif": float(pos), "negative_dif": float(neg)}
+        last = {"loss": float(eq8.item()), "positive_dif": float(pos), "negative_dif": float(neg)}
+        if aux is not None:
+            last["aux_mse"] = float(aux.item())
         bar.update(1)
         if step % cfg.log_every == 0 or step == cfg.steps:
             writer.add_scalar("losses/contrastive", last["loss"], step)
             writer.add_scalar("losses/positive_dif", last["positive_dif"], step)
             writer.add_scalar("losses/negative_dif", last["negative_dif"], step)
+            if aux is not None:
+                writer.add_scalar("losses/aux_mse", last["aux_mse"], step)
             writer.add_scalar("perf/fwd_bwd_s_per_batch", t2 - t1, step)
             writer.add_scalar("perf/augment_s_per_batch", t1 - t0, step)
             writer.add_scalar("perf/images_per_s", (3 if vj is not None else 2) * cfg.batch_size / (t2 - t0), step)
             bar.set_postfix(loss=f"{last['loss']:.3f}", pos=f"{last['positive_dif']:.3f}", neg=f"{last['negative_dif']:.3f}")
         if step % cfg.checkpoint_every == 0 or time.perf_counter() - last_save >= 60.0 * cfg.checkpoint_minutes:
             wall = time.perf_counter() - t_start
+            if head is not None:
+                last.update(holdout_scan_error(encoder, head, images, targets, n_fit, device))
+                for k in ("holdout_mae_m", "holdout_r2"):
+                    writer.add_scalar(f"holdout/{k}", last[k], step)
             save(last)
             last_save = time.perf_counter()
     bar.close()
     wall = time.perf_counter() - t_start
+    if head is not None:
+        last.update(holdout_scan_error(encoder, head, images, targets, n_fit, device))
     save(last)
     writer.close()
     n = max(timing["steps"], 1)
