@@ -113,6 +113,20 @@ def test_encoder_with_the_auxiliary_loss_starts_from_a_checkpoint_and_logs_the_s
         train_encoder.main(["--images", str(images), "--steps", "1", "--init-from", str(not_an_encoder), "--run-root", str(work / "runs"), "--run-name", "x"])
 
 
+def test_the_aux_head_starts_as_the_ridge_readout_and_fits_better_than_the_mean(images):
+    from train.collect import scans_path
+    from train.encoder_refit import scan_targets
+    from train.networks import Encoder, he_init_encoder
+
+    torch.manual_seed(0)
+    enc, head = he_init_encoder(Encoder()), torch.nn.Linear(256, 32)
+    arr, t = np.load(images, mmap_mode="r"), scan_targets(np.load(scans_path(images)))
+    train_encoder.ridge_init_head(enc, head, arr, t, len(arr), torch.device("cpu"))
+    with torch.no_grad():
+        p = head(enc(torch.from_numpy(np.asarray(arr)).permute(0, 3, 1, 2).float() / 255))
+    assert float(((p - t) ** 2).mean()) < float(((t - t.mean(0)) ** 2).mean())
+
+
 def test_encoder_trains_checkpoints_and_resumes(work, images, encoder_ckpt):
     ckpt = load_checkpoint(encoder_ckpt)
     assert ckpt["kind"] == "encoder" and ckpt["step"] == 2 and np.isfinite(ckpt["evaluation"]["loss"])

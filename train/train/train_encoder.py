@@ -74,6 +74,10 @@ class EncoderConfig:
     """range scans aligned with --images (float32 [N, 32], m); default <images>.scans.npy"""
     holdout: int = 500
     """with --aux-weight: the last images, never fitted, on which the head's error is logged"""
+    aux_init_images: int = 1000
+    """with --aux-weight: the head starts as the ridge readout of the starting encoder's features
+    on this many fitted images, so the encoder's first gradients come from a useful head (a
+    random head lagged the ridge readout, R^2 0.03 vs ~0.4, after 50 steps)"""
 
 
 def _name(cfg: EncoderConfig) -> str:
@@ -117,6 +121,22 @@ def holdout_scan_error(encoder, head, images: np.ndarray, targets: torch.Tensor,
     p, t, mean = torch.cat(preds), targets[n_fit:], targets[:n_fit].mean(0)
     return {"holdout_mae_m": float((p - t).abs().mean()) * spec.SCAN_CAP_M,
             "holdout_r2": 1.0 - float(((p - t) ** 2).sum()) / max(float(((t - mean) ** 2).sum()), 1e-12)}
+
+
+@torch.no_grad()
+def ridge_init_head(encoder, head: torch.nn.Linear, images: np.ndarray, targets: torch.Tensor, n: int, device: torch.device, lam: float = 1.0, chunk: int = 50) -> None:
+    """Set ``head`` to the ridge regression (``lam``, bias unpenalised) of ``targets[:n]`` on the
+    encoder's features of ``images[:n]`` (clean, eval mode)."""
+    was = encoder.training
+    encoder.eval()
+    z = torch.cat([encoder(preprocess(np.ascontiguousarray(images[k : min(k + chunk, n)])).to(device)) for k in range(0, n, chunk)]).double()
+    encoder.train(was)
+    x = torch.cat([z, torch.ones(len(z), 1, dtype=z.dtype, device=z.device)], 1)
+    reg = lam * torch.eye(x.shape[1], dtype=z.dtype, device=z.device)
+    reg[-1, -1] = 0.0
+    w = torch.linalg.solve(x.T @ x + reg, x.T @ targets[:n].double())
+    head.weight.copy_(w[:-1].T.float())
+    head.bias.copy_(w[-1].float())
 
 
 def train(cfg: EncoderConfig) -> dict:
@@ -168,13 +188,15 @@ def train(cfg: EncoderConfig) -> dict:
         step, wall = ckpt["step"], ckpt["wall_s"]
         set_rng_state(ckpt["rng"], rng)
         print(f"resumed {ckpt_path} at step {step}")
+    elif head is not None:
+        ridge_init_head(encoder, head, images, targets, min(cfg.aux_init_images, n_fit), device)
 
     def save(evaluation: dict) -> None:
         save_checkpoint(
             ckpt_path,
             {
                 "kind": "encoder",
-                "algo": "contrastive",
+                "algo": "contrastive" if head is None else f"contrastive + {cfg.aux_weight:g} x auxiliary range scan",
                 "model": {k: v.cpu() for k, v in encoder.state_dict().items()},
                 "optimizer": opt.state_dict(),
                 "config": cfglib.to_dict(cfg),
