@@ -81,6 +81,18 @@ def scan_targets(scans: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.minimum(np.asarray(scans, np.float32), spec.SCAN_CAP_M) / spec.SCAN_CAP_M)
 
 
+def load_scans(images: Path, scans: Path | None, n: int) -> tuple[Path, np.ndarray]:
+    """The range scans of ``images`` (``scans``, default ``<images>.scans.npy``), checked to hold
+    one [SCAN_BINS] row per image; errors name the file and the fix."""
+    spath = Path(scans) if scans is not None else scans_path(Path(images))
+    if not spath.exists():
+        raise FileNotFoundError(f"{spath}: no range scans; collect the images with scans (`python -m train collect --out {images}`)")
+    arr = np.load(spath)
+    if arr.shape != (n, spec.SCAN_BINS):
+        raise ValueError(f"{spath}: scans are {arr.shape}, want [{n}, {spec.SCAN_BINS}] (one per image of {images})")
+    return spath, arr
+
+
 @torch.no_grad()
 def conv_cache(encoder: torch.nn.Module, images: np.ndarray, chunk: int, desc: str = "conv cache") -> tuple[np.ndarray, np.ndarray]:
     """Flattened conv outputs ``[N, 10240]`` fp16 of each image and of one augmented view of it
@@ -118,12 +130,7 @@ def train(cfg: EncoderRefitConfig) -> dict:
     frozen = load_frozen_encoder(cfg.init, cfg.seed)
     encoder = frozen.encoder
     images = load_images(cfg.images)
-    spath = Path(cfg.scans) if cfg.scans is not None else scans_path(Path(cfg.images))
-    if not spath.exists():
-        raise FileNotFoundError(f"{spath}: no range scans; collect images with scans (`python -m train collect --out {cfg.images}`)")
-    scans = np.load(spath)
-    if scans.shape != (len(images), spec.SCAN_BINS):
-        raise ValueError(f"{spath}: scans are {scans.shape}, want [{len(images)}, {spec.SCAN_BINS}] (one per image of {cfg.images})")
+    spath, scans = load_scans(Path(cfg.images), cfg.scans, len(images))
     if not 0 < cfg.holdout < len(images) - cfg.batch_size:
         raise ValueError(f"--holdout {cfg.holdout}: must leave at least --batch-size {cfg.batch_size} of {len(images)} images to fit")
     out = run_dir(cfg.run_root, _name(cfg))

@@ -158,15 +158,9 @@ def train(cfg: EncoderConfig) -> dict:
     encoder = encoder.to(device)
     head, targets, n_fit = None, None, len(images)
     if cfg.aux_weight > 0:
-        from train.collect import scans_path
-        from train.encoder_refit import scan_targets
+        from train.encoder_refit import load_scans, scan_targets
 
-        spath = Path(cfg.scans) if cfg.scans is not None else scans_path(Path(cfg.images))
-        if not spath.exists():
-            raise FileNotFoundError(f"{spath}: no range scans for --aux-weight; collect with scans (`python -m train collect --out {cfg.images}`)")
-        scans = np.load(spath)
-        if scans.shape != (len(images), spec.SCAN_BINS):
-            raise ValueError(f"{spath}: scans are {scans.shape}, want [{len(images)}, {spec.SCAN_BINS}] (one per image of {cfg.images})")
+        _, scans = load_scans(Path(cfg.images), cfg.scans, len(images))
         if not 0 < cfg.holdout < len(images) - 1:
             raise ValueError(f"--holdout {cfg.holdout}: must leave images to fit among {len(images)}")
         targets, n_fit = scan_targets(scans).to(device), len(images) - cfg.holdout

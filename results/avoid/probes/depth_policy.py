@@ -1,0 +1,82 @@
+"""Feasibility probe (not shipped): how well can a camera-FOV policy with PERFECT perception do on
+QuadAvoid-v0? Input: per-frame depth scan (min depth over the horizon band rows 96..124, min-pooled
+into 32 column bins of the 90 deg camera), window of the last 5 scans; labels: the privileged
+expert, set cross-entropy, DAgger. Same seeds scheme as avoid-imitate; validation 900,100..900,249."""
+import json, sys, time
+import numpy as np, torch, quadsim
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[3] / "train"))
+from train.plan_imitate import set_cross_entropy
+
+FAM = ("forest", "dense", "urban")
+BINS, WIN, CAP = 32, 5, 15.0
+import os
+MARGIN = float(os.environ.get("MARGIN", "0.5"))
+SEEN = int(os.environ["SEEN"]) if os.environ.get("SEEN") else None
+torch.set_num_threads(1)
+
+def scan(env):
+    d = env.depth()[96:125]
+    d = d.min(axis=0).reshape(BINS, -1).min(axis=1)
+    return np.minimum(d, CAP) / CAP
+
+class Net(torch.nn.Module):
+    def __init__(s):
+        super().__init__()
+        s.f = torch.nn.Sequential(torch.nn.Linear(BINS * WIN, 256), torch.nn.ReLU(), torch.nn.Linear(256, 256), torch.nn.ReLU(), torch.nn.Linear(256, 5))
+    def forward(s, x):
+        return s.f(x.reshape(x.shape[0], -1))
+
+def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
+    X, Y, recs = [], [], []
+    for s in seeds:
+        env = quadsim.AvoidEnv(FAM[s % 3])
+        env.reset(int(s))
+        win = None
+        succ = False
+        for t in range(50):
+            z = scan(env)
+            win = np.repeat(z[None], WIN, 0) if win is None else np.concatenate([win[1:], z[None]])
+            v = np.asarray(env.expert_values(margin_m=MARGIN, seen_frames=SEEN), np.float32)
+            if label:
+                X.append(win.copy()); Y.append(v)
+            if net is None or rng.random() < share:
+                a = int(rng.integers(5)) if (net is None and rng.random() < noise) else int(np.argmax(v))
+            else:
+                with torch.no_grad():
+                    a = int(net(torch.from_numpy(win[None].astype(np.float32))).argmax())
+            _, r, term, trunc, info = env.step(a)
+            if term:
+                break
+            if trunc:
+                succ = True
+                break
+        recs.append({"seed": int(s), "family": FAM[s % 3], "success": succ})
+    return X, Y, recs
+
+def sr(recs):
+    per = {f: np.mean([r["success"] for r in recs if r["family"] == f]) for f in FAM if any(r["family"] == f for r in recs)}
+    return float(np.mean(list(per.values()))), {k: round(float(v), 3) for k, v in per.items()}
+
+def main():
+    rounds, per_round, updates, tol, val_n = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
+    rng = np.random.default_rng(1); torch.manual_seed(1)
+    net = Net(); opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    X, Y = [], []
+    for rd in range(rounds):
+        t0 = time.time()
+        s0 = rd * per_round
+        x, y, recs = fly(range(s0, s0 + per_round), None if rd == 0 else net, rng, noise=0.2, share=0.2)
+        X += x; Y += y
+        Xa, Ya = torch.from_numpy(np.stack(X).astype(np.float32)), np.stack(Y)
+        ok = torch.from_numpy(Ya >= Ya.max(-1, keepdims=True) - tol)
+        tf = time.time()
+        for u in range(updates):
+            i = torch.from_numpy(rng.integers(len(Xa), size=128))
+            loss, agree = set_cross_entropy(net(Xa[i]), ok[i], 4.0)
+            opt.zero_grad(); loss.backward(); opt.step()
+        tu = time.time()
+        _, _, vrec = fly(range(900_100, 900_100 + val_n), net, rng, label=False)
+        print(json.dumps({"round": rd, "states": len(Xa), "train_flight_sr": sr(recs)[0], "agree": round(float(agree), 3),
+                          "val_sr": sr(vrec), "fly_s": round(tf - t0, 1), "upd_s": round(tu - tf, 1), "val_s": round(time.time() - tu, 1)}), flush=True)
+
+main()
