@@ -1,3 +1,4 @@
+# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k)
 """Feasibility probe (not shipped): how well can a camera-FOV policy with PERFECT perception do on
 QuadAvoid-v0? Input: per-frame depth scan (min depth over the horizon band rows 96..124, min-pooled
 into 32 column bins of the 90 deg camera), window of the last 5 scans; labels: the privileged

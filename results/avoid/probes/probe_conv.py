@@ -1,3 +1,4 @@
+# usage: python results/avoid/probes/probe_conv.py FLIGHTS ENCODER.pt
 """Does the shipped encoder's conv stack (10240-d) carry the eye-level range scan, where its 256
 sigmoid features do not (ridge R2 0.24)? Ridge probes by flight split 80/20."""
 import sys, time, numpy as np, torch, quadsim
@@ -5,7 +6,7 @@ sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[3]
 from train.vision import load_frozen_encoder, preprocess
 torch.set_num_threads(1)
 FAM = ("forest", "dense", "urban")
-enc = load_frozen_encoder(sys.argv[2] if len(sys.argv) > 2 else "/work/runs/encoder_b32_s1/checkpoint.pt", 1).encoder
+enc = load_frozen_encoder(sys.argv[2], 1).encoder
 rng = np.random.default_rng(7); C, F, S, G = [], [], [], []
 n = int(sys.argv[1]); t0 = time.time()
 for i, s in enumerate(range(6000, 6000 + n)):
