@@ -1,13 +1,14 @@
 # usage: python results/avoid/probes/probe_pair.py FLIGHTS THREADS ENCODER_A.pt ENCODER_B.pt [OUT.npz]
-"""Perception probe (not shipped): do the shipped encoder's 256 features carry the depth scan the
-depth probe policy flies on? Expert flights (noise 0.2) on seeds 5000.., per decision: RGB ->
-encoder features, depth scan (as depth_dagger.scan), expert values. An MLP probe features -> scan
-and features -> expert label set (single frame) vs scan -> label set, split by flight 80/20."""
+"""Perception probe (not shipped): two encoders side by side on the same expert flights (noise
+0.2, seeds 5000..): per decision the eye-level range scan (QuadAvoidEnv.range_scan, capped at
+15 m), the expert values and both encoders' features; MLP probes features -> scan and features
+-> expert label set (one frame) against scan -> label set, split by flight 80/20."""
 import json, sys, time
 import numpy as np, torch, quadsim
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[3] / "train"))
 from train.vision import load_frozen_encoder, preprocess
-from train.plan_imitate import set_cross_entropy
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))
+from probe_fit import fit
 FAM = ("forest", "dense", "urban"); BINS, CAP = 32, 15.0
 torch.set_num_threads(int(sys.argv[2]) if len(sys.argv) > 2 else 1)
 
@@ -29,26 +30,6 @@ def collect(n, ckpt, ckpt2):
         with torch.no_grad():
             x = preprocess(np.stack(imgs)); F.append(enc.encoder(x).numpy()); F2.append(enc2.encoder(x).numpy())
     return np.concatenate(F), np.concatenate(F2), np.stack(S), np.stack(V), np.array(G)
-
-def fit(x, y, tr, te, kind, steps=3000):
-    torch.manual_seed(0)
-    x = torch.from_numpy(x.astype(np.float32)); mu, sd = x[tr].mean(0), x[tr].std(0) + 1e-6; x = (x - mu) / sd
-    net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], 256), torch.nn.ReLU(), torch.nn.Linear(256, 256), torch.nn.ReLU(), torch.nn.Linear(256, y.shape[1]))
-    opt = torch.optim.Adam(net.parameters(), 1e-3, weight_decay=1e-4); rng = np.random.default_rng(0)
-    yt = torch.from_numpy(y)
-    for _ in range(steps):
-        i = torch.from_numpy(rng.choice(tr, 128))
-        p = net(x[i])
-        loss = ((p - yt[i]) ** 2).mean() if kind == "reg" else set_cross_entropy(p, yt[i], 4.0)[0]
-        opt.zero_grad(); loss.backward(); opt.step()
-    with torch.no_grad():
-        p = net(x[te])
-    if kind == "reg":
-        r2 = 1 - ((p - yt[te]) ** 2).sum(0) / ((yt[te] - yt[tr].mean(0)) ** 2).sum(0)
-        return {"r2_mean": round(float(r2.mean()), 3), "mae_m": round(float((p - yt[te]).abs().mean() * CAP), 3)}
-    ok = yt[te]; agree = ok.gather(1, p.argmax(1, keepdim=True)).float().mean()
-    crit = ~ok.all(1)
-    return {"agree": round(float(agree), 3), "agree_critical": round(float(ok[crit].gather(1, p[crit].argmax(1, keepdim=True)).float().mean()), 3), "critical": int(crit.sum())}
 
 n = int(sys.argv[1]); t0 = time.time()
 F, F2, S, V, G = collect(n, sys.argv[3], sys.argv[4])
