@@ -113,6 +113,32 @@ def test_encoder_with_the_auxiliary_loss_starts_from_a_checkpoint_and_logs_the_s
         train_encoder.main(["--images", str(images), "--steps", "1", "--init-from", str(not_an_encoder), "--run-root", str(work / "runs"), "--run-name", "x"])
 
 
+def test_encoder_in_bf16_trains_and_its_gradient_step_follows_the_fp32_one(work, images, encoder_ckpt):
+    """--precision bf16 (autocast, channels-last) runs the real entry point, stores fp32 weights,
+    and its first step moves the weights the way the fp32 reference step does."""
+    base = ["--images", str(images), "--steps", "1", "--batch-size", "3", "--negatives", "shifted", "--aux-weight", "5", "--aux-cap-m", "8",
+            "--holdout", "3", "--init-from", str(encoder_ckpt), "--run-root", str(work / "runs")]
+    start = load_checkpoint(encoder_ckpt)["model"]["fc.weight"]
+    deltas = {}
+    for prec in ("fp32", "bf16"):
+        assert train_encoder.main([*base, "--precision", prec, "--run-name", f"enc-{prec}"]) == 0
+        ck = load_checkpoint(work / "runs" / f"enc-{prec}")
+        assert ck["model"]["fc.weight"].dtype == torch.float32 and ck["config"]["precision"] == prec
+        assert np.isfinite(ck["evaluation"]["holdout_mae_m"]) and ck["evaluation"]["holdout_mae_m"] <= 8.0
+        deltas[prec] = (ck["model"]["fc.weight"] - start).flatten()
+    cos = float(torch.nn.functional.cosine_similarity(deltas["fp32"], deltas["bf16"], dim=0))
+    assert deltas["bf16"].abs().max() > 0 and cos > 0.9, cos
+
+
+def test_scan_targets_cap_the_near_field_and_refuse_a_cap_beyond_the_scans():
+    from train.encoder_refit import scan_targets
+
+    t = scan_targets(np.array([[2.0, 8.0, 15.0]], np.float32), cap_m=8.0)
+    assert torch.allclose(t, torch.tensor([[0.25, 1.0, 1.0]]))
+    with pytest.raises(ValueError, match="scan cap"):
+        scan_targets(np.ones((1, 3), np.float32), cap_m=20.0)
+
+
 def test_the_aux_head_starts_as_the_ridge_readout_and_fits_better_than_the_mean(images):
     from train.collect import scans_path
     from train.encoder_refit import scan_targets

@@ -76,9 +76,12 @@ def _name(cfg: EncoderRefitConfig) -> str:
     return cfg.run_name or f"encoder-refit__w{cfg.aux_weight:g}__s{cfg.seed}"
 
 
-def scan_targets(scans: np.ndarray) -> torch.Tensor:
-    """Range scans (m) -> the head's targets: capped at ``spec.SCAN_CAP_M``, scaled to [0, 1]."""
-    return torch.from_numpy(np.minimum(np.asarray(scans, np.float32), spec.SCAN_CAP_M) / spec.SCAN_CAP_M)
+def scan_targets(scans: np.ndarray, cap_m: float = spec.SCAN_CAP_M) -> torch.Tensor:
+    """Range scans (m) -> the head's targets: capped at ``cap_m`` (default ``spec.SCAN_CAP_M``),
+    scaled to [0, 1]. A lower cap spends the loss on the near ranges a decision depends on."""
+    if not 0.0 < cap_m <= spec.SCAN_CAP_M:
+        raise ValueError(f"scan cap {cap_m} m: must be in (0, {spec.SCAN_CAP_M}] (the scans are capped there)")
+    return torch.from_numpy(np.minimum(np.asarray(scans, np.float32), cap_m) / cap_m)
 
 
 def load_scans(images: Path, scans: Path | None, n: int) -> tuple[Path, np.ndarray]:

@@ -74,6 +74,14 @@ class EncoderConfig:
     """range scans aligned with --images (float32 [N, 32], m); default <images>.scans.npy"""
     holdout: int = 500
     """with --aux-weight: the last images, never fitted, on which the head's error is logged"""
+    aux_cap_m: float = spec.SCAN_CAP_M
+    """with --aux-weight: ranges beyond this (m) count as this, so the scan loss is spent on the
+    near field (the expert's 12-decision lookahead covers ~10 m); at most the scans' 15 m cap"""
+    precision: Literal["fp32", "bf16"] = "fp32"
+    """bf16: the encoder's forward and backward under bfloat16 autocast, channels-last (weights,
+    Adam state and the losses stay fp32). On this machine's AMX cores that is ~6x faster per
+    image (fwd+bwd 0.032 s against 0.197 s, batch 16, 1 thread). The exported model is fp32
+    either way; fp32 here is the reference path"""
     aux_init_images: int = 1000
     """with --aux-weight: the head starts as the ridge readout of the starting encoder's features
     on this many fitted images, so the encoder's first gradients come from a useful head (a
@@ -111,7 +119,7 @@ def sample_pairs(n: int, batch: int, rng: np.random.Generator) -> tuple[np.ndarr
 
 
 @torch.no_grad()
-def holdout_scan_error(encoder, head, images: np.ndarray, targets: torch.Tensor, n_fit: int, device: torch.device, chunk: int = 50) -> dict:
+def holdout_scan_error(encoder, head, images: np.ndarray, targets: torch.Tensor, n_fit: int, device: torch.device, chunk: int = 50, cap_m: float = spec.SCAN_CAP_M) -> dict:
     """The aux head's range-scan error on the held-out images ``n_fit ..`` (clean): MAE in m and
     R^2 against the fitted images' mean scan."""
     was = encoder.training
@@ -119,7 +127,7 @@ def holdout_scan_error(encoder, head, images: np.ndarray, targets: torch.Tensor,
     preds = [head(encoder(preprocess(np.ascontiguousarray(images[k : min(k + chunk, len(images))])).to(device))) for k in range(n_fit, len(images), chunk)]
     encoder.train(was)
     p, t, mean = torch.cat(preds), targets[n_fit:], targets[:n_fit].mean(0)
-    return {"holdout_mae_m": float((p - t).abs().mean()) * spec.SCAN_CAP_M,
+    return {"holdout_mae_m": float((p - t).abs().mean()) * cap_m,
             "holdout_r2": 1.0 - float(((p - t) ** 2).sum()) / max(float(((t - mean) ** 2).sum()), 1e-12)}
 
 
@@ -156,6 +164,9 @@ def train(cfg: EncoderConfig) -> dict:
             raise ValueError(f"--init-from {cfg.init_from}: a {src.get('kind')!r} checkpoint, not an encoder")
         encoder.load_state_dict(src["model"])
     encoder = encoder.to(device)
+    bf16 = cfg.precision == "bf16"
+    if bf16:
+        encoder = encoder.to(memory_format=torch.channels_last)
     head, targets, n_fit = None, None, len(images)
     if cfg.aux_weight > 0:
         from train.encoder_refit import load_scans, scan_targets
@@ -163,7 +174,7 @@ def train(cfg: EncoderConfig) -> dict:
         _, scans = load_scans(Path(cfg.images), cfg.scans, len(images))
         if not 0 < cfg.holdout < len(images) - 1:
             raise ValueError(f"--holdout {cfg.holdout}: must leave images to fit among {len(images)}")
-        targets, n_fit = scan_targets(scans).to(device), len(images) - cfg.holdout
+        targets, n_fit = scan_targets(scans, cfg.aux_cap_m).to(device), len(images) - cfg.holdout
         head = torch.nn.Linear(spec.FEATURES, spec.SCAN_BINS).to(device)
     params = list(encoder.parameters()) + (list(head.parameters()) if head is not None else [])
     opt = torch.optim.Adam(params, lr=cfg.lr)
@@ -223,12 +234,13 @@ def train(cfg: EncoderConfig) -> dict:
         vj = augment_batch(aug, preprocess(np.ascontiguousarray(images[j])).to(device)) if cfg.negatives == "separate" else None
         _sync(device)
         t1 = time.perf_counter()
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+            x = torch.cat([v1, v2] if vj is None else [v1, v2, vj])
+            z = encoder(x.contiguous(memory_format=torch.channels_last) if bf16 else x).float()
         if vj is None:
-            z = encoder(torch.cat([v1, v2]))
             z_i, z_i2 = z[: cfg.batch_size], z[cfg.batch_size :]
             z_j = torch.roll(z_i2, 1, dims=0)
         else:
-            z = encoder(torch.cat([v1, v2, vj]))
             z_i, z_i2, z_j = z.split(cfg.batch_size)
         loss, pos, neg = contrastive_loss(z_i, z_i2, z_j)
         eq8 = loss
@@ -262,7 +274,7 @@ def train(cfg: EncoderConfig) -> dict:
         if step % cfg.checkpoint_every == 0 or time.perf_counter() - last_save >= 60.0 * cfg.checkpoint_minutes:
             wall = time.perf_counter() - t_start
             if head is not None:
-                last.update(holdout_scan_error(encoder, head, images, targets, n_fit, device))
+                last.update(holdout_scan_error(encoder, head, images, targets, n_fit, device, cap_m=cfg.aux_cap_m))
                 for k in ("holdout_mae_m", "holdout_r2"):
                     writer.add_scalar(f"holdout/{k}", last[k], step)
             save(last)
@@ -270,7 +282,7 @@ def train(cfg: EncoderConfig) -> dict:
     bar.close()
     wall = time.perf_counter() - t_start
     if head is not None:
-        last.update(holdout_scan_error(encoder, head, images, targets, n_fit, device))
+        last.update(holdout_scan_error(encoder, head, images, targets, n_fit, device, cap_m=cfg.aux_cap_m))
     save(last)
     writer.close()
     n = max(timing["steps"], 1)
@@ -283,6 +295,7 @@ def train(cfg: EncoderConfig) -> dict:
         "fwd_bwd_s_per_batch": round(timing["fwd_bwd_s"] / n, 4),
         "batch_size": cfg.batch_size,
         "negatives": cfg.negatives,
+        "precision": cfg.precision,
         **last,
     }
     write_json(out / "summary.json", summary)

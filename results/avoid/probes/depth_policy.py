@@ -13,6 +13,8 @@ BINS, WIN, CAP = 32, 5, 15.0
 import os
 MARGIN = float(os.environ.get("MARGIN", "0.5"))
 SEEN = int(os.environ["SEEN"]) if os.environ.get("SEEN") else None
+ACTS = os.environ.get("ACTS") == "1"  # append the one-hot action taken before each frame (ego-motion)
+FEAT = BINS + (5 if ACTS else 0)
 torch.set_num_threads(1)
 
 def scan(env):
@@ -23,7 +25,7 @@ def scan(env):
 class Net(torch.nn.Module):
     def __init__(s):
         super().__init__()
-        s.f = torch.nn.Sequential(torch.nn.Linear(BINS * WIN, 256), torch.nn.ReLU(), torch.nn.Linear(256, 256), torch.nn.ReLU(), torch.nn.Linear(256, 5))
+        s.f = torch.nn.Sequential(torch.nn.Linear(FEAT * WIN, 256), torch.nn.ReLU(), torch.nn.Linear(256, 256), torch.nn.ReLU(), torch.nn.Linear(256, 5))
     def forward(s, x):
         return s.f(x.reshape(x.shape[0], -1))
 
@@ -34,8 +36,11 @@ def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
         env.reset(int(s))
         win = None
         succ = False
+        prev = np.zeros(5, np.float32)
         for t in range(50):
             z = scan(env)
+            if ACTS:
+                z = np.concatenate([z, prev])
             win = np.repeat(z[None], WIN, 0) if win is None else np.concatenate([win[1:], z[None]])
             v = np.asarray(env.expert_values(margin_m=MARGIN, seen_frames=SEEN), np.float32)
             if label:
@@ -46,6 +51,7 @@ def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
                 with torch.no_grad():
                     a = int(net(torch.from_numpy(win[None].astype(np.float32))).argmax())
             _, r, term, trunc, info = env.step(a)
+            prev = np.eye(5, dtype=np.float32)[a]
             if term:
                 break
             if trunc:
