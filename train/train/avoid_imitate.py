@@ -129,7 +129,7 @@ def fly(envs: list, seeds: Sequence[int], encoder, net: networks.QNet | None, rn
     with torch.no_grad():
         while any(sl is not None for sl in slots):
             live = [k for k, sl in enumerate(slots) if sl is not None]
-            z = encoder.encoder(preprocess(np.stack([slots[k]["obs"] for k in live]))).numpy()
+            z = encoder.encoder(preprocess(np.stack([slots[k]["obs"] for k in live])).contiguous(memory_format=torch.channels_last)).numpy()
             wins = []
             for k, f in zip(live, z):
                 sl = slots[k]

@@ -76,7 +76,9 @@ class FrozenEncoder:
 
     def __init__(self, encoder: torch.nn.Module, source: str, device: str = "cpu") -> None:
         self.device = torch.device(device)
-        self.encoder = encoder.to(self.device).eval()
+        # channels-last: 1.23x faster fp32 convs on this CPU (1.35 s vs 1.67 s for 24 images at
+        # 1 thread), features within 3e-5 of the default layout (tract/onnxruntime parity is 1e-4)
+        self.encoder = encoder.to(self.device).to(memory_format=torch.channels_last).eval()
         for p in self.encoder.parameters():
             p.requires_grad_(False)
         self.source = source
@@ -88,7 +90,7 @@ class FrozenEncoder:
         import time
 
         t0 = time.perf_counter()
-        z = self.encoder(preprocess(image).to(self.device))[0].cpu().numpy().astype(np.float32)
+        z = self.encoder(preprocess(image).to(self.device).contiguous(memory_format=torch.channels_last))[0].cpu().numpy().astype(np.float32)
         self.seconds += time.perf_counter() - t0
         self.calls += 1
         return z
