@@ -130,6 +130,21 @@ def test_encoder_in_bf16_trains_and_its_gradient_step_follows_the_fp32_one(work,
     assert deltas["bf16"].abs().max() > 0 and cos > 0.9, cos
 
 
+def test_encoder_starts_from_an_exported_onnx_with_its_weights(work, images, encoder_ckpt):
+    """--init-from encoder.onnx: step 0 is the exported model's weights (fp16-stored, so within
+    fp16 rounding of the checkpoint it was exported from)."""
+    out = work / "exp-enc"
+    assert export.main(["--init", "checkpoint", "--models", "encoder", "--checkpoint", str(encoder_ckpt), "--out", str(out)]) == 0
+    argv = ["--images", str(images), "--steps", "1", "--batch-size", "3", "--negatives", "shifted", "--lr", "0",
+            "--init-from", str(out / "encoder.onnx"), "--run-root", str(work / "runs"), "--run-name", "enc-from-onnx"]
+    assert train_encoder.main(argv) == 0
+    got, want = load_checkpoint(work / "runs" / "enc-from-onnx")["model"], load_checkpoint(encoder_ckpt)["model"]
+    for k in want:
+        assert torch.allclose(got[k], want[k], rtol=1e-3, atol=1e-4), k
+    with pytest.raises(FileNotFoundError, match="--init-from"):
+        train_encoder.main([*argv[:-4], "--init-from", str(out / "missing.onnx"), "--run-root", str(work / "runs"), "--run-name", "x"])
+
+
 def test_scan_targets_cap_the_near_field_and_refuse_a_cap_beyond_the_scans():
     from train.encoder_refit import scan_targets
 

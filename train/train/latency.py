@@ -80,7 +80,7 @@ def _onnx_weights(path: Path) -> tuple[Any, dict[str, np.ndarray]]:
     return model.graph, values
 
 
-def _torch_encoder_from_onnx(path: Path):
+def torch_encoder_from_onnx(path: Path):
     """``networks.Encoder`` with the convolution and FC weights of ``path``."""
     import torch
 
@@ -170,7 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     window = np.random.default_rng(cfg.seed + 1).random((1, 5, 256), dtype=np.float32)
     per_round = max(1, cfg.iterations // cfg.rounds)
 
-    tenc = _torch_encoder_from_onnx(models / "encoder.onnx")
+    tenc = torch_encoder_from_onnx(models / "encoder.onnx")
     tpol = _torch_policy_from_onnx(models / "avoid_policy.onnx")
     torch_parity = {
         "encoder": _reference_error(tenc, models / "encoder.onnx", "image", "features"),

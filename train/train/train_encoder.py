@@ -64,7 +64,9 @@ class EncoderConfig:
     """he: He-normal convs and a scaled FC (networks.he_init_encoder); torch: PyTorch's default,
     under which Table 2's depth collapses every feature to the same value (eq. 8 stuck at 1)"""
     init_from: Path | None = None
-    """start from this encoder checkpoint's weights instead of --init (a new run's step 0)"""
+    """start from this encoder checkpoint's weights instead of --init (a new run's step 0), or
+    from an exported encoder.onnx (its fp16-stored weights restored to fp32: how a shipped
+    encoder is trained further once its run folder is gone)"""
     aux_weight: float = 0.0
     """weight of the auxiliary range-scan loss, MSE(head(z), scan / 15 m) on the clean image's
     features (a stated deviation from 3.3, see train.encoder_refit); 0: eq. 8 alone (the paper).
@@ -158,7 +160,13 @@ def train(cfg: EncoderConfig) -> dict:
     encoder = networks.Encoder()
     if cfg.init == "he":
         networks.he_init_encoder(encoder)
-    if cfg.init_from is not None:
+    if cfg.init_from is not None and Path(cfg.init_from).suffix == ".onnx":
+        from train.latency import torch_encoder_from_onnx
+
+        if not Path(cfg.init_from).exists():
+            raise FileNotFoundError(f"--init-from {cfg.init_from}: no such file (an exported encoder.onnx or an encoder checkpoint)")
+        encoder.load_state_dict(torch_encoder_from_onnx(Path(cfg.init_from)).state_dict())
+    elif cfg.init_from is not None:
         src = load_checkpoint(cfg.init_from)
         if src.get("kind") != "encoder":
             raise ValueError(f"--init-from {cfg.init_from}: a {src.get('kind')!r} checkpoint, not an encoder")
