@@ -21,9 +21,10 @@ from find_family_seeds import FAMILIES, TEST_MODELS, fly, problems, shipped_mode
 
 # Chosen by `hil-tests/find_family_seeds.py --models onnx-models` (the first evaluation seed,
 # from 1,000,000 up, on which the shipped models survive 50 decisions in the SITL). The shipped
-# avoidance policy (session 5, `results/avoid/`) scores 0.427 in eval-avoid (forest 0.76, dense
-# 0.34, urban 0.18), so it does not survive every seed: it survived forest and dense 1,000,000 at
-# the first try, urban 1,000,001 after a collision on 1,000,000. These flights guard that the
+# avoidance policy (session 10, `results/avoid/`) scores 0.833 in eval-avoid (forest 0.86, dense
+# 0.84, urban 0.80), so it does not survive every seed: it survived forest and dense 1,000,000 at
+# the first try, urban 1,000,001 after a collision on 1,000,000 (the search gave the same seeds
+# for the session-5 models). These flights guard that the
 # trained stack (runtime, models, link, camera, SITL dynamics) still flies what it flew; the success
 # rate over 100 such flights is `hil-tests/sitl_success_rate.py`'s job. Shipping new models
 # changes the flights: rerun the search then and update the seeds.
