@@ -1,11 +1,10 @@
-# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k)
+# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k, ACTS=1, LOSS=set|soft|tier, TEMP, TIERW, HID, SHARE)
 """Feasibility probe (not shipped): how well can a camera-FOV policy with PERFECT perception do on
 QuadAvoid-v0? Input: per-frame depth scan (min depth over the horizon band rows 96..124, min-pooled
 into 32 column bins of the 90 deg camera), window of the last 5 scans; labels: the privileged
 expert, set cross-entropy, DAgger. Same seeds scheme as avoid-imitate; validation 900,100..900,249."""
 import json, sys, time
 import numpy as np, torch, quadsim
-sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[3] / "train"))
 from train.plan_imitate import set_cross_entropy
 
 FAM = ("forest", "dense", "urban")
@@ -14,6 +13,11 @@ import os
 MARGIN = float(os.environ.get("MARGIN", "0.5"))
 SEEN = int(os.environ["SEEN"]) if os.environ.get("SEEN") else None
 ACTS = os.environ.get("ACTS") == "1"  # append the one-hot action taken before each frame (ego-motion)
+LOSS = os.environ.get("LOSS", "set")  # set | soft | tier
+TEMP = float(os.environ.get("TEMP", "0.1"))
+TIERW = float(os.environ.get("TIERW", "4"))
+HID = int(os.environ.get("HID", "256"))
+SHARE = float(os.environ.get("SHARE", "0.2"))
 FEAT = BINS + (5 if ACTS else 0)
 torch.set_num_threads(1)
 
@@ -25,7 +29,7 @@ def scan(env):
 class Net(torch.nn.Module):
     def __init__(s):
         super().__init__()
-        s.f = torch.nn.Sequential(torch.nn.Linear(FEAT * WIN, 256), torch.nn.ReLU(), torch.nn.Linear(256, 256), torch.nn.ReLU(), torch.nn.Linear(256, 5))
+        s.f = torch.nn.Sequential(torch.nn.Linear(FEAT * WIN, HID), torch.nn.ReLU(), torch.nn.Linear(HID, HID), torch.nn.ReLU(), torch.nn.Linear(HID, 5))
     def forward(s, x):
         return s.f(x.reshape(x.shape[0], -1))
 
@@ -37,12 +41,16 @@ def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
         win = None
         succ = False
         prev = np.zeros(5, np.float32)
+        trace = []
         for t in range(50):
             z = scan(env)
             if ACTS:
                 z = np.concatenate([z, prev])
             win = np.repeat(z[None], WIN, 0) if win is None else np.concatenate([win[1:], z[None]])
             v = np.asarray(env.expert_values(margin_m=MARGIN, seen_frames=SEEN), np.float32)
+            if not label:
+                v5 = np.asarray(env.expert_values(margin_m=MARGIN, seen_frames=5), np.float32)
+                v1 = np.asarray(env.expert_values(margin_m=MARGIN, seen_frames=1), np.float32)
             if label:
                 X.append(win.copy()); Y.append(v)
             if net is None or rng.random() < share:
@@ -50,6 +58,8 @@ def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
             else:
                 with torch.no_grad():
                     a = int(net(torch.from_numpy(win[None].astype(np.float32))).argmax())
+            if not label:
+                trace.append((v, v5, v1, a))
             _, r, term, trunc, info = env.step(a)
             prev = np.eye(5, dtype=np.float32)[a]
             if term:
@@ -57,8 +67,32 @@ def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
             if trunc:
                 succ = True
                 break
-        recs.append({"seed": int(s), "family": FAM[s % 3], "success": succ})
+        recs.append({"seed": int(s), "family": FAM[s % 3], "success": succ, "trace": trace})
     return X, Y, recs
+
+def fatal(net, Xa, Ya):
+    with torch.no_grad():
+        a = net(Xa).argmax(-1).numpy()
+    fl = np.floor(Ya)
+    return float((fl[np.arange(len(a)), a] < fl.max(-1)).mean())
+
+def diag(recs, K=5):
+    """Failed flights: was some decision in the last K fatal by the privileged expert, and did the
+    visible-only experts (5 frames, 1 frame) see it as fatal too?"""
+    out = {"failed": 0, "fatal_priv": 0, "fatal_seen5": 0, "fatal_seen1": 0, "no_fatal": 0, "decisions_fatal_priv_all": 0, "decisions_all": 0}
+    for r in recs:
+        for v, v5, v1, a in r["trace"]:
+            out["decisions_all"] += 1
+            out["decisions_fatal_priv_all"] += int(np.floor(v[a]) < np.floor(v).max())
+        if r["success"]:
+            continue
+        out["failed"] += 1
+        last = r["trace"][-K:]
+        fp = any(np.floor(v[a]) < np.floor(v).max() for v, _, _, a in last)
+        f5 = any(np.floor(v5[a]) < np.floor(v5).max() for _, v5, _, a in last)
+        f1 = any(np.floor(v1[a]) < np.floor(v1).max() for _, _, v1, a in last)
+        out["fatal_priv"] += fp; out["fatal_seen5"] += f5; out["fatal_seen1"] += f1; out["no_fatal"] += not fp
+    return out
 
 def sr(recs):
     per = {f: np.mean([r["success"] for r in recs if r["family"] == f]) for f in FAM if any(r["family"] == f for r in recs)}
@@ -72,18 +106,30 @@ def main():
     for rd in range(rounds):
         t0 = time.time()
         s0 = rd * per_round
-        x, y, recs = fly(range(s0, s0 + per_round), None if rd == 0 else net, rng, noise=0.2, share=0.2)
+        x, y, recs = fly(range(s0, s0 + per_round), None if rd == 0 else net, rng, noise=0.2, share=SHARE)
         X += x; Y += y
         Xa, Ya = torch.from_numpy(np.stack(X).astype(np.float32)), np.stack(Y)
         ok = torch.from_numpy(Ya >= Ya.max(-1, keepdims=True) - tol)
+        fl = np.floor(Ya); alive = torch.from_numpy(fl >= fl.max(-1, keepdims=True))
+        soft = torch.softmax(torch.from_numpy(Ya / TEMP), -1)
         tf = time.time()
         for u in range(updates):
             i = torch.from_numpy(rng.integers(len(Xa), size=128))
-            loss, agree = set_cross_entropy(net(Xa[i]), ok[i], 4.0)
+            q = net(Xa[i])
+            if LOSS == "set":
+                loss, agree = set_cross_entropy(q, ok[i], 4.0)
+            elif LOSS == "soft":
+                loss = -(soft[i] * torch.log_softmax(q, -1)).sum(-1).mean()
+                agree = ok[i].gather(1, q.argmax(-1, keepdim=True)).float().mean()
+            else:
+                l1, agree = set_cross_entropy(q, ok[i], 1.0)
+                l2, _ = set_cross_entropy(q, alive[i], 1.0)
+                loss = l1 + TIERW * l2
             opt.zero_grad(); loss.backward(); opt.step()
         tu = time.time()
         _, _, vrec = fly(range(900_100, 900_100 + val_n), net, rng, label=False)
-        print(json.dumps({"round": rd, "states": len(Xa), "train_flight_sr": sr(recs)[0], "agree": round(float(agree), 3),
-                          "val_sr": sr(vrec), "fly_s": round(tf - t0, 1), "upd_s": round(tu - tf, 1), "val_s": round(time.time() - tu, 1)}), flush=True)
+        print(json.dumps({"round": rd, "states": len(Xa), "train_flight_sr": sr(recs)[0], "agree": round(float(agree), 3), "fatal_val": round(fatal(net, Xa, Ya), 3),
+                          "val_sr": sr(vrec), "diag": diag(vrec), "fly_s": round(tf - t0, 1), "upd_s": round(tu - tf, 1), "val_s": round(time.time() - tu, 1)}), flush=True)
 
+print(json.dumps({k: os.environ.get(k) for k in ('LOSS','TEMP','TIERW','HID','SHARE','ACTS','SEEN')}), flush=True)
 main()
