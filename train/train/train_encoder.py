@@ -82,7 +82,8 @@ class EncoderConfig:
     precision: Literal["fp32", "bf16"] = "fp32"
     """bf16: the encoder's forward and backward under bfloat16 autocast, channels-last (weights,
     Adam state and the losses stay fp32). On this machine's AMX cores that is ~6x faster per
-    image (fwd+bwd 0.032 s against 0.197 s, batch 16, 1 thread). The exported model is fp32
+    image (fwd+bwd 0.032 s against 0.197 s, batch 16, 1 thread) and per step (1.15 s against
+    7.74 s, batch 32, 2 threads). The exported model is fp32
     either way; fp32 here is the reference path"""
     aux_init_images: int = 1000
     """with --aux-weight: the head starts as the ridge readout of the starting encoder's features
