@@ -188,6 +188,56 @@ mod tests {
         assert!(v.iter().all(|x| *x >= 48.0), "all 48 model steps survived: {v:?}");
     }
 
+    /// The scenario reflected in the north axis (east -> -east, rectangle yaw -> -yaw).
+    fn mirrored(s: &Scenario) -> Scenario {
+        let mut m = s.clone();
+        for o in &mut m.obstacles {
+            o.footprint = match o.footprint {
+                Footprint::Circle { x, y, r } => Footprint::Circle { x, y: -y, r },
+                Footprint::Rect { x, y, hx, hy, yaw } => Footprint::Rect { x, y: -y, hx, hy, yaw: -yaw },
+            };
+        }
+        m
+    }
+
+    #[test]
+    fn mirroring_the_world_left_right_swaps_the_values_of_opposite_yaw_rates() {
+        // What `avoid-imitate --mirror` relies on: the expert's labels of a mirrored flight are
+        // its labels with +r and -r exchanged. Checked on generated scenarios of every family
+        // at states near their obstacles, heading and turning either way.
+        let cfg = ExpertConfig::default();
+        let swap = [0usize, 2, 1, 4, 3];
+        for (i, a) in AVOID_ACTIONS.iter().enumerate() {
+            assert_eq!(AVOID_ACTIONS[swap[i]].yaw_rate_rps, -a.yaw_rate_rps);
+        }
+        let mut checked = 0;
+        for family in [crate::world::Family::Forest, crate::world::Family::Dense, crate::world::Family::Urban] {
+            for seed in 0..4u64 {
+                let s = Scenario::generate(family, seed);
+                let m = mirrored(&s);
+                for k in 0..6 {
+                    let (n, e) = (-12.0 + 4.0 * k as f32, 1.5 * (k as f32 - 2.5));
+                    let (yaw, r) = (0.3 * (k as f32 - 2.0), 0.25 * ((k % 3) as f32 - 1.0));
+                    let state = |e: f32, yaw: f32, r: f32| VehicleState {
+                        position_ned_m: [n, e, -1.5],
+                        velocity_ned_mps: [2.0 * yaw.cos(), 2.0 * yaw.sin(), 0.0],
+                        attitude_wxyz: [1.0, 0.0, 0.0, 0.0],
+                        euler_rad: [0.0, 0.0, yaw],
+                        body_rates_rps: [0.0, 0.0, r],
+                        landed: false,
+                    };
+                    let v = cfg.action_values(&s, &state(e, yaw, r));
+                    let vm = cfg.action_values(&m, &state(-e, -yaw, -r));
+                    for a in 0..AVOID_ACTIONS_N {
+                        assert!((vm[swap[a]] - v[a]).abs() < 0.02, "{family:?} seed {seed} state {k}: {v:?} mirrored gives {vm:?}");
+                    }
+                    checked += usize::from(v.iter().any(|x| *x < v[best_action(&v)] - 0.02));
+                }
+            }
+        }
+        assert!(checked >= 5, "only {checked} states where some action is worse: the check saw no obstacles");
+    }
+
     #[test]
     fn a_pole_dead_ahead_and_slightly_right_makes_the_expert_turn_left() {
         // Pole 5 m north, 0.3 m east: straight on hits it; turning left (negative FRD yaw rate) is clear.

@@ -191,6 +191,41 @@ def test_mirror_augmentation_matches_the_labels_of_the_mirrored_map(sim):
     assert agree >= 0.98 * len(ends), f"only {agree} of {len(ends)} mirrored states keep the permuted optimal set"
 
 
+def test_avoid_imitate_mirror_stores_the_flipped_images_features_with_left_and_right_swapped(sim):
+    """--mirror: each training flight is stored twice, the second trajectory holding the features
+    of the left-right flipped camera images and the expert values with +r and -r exchanged (the
+    Rust test mirroring_the_world_left_right_swaps_the_values_of_opposite_yaw_rates shows that
+    is what the expert says of the mirrored world). Validation flights are not mirrored."""
+    import torch
+
+    from train import avoid_imitate as ai
+    from train import simenv
+    from train.vision import load_frozen_encoder, preprocess
+
+    assert ai.mirror_permutation().tolist() == [0, 2, 1, 4, 3]
+    shipped = Path(__file__).resolve().parents[2] / "onnx-models" / "encoder.onnx"
+    enc = load_frozen_encoder(shipped, 0)  # the shipped encoder (a random one barely tells a flip apart)
+    assert enc.source == str(shipped)
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        load_frozen_encoder(sim / "missing-encoder.onnx", 0)
+    env = simenv.make("QuadAvoid-v0", family="dense")
+    obs0, _ = env.reset(seed=600_001)
+    (r,) = ai.fly([env], [600_001], enc, None, np.random.default_rng(0), noise=0.3, mirror=True)
+    assert r["mirror_features"].shape == r["features"].shape
+    with torch.no_grad():
+        want = enc.encoder(preprocess(np.ascontiguousarray(obs0[:, ::-1]))).numpy()[0]
+    assert np.abs(r["mirror_features"][0].astype(np.float32) - want).max() < 2e-3  # float16 storage
+    assert np.abs(r["mirror_features"][0].astype(np.float32) - r["features"][0].astype(np.float32)).max() > 1e-2
+    data = ai.Dataset()
+    data.add([r])
+    n = r["decisions"]
+    assert len(data) == 2 * n and data.traj_start[n] == n
+    assert np.array_equal(data.values[n:], r["values"][:, [0, 2, 1, 4, 3]])
+    assert np.array_equal(data.features[n:], r["mirror_features"])
+    (v,) = ai.fly([env], [600_001], enc, None, np.random.default_rng(0), label=False, mirror=True)
+    assert "mirror_features" not in v and "features" not in v
+
+
 def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(sim, capsys):
     """avoid-imitate: the expert's flights carry one feature row and one value row per decision;
     windows are padded with the flight's first feature (the runtime rule); a tiny run resumes

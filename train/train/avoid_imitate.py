@@ -22,6 +22,7 @@ training flights use ``seed_start ..`` (below 900,000), validation ``val_seed_st
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,7 +46,8 @@ class AvoidImitateConfig:
     """Imitate the privileged avoidance expert (DART + DAgger) on frozen encoder features."""
 
     encoder_checkpoint: Path | None = None
-    """encoder checkpoint from `python -m train encoder`; None: a seeded random encoder (smoke tests)"""
+    """encoder checkpoint from `python -m train encoder`, or an exported encoder.onnx (the shipped one:
+    the fp16-stored weights the runtime flies); None: a seeded random encoder (smoke tests)"""
     algo: Literal["dqn", "d3qn", "drqn", "d3rqn"] = "d3rqn"
     """network: D3RQN (Table 3) or a baseline with the same layer count (4.2.2)"""
     seed: int = 1
@@ -97,9 +99,27 @@ class AvoidImitateConfig:
     the net (DAgger) on seeds after seed_start + flights_per_round"""
     env_id: str = "QuadAvoid-v0"
     """Gymnasium env id"""
+    keep_rounds: bool = False
+    """also keep each round's checkpoint as checkpoint_round<k>.pt (to pick one on more flights)"""
+    mirror: bool = False
+    """also store every training flight mirrored left-right: the image flipped, the expert's
+    values of +r and -r yaw rate swapped (the scenario families are symmetric, the sun is drawn
+    at random). Doubles the states for one more encoder pass per decision"""
 
 
 # ---------------------------------------------------------------- flights
+
+
+def mirror_permutation() -> np.ndarray:
+    """Index of the Table 4 action with the opposite yaw rate, per action: the action a left-right
+    mirrored world asks for (``[0, 2, 1, 4, 3]`` for Table 4's order)."""
+    rates = [a["yaw_rate_rps"] for a in spec.AVOID_ACTIONS]
+    perm = []
+    for a in spec.AVOID_ACTIONS:
+        if a["forward_mps"] != spec.AVOID_ACTIONS[0]["forward_mps"] or -a["yaw_rate_rps"] not in rates:
+            raise ValueError(f"action table has no mirror of {a}")
+        perm.append(rates.index(-a["yaw_rate_rps"]))
+    return np.asarray(perm, np.int64)
 
 
 def _expert_values(env) -> np.ndarray:
@@ -107,12 +127,14 @@ def _expert_values(env) -> np.ndarray:
 
 
 def fly(envs: list, seeds: Sequence[int], encoder, net: networks.QNet | None, rng: np.random.Generator,
-        noise: float = 0.0, expert_share: float = 0.0, label: bool = True, desc: str = "flights") -> list[dict]:
+        noise: float = 0.0, expert_share: float = 0.0, label: bool = True, desc: str = "flights",
+        mirror: bool = False) -> list[dict]:
     """Fly ``seeds`` (``len(envs)`` at a time, family from the env of slot ``k % len(envs)``),
     one batched encoder pass per decision. ``net=None``: the expert flies (random action with
     probability ``noise``); otherwise the net flies greedily on its 5-feature window (the expert
     with probability ``expert_share``). Returns per flight: seed, family, success, decisions,
-    return, and (``label``) features ``[T, 256]`` float16 and expert values ``[T, 5]``."""
+    return, and (``label``) features ``[T, 256]`` float16 and expert values ``[T, 5]``; with
+    ``mirror`` (and ``label``) also ``mirror_features``, the features of the flipped images."""
     out: list[dict] = []
     queue = list(seeds)
     slots: list[dict | None] = [None] * len(envs)
@@ -121,7 +143,7 @@ def fly(envs: list, seeds: Sequence[int], encoder, net: networks.QNet | None, rn
     def start(k: int) -> None:
         s = queue.pop(0)
         obs, info = envs[k].reset(seed=int(s))
-        slots[k] = {"seed": int(s), "family": info.get("family"), "obs": obs, "feats": [], "values": [], "ret": 0.0, "win": None}
+        slots[k] = {"seed": int(s), "family": info.get("family"), "obs": obs, "feats": [], "mfeats": [], "values": [], "ret": 0.0, "win": None}
 
     for k in range(len(envs)):
         if queue:
@@ -129,7 +151,14 @@ def fly(envs: list, seeds: Sequence[int], encoder, net: networks.QNet | None, rn
     with torch.no_grad():
         while any(sl is not None for sl in slots):
             live = [k for k, sl in enumerate(slots) if sl is not None]
-            z = encoder.encoder(preprocess(np.stack([slots[k]["obs"] for k in live])).contiguous(memory_format=torch.channels_last)).numpy()
+            imgs = np.stack([slots[k]["obs"] for k in live])
+            if mirror and label:
+                imgs = np.concatenate([imgs, imgs[:, :, ::-1]])
+            z = encoder.encoder(preprocess(np.ascontiguousarray(imgs)).contiguous(memory_format=torch.channels_last)).numpy()
+            if mirror and label:
+                z, zm = z[: len(live)], z[len(live):]
+                for k, f in zip(live, zm):
+                    slots[k]["mfeats"].append(f.astype(np.float16))
             wins = []
             for k, f in zip(live, z):
                 sl = slots[k]
@@ -157,6 +186,8 @@ def fly(envs: list, seeds: Sequence[int], encoder, net: networks.QNet | None, rn
                     if label:
                         rec["features"] = np.stack(sl["feats"])
                         rec["values"] = np.stack(sl["values"])
+                        if mirror:
+                            rec["mirror_features"] = np.stack(sl["mfeats"])
                     out.append(rec)
                     bar.update(1)
                     slots[k] = None
@@ -204,11 +235,18 @@ class Dataset(ArrayStore):
         return len(self.values)
 
     def add(self, flights: list[dict]) -> None:
+        """Append each flight as one trajectory, and its mirror image as another when the flight
+        carries ``mirror_features`` (values of +r and -r swapped)."""
+        perm = mirror_permutation()
         for f in flights:
-            n0 = len(self)
-            self.features = np.concatenate([self.features, f["features"]])
-            self.values = np.concatenate([self.values, f["values"]])
-            self.traj_start = np.concatenate([self.traj_start, np.full(len(f["values"]), n0, np.int64)])
+            trajs = [(f["features"], f["values"])]
+            if "mirror_features" in f:
+                trajs.append((f["mirror_features"], f["values"][:, perm]))
+            for feats, vals in trajs:
+                n0 = len(self)
+                self.features = np.concatenate([self.features, feats])
+                self.values = np.concatenate([self.values, vals])
+                self.traj_start = np.concatenate([self.traj_start, np.full(len(vals), n0, np.int64)])
 
     def correct(self, idx: np.ndarray, tol: float) -> np.ndarray:
         v = self.values[idx]
@@ -293,7 +331,8 @@ def train(cfg: AvoidImitateConfig) -> dict:
             s0 = cfg.seed_start + rounds_done * cfg.flights_per_round
             t0 = time.perf_counter()
             flights = fly(envs, range(s0, s0 + cfg.flights_per_round), encoder, None if rounds_done == 0 else net, rng,
-                          noise=cfg.noise, expert_share=cfg.dagger_expert_share, desc=f"round {rounds_done} flights")
+                          noise=cfg.noise, expert_share=cfg.dagger_expert_share, desc=f"round {rounds_done} flights",
+                          mirror=cfg.mirror)
             timings["fly_s"] += time.perf_counter() - t0
             data.add(flights)
             data.save(data_path)
@@ -330,6 +369,8 @@ def train(cfg: AvoidImitateConfig) -> dict:
                 f.write(f"{update},{val['return']:.4f},{val['success']:.4f},{agree_ema:.4f},{len(data)}\n")
             print(json.dumps({"round": rounds_done, "update": update, "states": len(data), "agreement": round(agree_ema, 4), **val}))
         checkpoint()
+        if cfg.keep_rounds:
+            shutil.copyfile(ckpt_path, run / f"checkpoint_round{rounds_done}.pt")
     writer.close()
     for env in envs:
         env.close()

@@ -4,6 +4,7 @@ contrastive loss of eq. 8."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -112,7 +113,8 @@ def weights_digest(state_dict: dict) -> str:
 
 
 def load_frozen_encoder(checkpoint, seed: int, device: str = "cpu") -> FrozenEncoder:
-    """From an ``encoder`` checkpoint, or a seeded random encoder when ``checkpoint`` is None."""
+    """From an ``encoder`` checkpoint or an exported ``encoder.onnx``, or a seeded random encoder
+    when ``checkpoint`` is None."""
     from train.common import load_checkpoint
     from train.networks import Encoder
 
@@ -120,6 +122,12 @@ def load_frozen_encoder(checkpoint, seed: int, device: str = "cpu") -> FrozenEnc
     enc = Encoder()
     if checkpoint is None:
         return FrozenEncoder(enc, f"random(seed={seed})", device)
+    if Path(checkpoint).suffix == ".onnx":  # a shipped encoder.onnx: the weights the runtime flies
+        from train.latency import torch_encoder_from_onnx
+
+        if not Path(checkpoint).exists():
+            raise FileNotFoundError(f"{checkpoint}: no such file (an exported encoder.onnx or an encoder checkpoint)")
+        return FrozenEncoder(torch_encoder_from_onnx(Path(checkpoint)), str(checkpoint), device)
     ckpt = load_checkpoint(checkpoint)
     if ckpt.get("kind") != "encoder":
         raise ValueError(f"{checkpoint}: an {ckpt.get('kind')!r} checkpoint, not an encoder (train one with `python -m train encoder`)")
