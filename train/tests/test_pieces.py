@@ -220,3 +220,18 @@ def test_plan_imitate_cosine_schedule_starts_at_lr_ends_at_lr_final_and_is_const
     assert all(a >= b for a, b in zip(rates, rates[1:]))  # monotone: a resumed run never jumps back up
     assert learning_rate(ImitateConfig(lr=3e-4), 77) == 3e-4
 
+
+
+def test_paired_outcomes_count_discordant_flights_by_seed_and_give_mcnemars_exact_p():
+    from train.report import paired_outcomes
+
+    a = [{"seed": s, "success": s % 2 == 0} for s in range(10)]  # 0 2 4 6 8
+    b = [{"seed": s, "success": s < 3} for s in range(9, -1, -1)]  # 0 1 2, listed in another order
+    r = paired_outcomes(a, b)
+    assert (r["flights"], r["both"], r["only_a"], r["only_b"], r["neither"]) == (10, 2, 3, 1, 4)
+    assert r["mcnemar_p"] == pytest.approx(2 * (1 + 4) / 16)  # binomial(4, 1/2): P(X <= 1) twice
+    assert paired_outcomes(a, a)["mcnemar_p"] == 1.0
+    assert paired_outcomes([{"seed": 0, "success": True}] * 1 + [{"seed": k, "success": True} for k in range(1, 8)],
+                           [{"seed": k, "success": False} for k in range(8)])["mcnemar_p"] == pytest.approx(2 / 256)
+    with pytest.raises(ValueError, match="share no scenario seed"):
+        paired_outcomes(a, [{"seed": 99, "success": True}])

@@ -122,3 +122,34 @@ def learning_curve_png(curves: dict[str, Path], out: Path, title: str, smooth: i
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def paired_outcomes(a: Sequence[dict], b: Sequence[dict]) -> dict:
+    """Two evaluations of the same scenarios compared flight by flight (``flights`` of
+    eval-avoid's results.json, matched by seed): how many both, neither, only ``a`` and only
+    ``b`` succeed, and McNemar's exact two-sided p on the discordant pairs. At 150 flights two
+    rates 0.05 apart are often noise; the discordant pairs say whether they are."""
+    from math import comb
+
+    sa = {int(f["seed"]): bool(f["success"]) for f in a}
+    sb = {int(f["seed"]): bool(f["success"]) for f in b}
+    seeds = sorted(set(sa) & set(sb))
+    if not seeds:
+        raise ValueError("the two evaluations share no scenario seed: evaluate both on the same --seed-start and --episodes")
+    both = sum(sa[s] and sb[s] for s in seeds)
+    only_a = sum(sa[s] and not sb[s] for s in seeds)
+    only_b = sum(sb[s] and not sa[s] for s in seeds)
+    n = only_a + only_b
+    p = min(1.0, 2.0 * sum(comb(n, k) for k in range(min(only_a, only_b) + 1)) / 2.0**n) if n else 1.0
+    return {"flights": len(seeds), "both": both, "neither": len(seeds) - both - only_a - only_b,
+            "only_a": only_a, "only_b": only_b, "mcnemar_p": p}
+
+
+if __name__ == "__main__":  # python -m train.report A/results.json B/results.json
+    import json
+    import sys
+
+    if len(sys.argv) != 3:
+        raise SystemExit("usage: python -m train.report A/results.json B/results.json (two eval-avoid results of the same seeds)")
+    ra, rb = (json.loads(Path(p).read_text()) for p in sys.argv[1:])
+    print(json.dumps(paired_outcomes(ra["flights"], rb["flights"])))
