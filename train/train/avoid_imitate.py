@@ -238,15 +238,18 @@ class Dataset(ArrayStore):
         """Append each flight as one trajectory, and its mirror image as another when the flight
         carries ``mirror_features`` (values of +r and -r swapped)."""
         perm = mirror_permutation()
+        feats, vals, starts, n = [self.features], [self.values], [self.traj_start], len(self)
         for f in flights:
             trajs = [(f["features"], f["values"])]
             if "mirror_features" in f:
                 trajs.append((f["mirror_features"], f["values"][:, perm]))
-            for feats, vals in trajs:
-                n0 = len(self)
-                self.features = np.concatenate([self.features, feats])
-                self.values = np.concatenate([self.values, vals])
-                self.traj_start = np.concatenate([self.traj_start, np.full(len(vals), n0, np.int64)])
+            for x, v in trajs:
+                feats.append(x)
+                vals.append(v)
+                starts.append(np.full(len(v), n, np.int64))
+                n += len(v)
+        # one copy per call: the dataset grows to ~10^5 states, a copy per flight was quadratic
+        self.features, self.values, self.traj_start = np.concatenate(feats), np.concatenate(vals), np.concatenate(starts)
 
     def correct(self, idx: np.ndarray, tol: float) -> np.ndarray:
         v = self.values[idx]

@@ -24,7 +24,7 @@ from train import config as cfglib
 from train import networks, spec
 from train.collect import DEFAULT_IMAGES
 from train.common import load_checkpoint, rng_state, run_dir, save_checkpoint, seed_everything, set_rng_state, write_json
-from train.vision import augment_batch, augmentation, contrastive_loss, preprocess
+from train.vision import augment_batch, augmentation, contrastive_loss, encoder_from_onnx, preprocess
 
 
 @dataclass
@@ -162,11 +162,7 @@ def train(cfg: EncoderConfig) -> dict:
     if cfg.init == "he":
         networks.he_init_encoder(encoder)
     if cfg.init_from is not None and Path(cfg.init_from).suffix == ".onnx":
-        from train.latency import torch_encoder_from_onnx
-
-        if not Path(cfg.init_from).exists():
-            raise FileNotFoundError(f"--init-from {cfg.init_from}: no such file (an exported encoder.onnx or an encoder checkpoint)")
-        encoder.load_state_dict(torch_encoder_from_onnx(Path(cfg.init_from)).state_dict())
+        encoder.load_state_dict(encoder_from_onnx(Path(cfg.init_from), "--init-from").state_dict())
     elif cfg.init_from is not None:
         src = load_checkpoint(cfg.init_from)
         if src.get("kind") != "encoder":

@@ -112,6 +112,16 @@ def weights_digest(state_dict: dict) -> str:
     return h.hexdigest()[:16]
 
 
+def encoder_from_onnx(path: Path, flag: str) -> torch.nn.Module:
+    """``networks.Encoder`` with the weights of an exported ``encoder.onnx`` (fp16-stored weights
+    restored to fp32); ``flag`` names the option that gave ``path`` in the error."""
+    from train.latency import torch_encoder_from_onnx
+
+    if not Path(path).exists():
+        raise FileNotFoundError(f"{flag} {path}: no such file (an exported encoder.onnx or an encoder checkpoint)")
+    return torch_encoder_from_onnx(Path(path))
+
+
 def load_frozen_encoder(checkpoint, seed: int, device: str = "cpu") -> FrozenEncoder:
     """From an ``encoder`` checkpoint or an exported ``encoder.onnx``, or a seeded random encoder
     when ``checkpoint`` is None."""
@@ -123,11 +133,7 @@ def load_frozen_encoder(checkpoint, seed: int, device: str = "cpu") -> FrozenEnc
     if checkpoint is None:
         return FrozenEncoder(enc, f"random(seed={seed})", device)
     if Path(checkpoint).suffix == ".onnx":  # a shipped encoder.onnx: the weights the runtime flies
-        from train.latency import torch_encoder_from_onnx
-
-        if not Path(checkpoint).exists():
-            raise FileNotFoundError(f"{checkpoint}: no such file (an exported encoder.onnx or an encoder checkpoint)")
-        return FrozenEncoder(torch_encoder_from_onnx(Path(checkpoint)), str(checkpoint), device)
+        return FrozenEncoder(encoder_from_onnx(Path(checkpoint), "--encoder-checkpoint"), str(checkpoint), device)
     ckpt = load_checkpoint(checkpoint)
     if ckpt.get("kind") != "encoder":
         raise ValueError(f"{checkpoint}: an {ckpt.get('kind')!r} checkpoint, not an encoder (train one with `python -m train encoder`)")
