@@ -229,6 +229,25 @@ def test_eval_avoid_prints_table_9_and_json_last(avoid_ckpt, work, capsys):
     assert json.loads((avoid_ckpt.parent / "evaluation.json").read_text())["seed_start"] == 1_000_000
 
 
+def test_eval_avoid_onnx_flies_the_exported_files_like_the_torch_checkpoint(work, encoder_ckpt, avoid_ckpt):
+    """--onnx flies encoder.onnx + avoid_policy.onnx in onnxruntime (what ships): the same flights,
+    and the same outcome per flight, as the torch checkpoint they were exported from."""
+    out = work / "exp-eval"
+    assert export.main(["--init", "checkpoint", "--models", "encoder,avoid_policy", "--checkpoint", f"{encoder_ckpt},{avoid_ckpt}", "--out", str(out)]) == 0
+    base = ["--env-id", "FakeQuadAvoid-v0", "--episodes", "3", "--seed-start", "1000000"]
+    assert eval_avoid.main([*base, "--checkpoint", str(avoid_ckpt), "--out", str(work / "ev-torch")]) == 0
+    assert eval_avoid.main([*base, "--onnx", str(out), "--out", str(work / "ev-onnx")]) == 0
+    torch_res, onnx_res = (json.loads((work / d / "results.json").read_text()) for d in ("ev-torch", "ev-onnx"))
+    assert (torch_res["backend"], onnx_res["backend"]) == ("torch", "onnxruntime")
+    assert onnx_res["flights"] == torch_res["flights"]
+    assert onnx_res["policy"] == "D3RQN" and onnx_res["execution_hz"] > 0 and onnx_res["onnx"] == str(out)
+    assert "(onnxruntime)" in (work / "ev-onnx" / "table.md").read_text()
+    with pytest.raises(FileNotFoundError, match="encoder.onnx"):
+        eval_avoid.main([*base, "--onnx", str(work / "no-models-here")])
+    with pytest.raises(ValueError, match="not both"):
+        eval_avoid.main([*base, "--onnx", str(out), "--checkpoint", str(avoid_ckpt)])
+
+
 @pytest.mark.parametrize("policy", ["straight", "random"])
 def test_eval_avoid_baselines(policy, work):
     argv = ["--env-id", "FakeQuadAvoid-v0", "--policy", policy, "--episodes", "3", "--seed-start", "1000000", "--out", str(work / policy)]

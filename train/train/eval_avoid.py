@@ -26,7 +26,7 @@ from train.common import load_checkpoint, seed_everything, write_json
 from train.dqn import greedy_action
 from train.replay import Window
 from train.report import learning_curve_png, table_9
-from train.vision import FrozenEncoder
+from train.vision import FrozenEncoder, preprocess
 
 
 @dataclass
@@ -34,7 +34,10 @@ class EvalAvoidConfig:
     """Evaluate an avoidance policy (or the straight/random baselines) on held-out flights."""
 
     checkpoint: Path | None = None
-    """avoidance checkpoint (runs/<run>/checkpoint.pt or the run folder); needed for --policy checkpoint"""
+    """avoidance checkpoint (runs/<run>/checkpoint.pt or the run folder), flown in torch; --policy checkpoint needs it or --onnx"""
+    onnx: Path | None = None
+    """folder with exported encoder.onnx + avoid_policy.onnx and their cards (e.g. onnx-models): flies the
+    exported files in onnxruntime, the fp16-stored weights flightd flies, ~2.5x faster than torch"""
     policy: Literal["checkpoint", "straight", "random"] = "checkpoint"
     """what flies: the trained network, or a Table 9 baseline"""
     episodes: int = 2000
@@ -59,14 +62,72 @@ class EvalAvoidConfig:
     """torch CPU threads"""
 
 
+class OnnxAvoid:
+    """The exported encoder and avoidance policy in onnxruntime, batch 1, as the runtime runs them.
+
+    ``encode(image) -> [256]``; ``act(window [5, 256]) -> argmax_a Q``. The policy graph starts from
+    a zero LSTM state each call (its card's ``initial_state``), so a window is one call.
+    """
+
+    def __init__(self, folder: Path, threads: int) -> None:
+        import onnxruntime as ort
+
+        folder = Path(folder)
+        self.cards = {}
+        for name in ("encoder", "avoid_policy"):
+            model, card = folder / f"{name}.onnx", folder / f"{name}.card.json"
+            if not model.exists() or not card.exists():
+                raise FileNotFoundError(f"--onnx {folder}: no {model.name} with {card.name} there "
+                                        f"(write both with `python -m train export --models encoder,avoid_policy --out {folder}`)")
+            self.cards[name] = json.loads(card.read_text())
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = max(int(threads), 1)
+        opts.inter_op_num_threads = 1
+        self.enc = ort.InferenceSession(str(folder / "encoder.onnx"), opts, providers=["CPUExecutionProvider"])
+        self.pol = ort.InferenceSession(str(folder / "avoid_policy.onnx"), opts, providers=["CPUExecutionProvider"])
+        want_enc = [1, 3, spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH]
+        want_pol = [1, spec.WINDOW, spec.FEATURES]
+        got_enc, got_pol = list(self.enc.get_inputs()[0].shape), list(self.pol.get_inputs()[0].shape)
+        if got_enc != want_enc or list(self.enc.get_outputs()[0].shape) != [1, spec.FEATURES]:
+            raise ValueError(f"--onnx {folder}: encoder.onnx maps {got_enc} -> {self.enc.get_outputs()[0].shape}, "
+                             f"eval-avoid needs {want_enc} -> [1, {spec.FEATURES}]; re-export it")
+        if got_pol != want_pol or list(self.pol.get_outputs()[0].shape) != [1, spec.AVOID_N_ACTIONS]:
+            raise ValueError(f"--onnx {folder}: avoid_policy.onnx maps {got_pol} -> {self.pol.get_outputs()[0].shape}, "
+                             f"eval-avoid needs {want_pol} -> [1, {spec.AVOID_N_ACTIONS}]; re-export it")
+        self.enc_in, self.enc_out = self.enc.get_inputs()[0].name, self.enc.get_outputs()[0].name
+        self.pol_in, self.pol_out = self.pol.get_inputs()[0].name, self.pol.get_outputs()[0].name
+
+    def encode(self, image: np.ndarray) -> np.ndarray:
+        x = preprocess(image).numpy()
+        return self.enc.run([self.enc_out], {self.enc_in: x})[0][0]
+
+    def act(self, window: np.ndarray) -> int:
+        q = self.pol.run([self.pol_out], {self.pol_in: np.ascontiguousarray(window, np.float32)[None]})[0]
+        return int(np.argmax(q[0]))
+
+    def as_checkpoint(self, folder: Path) -> dict:
+        """The checkpoint fields eval-avoid reports, from the policy card."""
+        card = self.cards["avoid_policy"]
+        training = card.get("training") or {}
+        return {"algo": card.get("algo", "d3rqn"), "wall_s": training.get("wall_s", 0.0), "step": training.get("steps"),
+                "run_dir": None, "onnx": str(folder)}
+
+
 def _policy(cfg: EvalAvoidConfig):
     """(act(window, rng) -> action, encoder or None, checkpoint or None, label)."""
     if cfg.policy == "straight":
         return (lambda window, rng: 0), None, None, "Straight"
     if cfg.policy == "random":
         return (lambda window, rng: int(rng.integers(spec.AVOID_N_ACTIONS))), None, None, "Random"
+    if cfg.onnx is not None:
+        if cfg.checkpoint is not None:
+            raise ValueError("give --checkpoint (torch) or --onnx (exported files), not both")
+        models = OnnxAvoid(cfg.onnx, cfg.threads)
+        ckpt = models.as_checkpoint(cfg.onnx)
+        return (lambda window, rng: models.act(window)), models.encode, ckpt, ckpt["algo"].upper()
     if cfg.checkpoint is None:
-        raise ValueError("--policy checkpoint needs --checkpoint runs/<run>/checkpoint.pt (from `python -m train avoid`)")
+        raise ValueError("--policy checkpoint needs --checkpoint runs/<run>/checkpoint.pt (from `python -m train avoid`) "
+                         "or --onnx <folder with encoder.onnx and avoid_policy.onnx>")
     ckpt = load_checkpoint(cfg.checkpoint)
     if ckpt.get("kind") != "avoid_policy":
         raise ValueError(f"{cfg.checkpoint}: a {ckpt.get('kind')!r} checkpoint, not an avoidance policy")
@@ -132,12 +193,15 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         "execution_hz": (decisions / decide_s) if encoder is not None and decide_s > 0 else None,
         "decision_ms": 1000.0 * decide_s / max(decisions, 1) if encoder is not None else None,
         "training_h": (ckpt.get("wall_s", 0.0) / 3600.0) if ckpt else None,
-        "checkpoint": str(cfg.checkpoint) if ckpt else None,
+        "checkpoint": str(cfg.checkpoint) if cfg.checkpoint else None,
+        "onnx": str(cfg.onnx) if cfg.onnx else None,
+        "backend": ("onnxruntime" if cfg.onnx else "torch") if encoder is not None else None,
         "training_steps": ckpt.get("step") if ckpt else None,
         "flights": flights,
     }
     run = Path(ckpt["run_dir"]) if ckpt and ckpt.get("run_dir") else None
-    out = Path(cfg.out) if cfg.out else (run / "eval" if run else Path("runs") / f"eval-avoid__{cfg.policy}")
+    default = Path(cfg.onnx) / "eval" if cfg.onnx else Path("runs") / f"eval-avoid__{cfg.policy}"
+    out = Path(cfg.out) if cfg.out else (run / "eval" if run else default)
     out.mkdir(parents=True, exist_ok=True)
     others = [json.loads(Path(p.strip()).read_text()) for p in cfg.merge.split(",") if p.strip()]
     (out / "table.md").write_text(table_9(others + [result], families))

@@ -50,6 +50,8 @@ def table_9(ours: dict | Sequence[dict], families: Sequence[str]) -> str:
         per = " | ".join(_fmt(row["per_family"].get(f, {}).get("success_rate")) for f in families)
         tt = "-" if row.get("training_h") is None else f"{row['training_h']:.2f} h"
         hz = "-" if row.get("execution_hz") is None else f"{row['execution_hz']:.1f} Hz"
+        if row.get("execution_hz") is not None and row.get("backend"):
+            hz += f" ({row['backend']})"
         lines.append(f"| {row['policy']} | ours | {tt} | {hz} | {row['success_rate']:.3f} | {per} | {row['episodes']} |")
     return "\n".join(lines) + "\n"
 
