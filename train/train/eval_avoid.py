@@ -37,7 +37,7 @@ class EvalAvoidConfig:
     """avoidance checkpoint (runs/<run>/checkpoint.pt or the run folder), flown in torch; --policy checkpoint needs it or --onnx"""
     onnx: Path | None = None
     """folder with exported encoder.onnx + avoid_policy.onnx and their cards (e.g. onnx-models): flies the
-    exported files in onnxruntime, the fp16-stored weights flightd flies, ~2.5x faster than torch"""
+    exported files in onnxruntime, the fp16-stored weights flightd flies (the batch-1 LSTM is cheaper there than in torch)"""
     policy: Literal["checkpoint", "straight", "random"] = "checkpoint"
     """what flies: the trained network, or a Table 9 baseline"""
     episodes: int = 2000
