@@ -139,6 +139,41 @@ def _policy(cfg: EvalAvoidConfig):
     return (lambda window, rng: greedy_action(net, window)), FrozenEncoder(enc, ckpt.get("encoder_source", "")), ckpt, ckpt["algo"].upper()
 
 
+def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generator) -> tuple[dict, float]:
+    """One flight of scenario ``seed``: ``({"success", "collision", "decisions"}, seconds spent deciding)``."""
+    obs, info = env.reset(seed=seed)
+    done, steps, decide_s = False, 0, 0.0
+    while not done:
+        t0 = time.perf_counter()
+        if encoder is not None:
+            f = encoder(obs)
+            if steps == 0:
+                window.reset(f)
+            else:
+                window.push(f)
+        a = act(window.array() if encoder is not None else None, rng)
+        decide_s += time.perf_counter() - t0
+        obs, _, terminated, truncated, info = env.step(a)
+        steps += 1
+        done = bool(terminated or truncated)
+    ok = bool(info.get("success", truncated and not terminated))
+    return {"success": ok, "collision": bool(info.get("collision", terminated)), "decisions": steps}, decide_s
+
+
+def family_rates(flights: list[dict], families: Sequence[str]) -> dict:
+    """Per family: episodes, successes, collisions, decisions, success_rate, from one line per flight."""
+    per = {f: {"episodes": 0, "successes": 0, "collisions": 0, "decisions": 0} for f in families}
+    for r in flights:
+        s = per[r["family"]]
+        s["episodes"] += 1
+        s["successes"] += int(r["success"])
+        s["collisions"] += int(r.get("collision", not r["success"]))
+        s["decisions"] += r["decisions"]
+    for s in per.values():
+        s["success_rate"] = s["successes"] / max(s["episodes"], 1)
+    return per
+
+
 def evaluate(cfg: EvalAvoidConfig) -> dict:
     seed_everything(cfg.seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
@@ -151,37 +186,16 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
     act, encoder, ckpt, label = _policy(cfg)
     envs = {fam: simenv.make(cfg.env_id, family=fam) for fam in families}
     window = Window(spec.WINDOW)
-    per_family = {f: {"episodes": 0, "successes": 0, "collisions": 0, "decisions": 0} for f in families}
     decide_s, decisions, flights = 0.0, 0, []
     for k in tqdm(range(cfg.episodes), desc=f"eval-avoid {label}", unit="flight", mininterval=2.0):
         fam = families[k % len(families)]
-        obs, info = envs[fam].reset(seed=seed_start + k)
-        done, steps = False, 0
-        while not done:
-            t0 = time.perf_counter()
-            if encoder is not None:
-                f = encoder(obs)
-                if steps == 0:
-                    window.reset(f)
-                else:
-                    window.push(f)
-            a = act(window.array() if encoder is not None else None, rng)
-            decide_s += time.perf_counter() - t0
-            decisions += 1
-            obs, _, terminated, truncated, info = envs[fam].step(a)
-            steps += 1
-            done = bool(terminated or truncated)
-        s = per_family[fam]
-        ok = bool(info.get("success", truncated and not terminated))
-        s["episodes"] += 1
-        s["successes"] += int(ok)
-        s["collisions"] += int(bool(info.get("collision", terminated)))
-        s["decisions"] += steps
-        flights.append({"seed": seed_start + k, "family": fam, "success": ok, "decisions": steps})
+        rec, seconds = fly_one(envs[fam], seed_start + k, act, encoder, window, rng)
+        flights.append({"seed": seed_start + k, "family": fam, **rec})
+        decide_s += seconds
+        decisions += rec["decisions"]
     for env in envs.values():
         env.close()
-    for s in per_family.values():
-        s["success_rate"] = s["successes"] / max(s["episodes"], 1)
+    per_family = family_rates(flights, families)
     rates = [per_family[f]["success_rate"] for f in families if per_family[f]["episodes"]]
     result = {
         "policy": label,
