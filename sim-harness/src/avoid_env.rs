@@ -32,7 +32,7 @@ pub struct AvoidConfig {
 
 impl Default for AvoidConfig {
     fn default() -> Self {
-        AvoidConfig { family: None, decision_interval_s: DECISION_INTERVAL_S, altitude_m: 1.5, success_decisions: SUCCESS_DECISIONS, reward_cap_m: 10.0, sim: SimConfig::default() }
+        AvoidConfig { family: None, decision_interval_s: DECISION_INTERVAL_S, altitude_m: crate::world::FLIGHT_ALTITUDE_M, success_decisions: SUCCESS_DECISIONS, reward_cap_m: 10.0, sim: SimConfig::default() }
     }
 }
 

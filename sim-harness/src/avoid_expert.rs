@@ -106,6 +106,26 @@ impl ExpertConfig {
         Point { n: state.position_ned_m[0], e: state.position_ned_m[1], vn: state.velocity_ned_mps[0], ve: state.velocity_ned_mps[1], yaw: state.euler_rad[2], r: state.body_rates_rps[2], alt: -state.position_ned_m[2] }
     }
 
+    /// Model steps a primitive survives when it clears every obstacle for the whole horizon.
+    pub fn full_horizon_steps(&self) -> u32 {
+        self.horizon_decisions * self.substeps
+    }
+
+    /// The best action value from hovering (at rest) at `north_m`, `east_m` (local NED, m),
+    /// `altitude_m` (up, m), heading `yaw_rad`: whether, and for how long, some primitive
+    /// escapes from a standing start. The scenario generator asks this of its spawn.
+    pub fn best_value_from_hover(&self, scenario: &Scenario, north_m: f32, east_m: f32, altitude_m: f32, yaw_rad: f32) -> f32 {
+        let state = VehicleState {
+            position_ned_m: [north_m, east_m, -altitude_m],
+            velocity_ned_mps: [0.0; 3],
+            attitude_wxyz: [(0.5 * yaw_rad).cos(), 0.0, 0.0, (0.5 * yaw_rad).sin()],
+            euler_rad: [0.0, 0.0, yaw_rad],
+            body_rates_rps: [0.0; 3],
+            landed: false,
+        };
+        self.action_values(scenario, &state).into_iter().fold(f32::NEG_INFINITY, f32::max)
+    }
+
     /// Where the lookahead model puts the vehicle after holding `action` for `decisions` from
     /// `state`: (north m, east m, yaw rad). Public so tests can hold it against the simulator.
     pub fn predict(&self, state: &VehicleState, action: usize, decisions: u32) -> (f32, f32, f32) {

@@ -65,6 +65,16 @@ pub struct Obstacle {
     pub texture: Texture,
 }
 
+/// Altitude the avoidance flights fly at, m above ground (`QuadAvoid-v0` and the SITL's
+/// climb); the generator checks its spawn's escape there.
+pub const FLIGHT_ALTITUDE_M: f32 = 1.5;
+
+fn wrap_pi(a: f32) -> f32 {
+    let two_pi = 2.0 * std::f32::consts::PI;
+    let w = (a + std::f32::consts::PI).rem_euclid(two_pi) - std::f32::consts::PI;
+    if w < -std::f32::consts::PI { w + two_pi } else { w }
+}
+
 /// Where and how the vehicle starts.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -267,6 +277,10 @@ impl Scenario {
 
     /// Generates a scenario with explicit parameters. The same inputs give the same scenario.
     pub fn generate_with(family: Family, p: &FamilyParams, seed: u64) -> Scenario {
+        Self::draw(family, p, seed).with_escape_heading()
+    }
+
+    fn draw(family: Family, p: &FamilyParams, seed: u64) -> Scenario {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ ((family as u64 + 1) << 56));
         let h = p.half_extent_m;
         let mut obstacles = Vec::new();
@@ -374,6 +388,42 @@ impl Scenario {
         Scenario { family: Some(family), seed: Some(seed), half_extent_m: h, spawn, goal_ned_m: None, obstacles }
     }
 
+    /// The scenario as drawn from `seed`, before [`Scenario::with_escape_heading`]; for tests
+    /// that show which scenarios the heading check changed.
+    pub fn generate_drawn(family: Family, seed: u64) -> Scenario {
+        Self::draw(family, &family.params(), seed)
+    }
+
+    /// Turns the spawn heading, if need be, so that the vehicle starting at rest there can
+    /// escape: some primitive of the avoidance expert's lookahead survives its whole horizon
+    /// (12 decisions, 0.5 m margin). A drawn heading facing a wall or tree 3 m away is a flight
+    /// nothing can win (at 2 m/s and 0.5 rad/s the turn radius is 4 m): 16 of the 2,000
+    /// held-out scenarios were that before this check. Headings tried: the drawn one, then
+    /// +-30, +-60, ... +-180 deg; if none escapes, the one that survives longest. Obstacles and
+    /// spawn position never change, so a scenario with an escape is exactly as drawn.
+    pub fn with_escape_heading(mut self) -> Scenario {
+        let expert = crate::avoid_expert::ExpertConfig::default();
+        let full = expert.full_horizon_steps() as f32;
+        let (n, e, yaw0) = (self.spawn.north_m, self.spawn.east_m, self.spawn.yaw_rad);
+        let mut best = (f32::NEG_INFINITY, yaw0);
+        // 0, +30, -30, +60, -60, ..., +150, -150, 180 deg: the twelve headings 30 deg apart
+        let turns = (0..12i32).map(|k| if k == 11 { 6 } else if k % 2 == 1 { (k + 1) / 2 } else { -(k / 2) });
+        for steps in turns {
+            // the drawn heading bit for bit: a scenario with an escape is exactly as drawn
+            let yaw = if steps == 0 { yaw0 } else { wrap_pi(yaw0 + steps as f32 * std::f32::consts::FRAC_PI_6) };
+            let v = expert.best_value_from_hover(&self, n, e, FLIGHT_ALTITUDE_M, yaw);
+            if v >= full {
+                self.spawn.yaw_rad = yaw;
+                return self;
+            }
+            if v > best.0 {
+                best = (v, yaw);
+            }
+        }
+        self.spawn.yaw_rad = best.1;
+        self
+    }
+
     /// Footprints of the obstacles a map would hold.
     pub fn known_footprints(&self) -> impl Iterator<Item = &Footprint> {
         self.obstacles.iter().filter(|o| o.known).map(|o| &o.footprint)
@@ -452,6 +502,47 @@ mod tests {
                 assert!(s.obstacles.iter().any(|o| !o.known));
             }
         }
+    }
+
+    #[test]
+    fn every_generated_spawn_has_an_escape_from_a_standing_start() {
+        // Held-out scenarios whose drawn heading had none (the expert's lookahead survived at most
+        // 40 of its 48 model steps from every action), and ordinary ones: all escape now.
+        let expert = crate::avoid_expert::ExpertConfig::default();
+        let full = expert.full_horizon_steps() as f32;
+        let doomed = [(Family::Urban, 1_000_176u64), (Family::Urban, 1_000_215), (Family::Dense, 1_000_730), (Family::Forest, 1_001_551)];
+        for (f, seed) in doomed {
+            let (drawn, s) = (Scenario::generate_drawn(f, seed), Scenario::generate(f, seed));
+            let sp = drawn.spawn;
+            assert!(expert.best_value_from_hover(&drawn, sp.north_m, sp.east_m, FLIGHT_ALTITUDE_M, sp.yaw_rad) < full, "{f:?} {seed} was not doomed as drawn");
+            assert_ne!(s.spawn.yaw_rad, sp.yaw_rad, "{f:?} {seed}: the heading should have turned");
+            assert_eq!((s.spawn.north_m, s.spawn.east_m, &s.obstacles), (sp.north_m, sp.east_m, &drawn.obstacles), "only the heading changes");
+        }
+        for f in Family::ALL {
+            for seed in (0..60).chain(doomed.iter().map(|d| d.1)) {
+                let s = Scenario::generate(f, seed);
+                let sp = s.spawn;
+                let v = expert.best_value_from_hover(&s, sp.north_m, sp.east_m, FLIGHT_ALTITUDE_M, sp.yaw_rad);
+                assert!(v >= full, "{f:?} seed {seed}: best {v} of {full} model steps from the spawn");
+            }
+        }
+    }
+
+    #[test]
+    fn a_spawn_with_an_escape_keeps_its_drawn_heading_bit_for_bit() {
+        let expert = crate::avoid_expert::ExpertConfig::default();
+        let mut with_escape = 0;
+        for f in Family::ALL {
+            for seed in 0..60 {
+                let (drawn, s) = (Scenario::generate_drawn(f, seed), Scenario::generate(f, seed));
+                let sp = drawn.spawn;
+                if expert.best_value_from_hover(&drawn, sp.north_m, sp.east_m, FLIGHT_ALTITUDE_M, sp.yaw_rad) >= expert.full_horizon_steps() as f32 {
+                    assert_eq!(s, drawn, "{f:?} seed {seed} had an escape as drawn");
+                    with_escape += 1;
+                }
+            }
+        }
+        assert!(with_escape >= 170, "only {with_escape} of 180 drawn scenarios had an escape");
     }
 
     #[test]
