@@ -396,9 +396,9 @@ impl Scenario {
 
     /// Turns the spawn heading, if need be, so that the vehicle starting at rest there can
     /// escape: some primitive of the avoidance expert's lookahead survives its whole horizon
-    /// (12 decisions, 0.5 m margin). A drawn heading facing a wall or tree 3 m away is a flight
-    /// nothing can win (at 2 m/s and 0.5 rad/s the turn radius is 4 m): 16 of the 2,000
-    /// held-out scenarios were that before this check. Headings tried: the drawn one, then
+    /// (12 decisions, 0.5 m margin). A drawn heading facing a wall or tree 3 m away leaves no
+    /// way out the lookahead can find (at 2 m/s and 0.5 rad/s the turn radius is 4 m): 16 of the
+    /// 2,000 held-out scenarios were that before this check; the shipped policy lost 13 of them. Headings tried: the drawn one, then
     /// +-30, +-60, ... +-180 deg; if none escapes, the one that survives longest. Obstacles and
     /// spawn position never change, so a scenario with an escape is exactly as drawn.
     pub fn with_escape_heading(mut self) -> Scenario {
