@@ -1,0 +1,31 @@
+"""Assemble table.md (Table 9, the paper's rows and ours) from the rows' results.json.
+
+Run from the repository root: .venv/bin/python results/avoid/make_table.py
+Each row folder holds the eval-avoid results.json it was scored by; the label says what the row is.
+"""
+
+import json
+from pathlib import Path
+
+from train.report import table_9
+
+HERE = Path(__file__).parent
+ROWS = [
+    ("straight", "Straight"),
+    ("random", "Random"),
+    ("dqn", "DQN (fit only; states of the D3RQN mirror run)"),
+    ("d3qn", "D3QN (fit only; same states)"),
+    ("drqn", "DRQN (fit only; same states)"),
+    ("d3rqn-imitate", "D3RQN (shipped)"),
+    ("baselines-enc120/dqn", "DQN (120-step encoder)"),
+    ("baselines-enc120/d3qn", "D3QN (120-step encoder)"),
+    ("baselines-enc120/drqn", "DRQN (120-step encoder)"),
+    ("d3rqn-imitate-enc120", "D3RQN (120-step encoder, superseded)"),
+]
+
+rows = []
+for folder, label in ROWS:
+    r = json.loads((HERE / folder / "results.json").read_text())
+    rows.append({**r, "policy": label})
+(HERE / "table.md").write_text(table_9(rows, ["forest", "dense", "urban"]))
+print((HERE / "table.md").read_text())
