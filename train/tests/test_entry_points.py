@@ -229,7 +229,7 @@ def test_eval_avoid_prints_table_9_and_json_last(avoid_ckpt, work, capsys):
     assert json.loads((avoid_ckpt.parent / "evaluation.json").read_text())["seed_start"] == 1_000_000
 
 
-def test_eval_avoid_onnx_flies_the_exported_files_like_the_torch_checkpoint(work, encoder_ckpt, avoid_ckpt):
+def test_eval_avoid_onnx_flies_the_exported_files_like_the_torch_checkpoint(work, encoder_ckpt, avoid_ckpt, monkeypatch):
     """--onnx flies encoder.onnx + avoid_policy.onnx in onnxruntime (what ships): the same flights,
     and the same outcome per flight, as the torch checkpoint they were exported from."""
     out = work / "exp-eval"
@@ -242,6 +242,11 @@ def test_eval_avoid_onnx_flies_the_exported_files_like_the_torch_checkpoint(work
     assert onnx_res["flights"] == torch_res["flights"]
     assert onnx_res["policy"] == "D3RQN" and onnx_res["execution_hz"] > 0 and onnx_res["onnx"] == str(out)
     assert "(onnxruntime)" in (work / "ev-onnx" / "table.md").read_text()
+    before = sorted(p.name for p in out.iterdir())
+    monkeypatch.chdir(work)  # the default --out is runs/... under the working directory
+    assert eval_avoid.main([*base[:-4], "--episodes", "1", "--seed-start", "1000000", "--onnx", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == before, "eval-avoid wrote into the models folder"
+    assert (work / "runs" / "eval-avoid__onnx__exp-eval" / "results.json").exists()
     with pytest.raises(FileNotFoundError, match="encoder.onnx"):
         eval_avoid.main([*base, "--onnx", str(work / "no-models-here")])
     with pytest.raises(ValueError, match="not both"):

@@ -49,7 +49,7 @@ class EvalAvoidConfig:
     env_id: str = "QuadAvoid-v0"
     """Gymnasium env id (tests substitute a fake with the same API)"""
     out: Path | None = None
-    """folder for table.md, results.json and learning_curve.png; default <run>/eval or runs/eval-avoid__<policy>"""
+    """folder for table.md, results.json and learning_curve.png; default <run>/eval, runs/eval-avoid__onnx__<folder> or runs/eval-avoid__<policy>"""
     compare: str = ""
     """comma-separated other run folders whose curve.csv join the learning-curve plot (Fig. 13)"""
     merge: str = ""
@@ -214,7 +214,8 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         "flights": flights,
     }
     run = Path(ckpt["run_dir"]) if ckpt and ckpt.get("run_dir") else None
-    default = Path(cfg.onnx) / "eval" if cfg.onnx else Path("runs") / f"eval-avoid__{cfg.policy}"
+    # never into the --onnx folder itself: onnx-models/ holds only what ships
+    default = Path("runs") / (f"eval-avoid__onnx__{Path(cfg.onnx).resolve().name}" if cfg.onnx else f"eval-avoid__{cfg.policy}")
     out = Path(cfg.out) if cfg.out else (run / "eval" if run else default)
     out.mkdir(parents=True, exist_ok=True)
     others = [json.loads(Path(p.strip()).read_text()) for p in cfg.merge.split(",") if p.strip()]
