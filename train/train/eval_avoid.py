@@ -73,6 +73,7 @@ class OnnxAvoid:
         import onnxruntime as ort
 
         folder = Path(folder)
+        self.folder = folder
         self.cards = {}
         for name in ("encoder", "avoid_policy"):
             model, card = folder / f"{name}.onnx", folder / f"{name}.card.json"
@@ -105,12 +106,12 @@ class OnnxAvoid:
         q = self.pol.run([self.pol_out], {self.pol_in: np.ascontiguousarray(window, np.float32)[None]})[0]
         return int(np.argmax(q[0]))
 
-    def as_checkpoint(self, folder: Path) -> dict:
+    def as_checkpoint(self) -> dict:
         """The checkpoint fields eval-avoid reports, from the policy card."""
         card = self.cards["avoid_policy"]
         training = card.get("training") or {}
         return {"algo": card.get("algo", "d3rqn"), "wall_s": training.get("wall_s", 0.0), "step": training.get("steps"),
-                "run_dir": None, "onnx": str(folder)}
+                "run_dir": None, "onnx": str(self.folder)}
 
 
 def _policy(cfg: EvalAvoidConfig):
@@ -123,7 +124,7 @@ def _policy(cfg: EvalAvoidConfig):
         if cfg.checkpoint is not None:
             raise ValueError("give --checkpoint (torch) or --onnx (exported files), not both")
         models = OnnxAvoid(cfg.onnx, cfg.threads)
-        ckpt = models.as_checkpoint(cfg.onnx)
+        ckpt = models.as_checkpoint()
         return (lambda window, rng: models.act(window)), models.encode, ckpt, ckpt["algo"].upper()
     if cfg.checkpoint is None:
         raise ValueError("--policy checkpoint needs --checkpoint runs/<run>/checkpoint.pt (from `python -m train avoid`) "
@@ -174,6 +175,15 @@ def family_rates(flights: list[dict], families: Sequence[str]) -> dict:
     return per
 
 
+def score_flights(flights: list[dict], families: Sequence[str]) -> dict:
+    """``per_family``, ``success_rate`` (mean of the family rates, as the paper) and
+    ``success_rate_pooled`` of one line per flight."""
+    per = family_rates(flights, families)
+    rates = [per[f]["success_rate"] for f in families if per[f]["episodes"]]
+    pooled = sum(s["successes"] for s in per.values()) / max(len(flights), 1)
+    return {"per_family": per, "success_rate": float(np.mean(rates)), "success_rate_pooled": pooled}
+
+
 def evaluate(cfg: EvalAvoidConfig) -> dict:
     seed_everything(cfg.seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
@@ -195,15 +205,14 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         decisions += rec["decisions"]
     for env in envs.values():
         env.close()
-    per_family = family_rates(flights, families)
-    rates = [per_family[f]["success_rate"] for f in families if per_family[f]["episodes"]]
+    score = score_flights(flights, families)
     result = {
         "policy": label,
-        "success_rate": float(np.mean(rates)),
-        "success_rate_pooled": sum(s["successes"] for s in per_family.values()) / cfg.episodes,
+        "success_rate": score["success_rate"],
+        "success_rate_pooled": score["success_rate_pooled"],
         "episodes": cfg.episodes,
         "seed_start": seed_start,
-        "per_family": per_family,
+        "per_family": score["per_family"],
         "execution_hz": (decisions / decide_s) if encoder is not None and decide_s > 0 else None,
         "decision_ms": 1000.0 * decide_s / max(decisions, 1) if encoder is not None else None,
         "training_h": (ckpt.get("wall_s", 0.0) / 3600.0) if ckpt else None,

@@ -17,7 +17,7 @@ import numpy as np
 from train import config as cfglib
 from train import simenv, spec
 from train.common import seed_everything
-from train.eval_avoid import EvalAvoidConfig, _policy, family_rates, fly_one
+from train.eval_avoid import EvalAvoidConfig, _policy, fly_one, score_flights
 from train.replay import Window
 
 i = sys.argv.index("--")
@@ -41,10 +41,7 @@ for r in res["flights"]:
         new, _ = fly_one(envs[r["family"]], r["seed"], act, encoder, window, rng)
         reflown.append({"seed": r["seed"], "family": r["family"], "before": r["success"], "after": new["success"]})
         r.update(new)
-res["per_family"] = family_rates(res["flights"], families)
-rates = [s["success_rate"] for s in res["per_family"].values() if s["episodes"]]
-res["success_rate"] = float(np.mean(rates))
-res["success_rate_pooled"] = sum(s["successes"] for s in res["per_family"].values()) / len(res["flights"])
+res.update(score_flights(res["flights"], families))
 res["reflown_after_escape_heading"] = reflown
 out_path.write_text(json.dumps(res, indent=2) + "\n")
 print(json.dumps({"policy": label, "reflown": len(reflown), "before": sum(x["before"] for x in reflown),
