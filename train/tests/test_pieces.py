@@ -235,3 +235,30 @@ def test_paired_outcomes_count_discordant_flights_by_seed_and_give_mcnemars_exac
                            [{"seed": k, "success": False} for k in range(8)])["mcnemar_p"] == pytest.approx(2 / 256)
     with pytest.raises(ValueError, match="share no scenario seed"):
         paired_outcomes(a, [{"seed": 99, "success": True}])
+
+
+def test_history_dropout_replaces_a_windows_earlier_features_by_its_last_and_keeps_labels_per_position():
+    """avoid-imitate --history-dropout: a dropped window is five copies of its last state (the
+    runtime's padding at a flight's first decision); kept windows are untouched; 0 draws nothing."""
+    from train.avoid_imitate import Dataset
+
+    data = Dataset()
+    feats = np.arange(12 * 256, dtype=np.float32).reshape(12, 256).astype(np.float16) / 4096
+    values = np.zeros((12, 5), np.float32)
+    values[np.arange(12), np.arange(12) % 5] = 1.0  # state t's correct action: t % 5
+    data.add([{"features": feats[:6], "values": values[:6]}, {"features": feats[6:], "values": values[6:]}])
+    ends = np.array([5, 11, 8, 3] * 50)
+    whole, ok_whole = data.batch(ends, 0.02)
+    rng = np.random.default_rng(0)
+    state = rng.bit_generator.state
+    same, _ = data.batch(ends, 0.02, 0.0, rng)
+    assert torch.equal(same, whole) and rng.bit_generator.state == state  # 0: no draw, no change
+    x, ok = data.batch(ends, 0.02, 0.5, rng)
+    dropped = torch.tensor([torch.equal(x[i], x[i, -1:].expand(5, -1)) for i in range(len(ends))])
+    assert 60 < int(dropped.sum()) < 140  # about half of 200
+    assert torch.equal(x[~dropped], whole[~dropped])
+    assert torch.equal(x[:, -1], whole[:, -1])  # the decision's own state is never dropped
+    # every position of a dropped window carries the last state's label
+    assert torch.equal(ok[dropped], ok_whole[dropped][:, -1:].expand(-1, 5, -1))
+    with pytest.raises(ValueError, match="needs an rng"):
+        data.batch(ends, 0.02, 0.5)

@@ -105,6 +105,12 @@ class AvoidImitateConfig:
     """also store every training flight mirrored left-right: the image flipped, the expert's
     values of +r and -r yaw rate swapped (the scenario families are symmetric, the sun is drawn
     at random). Doubles the states for one more encoder pass per decision"""
+    history_dropout: float = 0.0
+    """probability that a training window's earlier four features are replaced by copies of its
+    last one (the runtime's padding at the first decision), so the recurrent nets cannot lean on
+    the history alone. Against the copycat failure: the shipped D3RQN repeats its previous action
+    on 60 % of validation decisions (the expert, flying itself, on 51 %), and the feed-forward DQN
+    flew better than it on 2,000 held-out flights. 0 keeps every window whole"""
 
 
 # ---------------------------------------------------------------- flights
@@ -255,10 +261,18 @@ class Dataset(ArrayStore):
         v = self.values[idx]
         return v >= v.max(axis=-1, keepdims=True) - tol
 
-    def batch(self, ends: np.ndarray, tol: float) -> tuple[torch.Tensor, torch.Tensor]:
-        """Windows ``[B, 5, 256]`` (padded with the flight's first feature) and correct-action masks ``[B, 5, 5]``."""
+    def batch(self, ends: np.ndarray, tol: float, history_dropout: float = 0.0,
+              rng: np.random.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Windows ``[B, 5, 256]`` (padded with the flight's first feature) and correct-action masks
+        ``[B, 5, 5]``. With ``history_dropout`` (and ``rng``), that share of the windows holds only
+        its last state, five times, as a window does at a flight's first decision."""
         offs = np.arange(spec.WINDOW) - (spec.WINDOW - 1)
         j = np.maximum(ends[:, None] + offs[None, :], self.traj_start[ends][:, None])
+        if history_dropout > 0.0:
+            if rng is None:
+                raise ValueError("history_dropout needs an rng (the run's seeded generator)")
+            drop = rng.random(len(ends)) < history_dropout
+            j[drop] = ends[drop, None]
         x = torch.from_numpy(self.features[j].astype(np.float32))
         ok = torch.from_numpy(self.correct(j.reshape(-1), tol).reshape(len(ends), spec.WINDOW, -1))
         return x, ok
@@ -274,6 +288,8 @@ def train(cfg: AvoidImitateConfig) -> dict:
         raise ValueError(f"validation seeds {cfg.val_seed_start}.. reach the evaluation range (>= {eval0})")
     if cfg.seed_start < cfg.val_seed_start + cfg.val_flights and cfg.val_seed_start < cfg.seed_start + n_train:
         raise ValueError(f"training seeds {cfg.seed_start}..{cfg.seed_start + n_train - 1} overlap validation seeds {cfg.val_seed_start}..")
+    if not 0.0 <= cfg.history_dropout <= 1.0:
+        raise ValueError(f"--history-dropout {cfg.history_dropout}: a probability, give a value in [0, 1]")
     seed_everything(cfg.seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     run = Path(cfg.run_root) / (cfg.run_name or f"avoid-imitate__{cfg.algo}__s{cfg.seed}")
@@ -345,7 +361,7 @@ def train(cfg: AvoidImitateConfig) -> dict:
         t0 = time.perf_counter()
         for _ in tqdm(range(cfg.updates_per_round), desc=f"round {rounds_done} updates", unit="upd", mininterval=2.0):
             ends = rng.integers(len(data), size=cfg.batch_size)
-            x, ok = data.batch(ends, cfg.label_tolerance)
+            x, ok = data.batch(ends, cfg.label_tolerance, cfg.history_dropout, rng)
             q, _ = net.q_steps(x)
             loss, agree = set_cross_entropy(q, ok, cfg.critical_weight)
             opt.zero_grad(set_to_none=True)
