@@ -110,7 +110,8 @@ class AvoidImitateConfig:
     last one (the runtime's padding at the first decision), so the recurrent nets cannot lean on
     the history alone. Against the copycat failure: the shipped D3RQN repeats its previous action
     on 60 % of validation decisions (the expert, flying itself, on 51 %), and the feed-forward DQN
-    flew better than it on 2,000 held-out flights. 0 keeps every window whole"""
+    flew better than it on 2,000 held-out flights. At 0.5 it flew no better and repeated more
+    (session 13, results/avoid/README.md). 0 keeps every window whole"""
 
 
 # ---------------------------------------------------------------- flights
