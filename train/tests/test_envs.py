@@ -111,3 +111,20 @@ def test_rrt_paths_are_never_shorter_than_astar():
         assert a is not None
         if r is not None:
             assert len(r) >= len(a)
+
+
+def test_visible_only_expert_never_scores_an_action_below_the_privileged_expert():
+    # It looks ahead over a subset of the obstacles, so no primitive can hit sooner or pass
+    # closer; on some decision of a dense flight it must know less (and score higher).
+    env = gym.make("QuadAvoid-v0", family="dense")
+    env.reset(seed=5)
+    higher = 0
+    for _ in range(20):
+        full = np.asarray(env.unwrapped.expert_values())
+        seen = np.asarray(env.unwrapped.expert_values(seen_frames=1))
+        assert (seen >= full).all(), (seen, full)
+        higher += int((seen > full).any())
+        _, _, term, trunc, _ = env.step(int(np.argmax(full)))
+        if term or trunc:
+            break
+    assert higher > 0

@@ -112,6 +112,11 @@ class AvoidImitateConfig:
     on 60 % of validation decisions (the expert, flying itself, on 51 %), and the feed-forward DQN
     flew better than it on 2,000 held-out flights. At 0.5 it flew no better and repeated more
     (session 13, results/avoid/README.md). 0 keeps every window whole"""
+    expert_seen_frames: int = 0
+    """label with the visible-only expert: it looks ahead over only the obstacles the camera showed
+    at eye level in one of the last k frames, so the student is never asked for what it could not
+    see (flying itself with k = 5 it scored 0.967, the privileged expert 0.973; session 10).
+    0: the privileged expert, every obstacle"""
 
 
 # ---------------------------------------------------------------- flights
@@ -129,19 +134,20 @@ def mirror_permutation() -> np.ndarray:
     return np.asarray(perm, np.int64)
 
 
-def _expert_values(env) -> np.ndarray:
-    return np.asarray(env.unwrapped.expert_values(), np.float32)
+def _expert_values(env, seen_frames: int = 0) -> np.ndarray:
+    return np.asarray(env.unwrapped.expert_values(seen_frames=seen_frames or None), np.float32)
 
 
 def fly(envs: list, seeds: Sequence[int], encoder, net: networks.QNet | None, rng: np.random.Generator,
         noise: float = 0.0, expert_share: float = 0.0, label: bool = True, desc: str = "flights",
-        mirror: bool = False) -> list[dict]:
+        mirror: bool = False, seen_frames: int = 0) -> list[dict]:
     """Fly ``seeds`` (``len(envs)`` at a time, family from the env of slot ``k % len(envs)``),
     one batched encoder pass per decision. ``net=None``: the expert flies (random action with
     probability ``noise``); otherwise the net flies greedily on its 5-feature window (the expert
     with probability ``expert_share``). Returns per flight: seed, family, success, decisions,
     return, and (``label``) features ``[T, 256]`` float16 and expert values ``[T, 5]``; with
-    ``mirror`` (and ``label``) also ``mirror_features``, the features of the flipped images."""
+    ``mirror`` (and ``label``) also ``mirror_features``, the features of the flipped images.
+    ``seen_frames``: the expert's values come from the visible-only expert (0: privileged)."""
     out: list[dict] = []
     queue = list(seeds)
     slots: list[dict | None] = [None] * len(envs)
@@ -178,7 +184,7 @@ def fly(envs: list, seeds: Sequence[int], encoder, net: networks.QNet | None, rn
                 greedy = q[:, -1].argmax(-1).numpy()
             for i, k in enumerate(live):
                 sl = slots[k]
-                v = _expert_values(envs[k]) if (label or net is None or expert_share > 0) else None
+                v = _expert_values(envs[k], seen_frames) if (label or net is None or expert_share > 0) else None
                 if v is not None:
                     sl["values"].append(v)
                 if net is None or rng.random() < expert_share:
@@ -291,6 +297,8 @@ def train(cfg: AvoidImitateConfig) -> dict:
         raise ValueError(f"training seeds {cfg.seed_start}..{cfg.seed_start + n_train - 1} overlap validation seeds {cfg.val_seed_start}..")
     if not 0.0 <= cfg.history_dropout <= 1.0:
         raise ValueError(f"--history-dropout {cfg.history_dropout}: a probability, give a value in [0, 1]")
+    if cfg.expert_seen_frames < 0:
+        raise ValueError(f"--expert-seen-frames {cfg.expert_seen_frames}: give 0 (privileged expert) or a number of frames >= 1")
     seed_everything(cfg.seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     run = Path(cfg.run_root) / (cfg.run_name or f"avoid-imitate__{cfg.algo}__s{cfg.seed}")
@@ -333,7 +341,8 @@ def train(cfg: AvoidImitateConfig) -> dict:
     def wall() -> float:
         return wall0 + time.perf_counter() - t_start
 
-    method = "imitation of the privileged lookahead expert (sim_harness::avoid_expert), DART + DAgger, set cross-entropy on frozen encoder features"
+    who = f"the visible-only lookahead expert (obstacles seen in the last {cfg.expert_seen_frames} frames)" if cfg.expert_seen_frames else "the privileged lookahead expert"
+    method = f"imitation of {who} (sim_harness::avoid_expert), DART + DAgger, set cross-entropy on frozen encoder features"
 
     def checkpoint() -> None:
         save_checkpoint(ckpt_path, {
@@ -352,7 +361,7 @@ def train(cfg: AvoidImitateConfig) -> dict:
             t0 = time.perf_counter()
             flights = fly(envs, range(s0, s0 + cfg.flights_per_round), encoder, None if rounds_done == 0 else net, rng,
                           noise=cfg.noise, expert_share=cfg.dagger_expert_share, desc=f"round {rounds_done} flights",
-                          mirror=cfg.mirror)
+                          mirror=cfg.mirror, seen_frames=cfg.expert_seen_frames)
             timings["fly_s"] += time.perf_counter() - t0
             data.add(flights)
             data.save(data_path)

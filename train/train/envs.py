@@ -89,10 +89,12 @@ class QuadAvoidEnv(gym.Env):
         encoder's auxiliary loss (``encoder --aux-weight``), never a policy input."""
         return self._env.range_scan(bins)
 
-    def expert_values(self) -> list[float]:
+    def expert_values(self, seen_frames: int | None = None) -> list[float]:
         """The privileged expert's score of each action in the current state (true obstacles;
-        for labelling in ``avoid-imitate``, never an observation). See ``sim_harness::avoid_expert``."""
-        return self._env.expert_values()
+        for labelling in ``avoid-imitate``, never an observation). ``seen_frames=k`` looks ahead
+        over only the obstacles the camera showed in one of the last k frames (the visible-only
+        expert). See ``sim_harness::avoid_expert``."""
+        return self._env.expert_values(seen_frames=seen_frames)
 
 
 class QuadPlanEnv(gym.Env):
