@@ -273,3 +273,10 @@ def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(s
         ai.main(["--algo", "dqn", "--seed", "2", "--expert-data", str(runs / "ai" / "dataset.npz"), "--rounds", "1",
                  "--updates-per-round", "4", "--batch-size", "4", "--val-flights", "0", "--threads", "1",
                  "--run-root", str(runs), "--run-name", "ai-dqn-other-encoder"])
+    # --expert-seen-frames: the visible-only expert labels the flight (its values are never below
+    # the privileged ones, test_envs), and a negative count is refused before anything flies.
+    (vis,) = ai.fly(envs, [600_000], enc, None, np.random.default_rng(0), seen_frames=1)
+    assert vis["values"].shape == (vis["decisions"], 5) and vis["decisions"] > 0
+    with pytest.raises(ValueError, match="--expert-seen-frames -1"):
+        ai.main([*tiny[:-1], "ai-bad-seen", "--expert-seen-frames", "-1"])
+    assert not (runs / "ai-bad-seen").exists()
