@@ -262,3 +262,22 @@ def test_history_dropout_replaces_a_windows_earlier_features_by_its_last_and_kee
     assert torch.equal(ok[dropped], ok_whole[dropped][:, -1:].expand(-1, 5, -1))
     with pytest.raises(ValueError, match="needs an rng"):
         data.batch(ends, 0.02, 0.5)
+
+
+def test_survival_loss_falls_only_on_states_with_an_action_that_dies_before_the_best():
+    """avoid-imitate --survival-weight: an action survives when its value's integer part (model
+    steps survived) equals the best's, whatever its clearance bonus; the loss is -log of the
+    probability on the survivors, zero on a state where nothing is fatal."""
+    from train.avoid_imitate import Dataset, survival_loss
+
+    data = Dataset()
+    values = np.array([[48.7, 48.1, 48.99, 48.0, 48.5],   # all survive the horizon: nothing fatal
+                       [30.2, 29.9, 30.9, 12.0, 30.0]], np.float32)  # actions 1 and 3 die sooner
+    data.add([{"features": np.zeros((2, 256), np.float16), "values": values}])
+    surv = data.surviving(np.array([0, 1]))
+    assert surv.tolist() == [[True] * 5, [True, False, True, False, True]]
+    q = torch.tensor([[3.0, -1.0, 0.5, 2.0, 0.0], [0.0, 2.0, 0.0, 1.0, 0.0]])
+    p = torch.softmax(q, dim=-1)
+    want = (0.0 - torch.log(p[1, [0, 2, 4]].sum())) / 2
+    assert torch.allclose(survival_loss(q, torch.from_numpy(surv)), want)
+    assert float(survival_loss(q[:1], torch.from_numpy(surv[:1]))) == pytest.approx(0.0, abs=1e-6)

@@ -112,6 +112,11 @@ class AvoidImitateConfig:
     on 60 % of validation decisions (the expert, flying itself, on 51 %), and the feed-forward DQN
     flew better than it on 2,000 held-out flights. At 0.5 it flew no better and repeated more
     (session 13, results/avoid/README.md). 0 keeps every window whole"""
+    survival_weight: float = 0.0
+    """weight of a second loss term, -log of the probability on the actions that survive the
+    expert's horizon as long as the best (zero on states with no fatal action). The critical
+    weight above falls on every state with any action outside the 0.02 set, 80 % of them; this
+    term falls only on the ~10 % where some action is fatal. 0: no such term"""
     expert_seen_frames: int = 0
     """label with the visible-only expert: it looks ahead over only the obstacles the camera showed
     at eye level in one of the last k frames, so the student is never asked for what it could not
@@ -268,11 +273,26 @@ class Dataset(ArrayStore):
         v = self.values[idx]
         return v >= v.max(axis=-1, keepdims=True) - tol
 
+    def surviving(self, idx: np.ndarray) -> np.ndarray:
+        """Actions whose best primitive survives as many model steps as the state's best one (a
+        value's integer part is its steps survived, the clearance bonus is < 1): the rest are
+        fatal within the expert's horizon."""
+        steps = np.floor(self.values[idx])
+        return steps >= steps.max(axis=-1, keepdims=True)
+
     def batch(self, ends: np.ndarray, tol: float, history_dropout: float = 0.0,
               rng: np.random.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Windows ``[B, 5, 256]`` (padded with the flight's first feature) and correct-action masks
         ``[B, 5, 5]``. With ``history_dropout`` (and ``rng``), that share of the windows holds only
         its last state, five times, as a window does at a flight's first decision."""
+        x, j = self.windows(ends, history_dropout, rng)
+        ok = torch.from_numpy(self.correct(j.reshape(-1), tol).reshape(len(ends), spec.WINDOW, -1))
+        return x, ok
+
+    def windows(self, ends: np.ndarray, history_dropout: float = 0.0,
+                rng: np.random.Generator | None = None) -> tuple[torch.Tensor, np.ndarray]:
+        """The features of :meth:`batch`'s windows and the state index of each position ``[B, 5]``
+        (for its labels)."""
         offs = np.arange(spec.WINDOW) - (spec.WINDOW - 1)
         j = np.maximum(ends[:, None] + offs[None, :], self.traj_start[ends][:, None])
         if history_dropout > 0.0:
@@ -280,9 +300,15 @@ class Dataset(ArrayStore):
                 raise ValueError("history_dropout needs an rng (the run's seeded generator)")
             drop = rng.random(len(ends)) < history_dropout
             j[drop] = ends[drop, None]
-        x = torch.from_numpy(self.features[j].astype(np.float32))
-        ok = torch.from_numpy(self.correct(j.reshape(-1), tol).reshape(len(ends), spec.WINDOW, -1))
-        return x, ok
+        return torch.from_numpy(self.features[j].astype(np.float32)), j
+
+
+def survival_loss(q: torch.Tensor, surviving: torch.Tensor) -> torch.Tensor:
+    """``-log sum_{a surviving} softmax(q)_a``, averaged over every row: zero where no action is
+    fatal, so it spends its weight only on the states where the expert's lookahead says some
+    action dies sooner than the best."""
+    logp = torch.log_softmax(q.reshape(-1, q.shape[-1]), dim=-1)
+    return -torch.logsumexp(logp.masked_fill(~surviving.reshape(-1, q.shape[-1]), float("-inf")), dim=-1).mean()
 
 
 # ---------------------------------------------------------------- the loop
@@ -297,6 +323,8 @@ def train(cfg: AvoidImitateConfig) -> dict:
         raise ValueError(f"training seeds {cfg.seed_start}..{cfg.seed_start + n_train - 1} overlap validation seeds {cfg.val_seed_start}..")
     if not 0.0 <= cfg.history_dropout <= 1.0:
         raise ValueError(f"--history-dropout {cfg.history_dropout}: a probability, give a value in [0, 1]")
+    if cfg.survival_weight < 0:
+        raise ValueError(f"--survival-weight {cfg.survival_weight}: give a weight >= 0")
     if cfg.expert_seen_frames < 0:
         raise ValueError(f"--expert-seen-frames {cfg.expert_seen_frames}: give 0 (privileged expert) or a number of frames >= 1")
     seed_everything(cfg.seed, cfg.threads)
@@ -371,9 +399,12 @@ def train(cfg: AvoidImitateConfig) -> dict:
         t0 = time.perf_counter()
         for _ in tqdm(range(cfg.updates_per_round), desc=f"round {rounds_done} updates", unit="upd", mininterval=2.0):
             ends = rng.integers(len(data), size=cfg.batch_size)
-            x, ok = data.batch(ends, cfg.label_tolerance, cfg.history_dropout, rng)
+            x, j = data.windows(ends, cfg.history_dropout, rng)
+            ok = torch.from_numpy(data.correct(j.reshape(-1), cfg.label_tolerance).reshape(j.shape[0], spec.WINDOW, -1))
             q, _ = net.q_steps(x)
             loss, agree = set_cross_entropy(q, ok, cfg.critical_weight)
+            if cfg.survival_weight:
+                loss = loss + cfg.survival_weight * survival_loss(q, torch.from_numpy(data.surviving(j.reshape(-1))))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
