@@ -101,9 +101,20 @@ impl AvoidEnv {
     /// `horizon_decisions`, `middle_decisions`, `margin_m`: lookahead settings (None: defaults).
     /// `seen_frames`: None looks ahead over every obstacle; k over only those the camera showed
     /// at eye level in one of the last k frames (the visible-only expert).
-    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None, seen_frames=None))]
-    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, seen_frames: Option<u32>) -> PyResult<Vec<f32>> {
+    /// `steady_motion`: plan as if the vehicle flew straight along its heading at its current
+    /// horizontal speed (no yaw rate, no sideslip): an expert that does not know the lagging
+    /// motion state a camera policy can only infer from its frames (a diagnostic).
+    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None, seen_frames=None, steady_motion=false))]
+    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, seen_frames: Option<u32>, steady_motion: bool) -> PyResult<Vec<f32>> {
         let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
+        let mut state = sim.state();
+        if steady_motion {
+            let speed = state.velocity_ned_mps[0].hypot(state.velocity_ned_mps[1]);
+            let (sy, cy) = state.euler_rad[2].sin_cos();
+            state.velocity_ned_mps[0] = speed * cy;
+            state.velocity_ned_mps[1] = speed * sy;
+            state.body_rates_rps[2] = 0.0;
+        }
         let c = self.env.config();
         let d = ExpertConfig::default();
         let cfg = ExpertConfig {
@@ -114,10 +125,10 @@ impl AvoidEnv {
             ..d
         };
         Ok(match seen_frames {
-            None => cfg.action_values(sim.scenario(), &sim.state()).to_vec(),
+            None => cfg.action_values(sim.scenario(), &state).to_vec(),
             Some(k) => {
                 let sc = self.env.visible_scenario(k.max(1)).ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
-                cfg.action_values(&sc, &sim.state()).to_vec()
+                cfg.action_values(&sc, &state).to_vec()
             }
         })
     }
