@@ -128,3 +128,15 @@ def test_visible_only_expert_never_scores_an_action_below_the_privileged_expert(
         if term or trunc:
             break
     assert higher > 0
+
+
+def test_steady_motion_expert_matches_at_rest_and_differs_in_a_hard_turn():
+    # The diagnostic expert drops only the yaw rate and sideslip: at the hovering spawn there
+    # is nothing to drop; in a sustained 0.5 rad/s turn its lookahead starts from another state.
+    env = gym.make("QuadAvoid-v0", family="forest")
+    env.reset(seed=3)
+    u = env.unwrapped
+    assert np.allclose(u._env.expert_values(steady_motion=True), u._env.expert_values(), atol=1e-3)
+    for _ in range(4):
+        env.step(3)  # +0.5 rad/s
+    assert not np.allclose(u._env.expert_values(steady_motion=True), u._env.expert_values(), atol=1e-3)
