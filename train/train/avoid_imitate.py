@@ -71,8 +71,9 @@ class AvoidImitateConfig:
     With 0.1, 78 % of the states of a first run had all five actions correct and always-straight
     agreed with the labels on 0.93 of held-out states: the fit learnt little but straight"""
     critical_weight: float = 4.0
-    """loss weight of states where some action is wrong at that tolerance (the rest weigh 1):
-    the decisions that decide a flight are the few where the expert turns away"""
+    """loss weight of states where some action is wrong at that tolerance (the rest weigh 1). At
+    0.02 that is ~80 % of the states, not only the decisive ones; --survival-weight targets the
+    ~10 % where some action is fatal"""
     updates_per_round: int = 600
     """gradient steps after each round"""
     batch_size: int = 64
