@@ -287,8 +287,11 @@ class Dataset(ArrayStore):
         ``[B, 5, 5]``. With ``history_dropout`` (and ``rng``), that share of the windows holds only
         its last state, five times, as a window does at a flight's first decision."""
         x, j = self.windows(ends, history_dropout, rng)
-        ok = torch.from_numpy(self.correct(j.reshape(-1), tol).reshape(len(ends), spec.WINDOW, -1))
-        return x, ok
+        return x, self.window_labels(j, tol)
+
+    def window_labels(self, j: np.ndarray, tol: float) -> torch.Tensor:
+        """Correct-action masks ``[B, 5, 5]`` of the window positions ``j`` (from :meth:`windows`)."""
+        return torch.from_numpy(self.correct(j.reshape(-1), tol).reshape(j.shape[0], spec.WINDOW, -1))
 
     def windows(self, ends: np.ndarray, history_dropout: float = 0.0,
                 rng: np.random.Generator | None = None) -> tuple[torch.Tensor, np.ndarray]:
@@ -401,7 +404,7 @@ def train(cfg: AvoidImitateConfig) -> dict:
         for _ in tqdm(range(cfg.updates_per_round), desc=f"round {rounds_done} updates", unit="upd", mininterval=2.0):
             ends = rng.integers(len(data), size=cfg.batch_size)
             x, j = data.windows(ends, cfg.history_dropout, rng)
-            ok = torch.from_numpy(data.correct(j.reshape(-1), cfg.label_tolerance).reshape(j.shape[0], spec.WINDOW, -1))
+            ok = data.window_labels(j, cfg.label_tolerance)
             q, _ = net.q_steps(x)
             loss, agree = set_cross_entropy(q, ok, cfg.critical_weight)
             if cfg.survival_weight:
