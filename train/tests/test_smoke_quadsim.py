@@ -267,6 +267,12 @@ def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(s
                     "--batch-size", "4", "--val-flights", "0", "--threads", "1", "--run-root", str(runs), "--run-name", "ai-dqn"]) == 0
     done = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert done["updates"] == 4 and done["states"] == last["states"] and done["fly_s"] == 0.0
+    # its card names the run that flew its states and that run's wall time (part of its cost)
+    assert export.main(["--init", "checkpoint", "--models", "avoid_policy", "--checkpoint", str(runs / "ai-dqn" / "checkpoint.pt"),
+                        "--out", str(sim / "exp-ai-dqn")]) == 0
+    src = json.loads((sim / "exp-ai-dqn" / "avoid_policy.card.json").read_text())["training"]["data_from"]
+    assert src["run"] == "ai" and src["states"] == last["states"] and src["wall_s"] > 0
+    assert "data_from" not in card["training"]  # the run that flew its own states has none
     # Features from one encoder, flown or fitted with another (here a random encoder of another
     # seed, as when --encoder-checkpoint is forgotten): refused, naming the fix.
     with pytest.raises(ValueError, match="--encoder-checkpoint"):

@@ -287,6 +287,8 @@ def _training_info(ckpt: dict[str, Any] | None, seed: int) -> dict[str, Any]:
         "method": ckpt.get("method", _DEFAULT_METHOD.get(ckpt.get("kind"), "Q-learning (Algorithm 1 / 2)")),
         "wall_s": ckpt.get("wall_s"),
         **({"fine_tuned_from": ckpt["init"]} if ckpt.get("init") else {}),
+        # a fit on another run's flights (--expert-data): that run's wall time is part of the cost
+        **({"data_from": ckpt["data_from"]} if ckpt.get("data_from") else {}),
     }
 
 
