@@ -237,6 +237,15 @@ def test_paired_outcomes_count_discordant_flights_by_seed_and_give_mcnemars_exac
         paired_outcomes(a, [{"seed": 99, "success": True}])
 
 
+def test_table_9_training_time_adds_the_data_runs_hours_only_where_a_fit_used_another_runs_flights():
+    from train.report import table_9
+
+    row = {"policy": "D3RQN", "success_rate": 0.9, "episodes": 3, "per_family": {}, "training_h": 0.5}
+    own, fitted = table_9([row], ["forest"]), table_9([{**row, "data_h": 0.75}], ["forest"])
+    assert "| D3RQN | ours | 0.50 h | - |" in own and "data" not in own.split("| ours |")[1]
+    assert "| D3RQN | ours | 0.50 h + 0.75 h data | - |" in fitted
+
+
 def test_history_dropout_replaces_a_windows_earlier_features_by_its_last_and_keeps_labels_per_position():
     """avoid-imitate --history-dropout: a dropped window is five copies of its last state (the
     runtime's padding at a flight's first decision); kept windows are untouched; 0 draws nothing."""

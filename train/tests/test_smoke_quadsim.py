@@ -273,6 +273,10 @@ def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(s
     src = json.loads((sim / "exp-ai-dqn" / "avoid_policy.card.json").read_text())["training"]["data_from"]
     assert src["run"] == "ai" and src["states"] == last["states"] and src["wall_s"] > 0
     assert "data_from" not in card["training"]  # the run that flew its own states has none
+    assert eval_avoid.main(["--checkpoint", str(runs / "ai-dqn" / "checkpoint.pt"), "--episodes", "1", "--json", "--out", str(sim / "eval-ai-dqn")]) == 0
+    capsys.readouterr()
+    scored = json.loads((sim / "eval-ai-dqn" / "results.json").read_text())
+    assert scored["data_h"] == pytest.approx(src["wall_s"] / 3600.0) and scored["training_h"] > 0
     # Features from one encoder, flown or fitted with another (here a random encoder of another
     # seed, as when --encoder-checkpoint is forgotten): refused, naming the fix.
     with pytest.raises(ValueError, match="--encoder-checkpoint"):

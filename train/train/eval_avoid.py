@@ -111,7 +111,7 @@ class OnnxAvoid:
         card = self.cards["avoid_policy"]
         training = card.get("training") or {}
         return {"algo": card.get("algo", "d3rqn"), "wall_s": training.get("wall_s", 0.0), "step": training.get("steps"),
-                "run_dir": None, "onnx": str(self.folder)}
+                "run_dir": None, "onnx": str(self.folder), "data_from": training.get("data_from")}
 
 
 def _policy(cfg: EvalAvoidConfig):
@@ -216,6 +216,8 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         "execution_hz": (decisions / decide_s) if encoder is not None and decide_s > 0 else None,
         "decision_ms": 1000.0 * decide_s / max(decisions, 1) if encoder is not None else None,
         "training_h": (ckpt.get("wall_s", 0.0) / 3600.0) if ckpt else None,
+        # fitted on another run's flights (--expert-data): the hours that run spent flying them
+        "data_h": ((ckpt.get("data_from") or {}).get("wall_s") or 0.0) / 3600.0 if ckpt and ckpt.get("data_from") else None,
         "checkpoint": str(cfg.checkpoint) if cfg.checkpoint else None,
         "onnx": str(cfg.onnx) if cfg.onnx else None,
         "backend": ("onnxruntime" if cfg.onnx else "torch") if encoder is not None else None,

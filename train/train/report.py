@@ -49,6 +49,8 @@ def table_9(ours: dict | Sequence[dict], families: Sequence[str]) -> str:
     for row in rows:
         per = " | ".join(_fmt(row["per_family"].get(f, {}).get("success_rate")) for f in families)
         tt = "-" if row.get("training_h") is None else f"{row['training_h']:.2f} h"
+        if row.get("training_h") is not None and row.get("data_h"):
+            tt += f" + {row['data_h']:.2f} h data"  # a fit on states another run flew
         hz = "-" if row.get("execution_hz") is None else f"{row['execution_hz']:.1f} Hz"
         if row.get("execution_hz") is not None and row.get("backend"):
             hz += f" ({row['backend']})"
