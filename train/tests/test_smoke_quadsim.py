@@ -233,6 +233,7 @@ def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(s
     the same states without flying."""
     from train import avoid_imitate as ai
     from train import eval_avoid, export, simenv
+    from train.common import load_checkpoint
     from train.vision import load_frozen_encoder
 
     enc = load_frozen_encoder(None, 0)
@@ -277,6 +278,17 @@ def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(s
     capsys.readouterr()
     scored = json.loads((sim / "eval-ai-dqn" / "results.json").read_text())
     assert scored["data_h"] == pytest.approx(src["wall_s"] / 3600.0) and scored["training_h"] > 0
+    # --init-from: a fine-tune starts from the checkpoint's policy weights (0 updates: unchanged)
+    # and names it; another algorithm's checkpoint is refused, naming the fix
+    fit = ["--expert-data", str(runs / "ai" / "dataset.npz"), "--rounds", "1", "--updates-per-round", "0", "--batch-size", "4",
+           "--val-flights", "0", "--threads", "1", "--run-root", str(runs)]
+    assert ai.main([*fit, "--init-from", str(ckpt), "--run-name", "ai-ft"]) == 0
+    capsys.readouterr()
+    ft, src_ck = load_checkpoint(runs / "ai-ft" / "checkpoint.pt"), load_checkpoint(ckpt)
+    assert ft["init"]["run"] == "ai" and ft["init"]["steps"] == 6 and "fine-tuned" in ft["method"]
+    assert all(bool((ft["model"][k] == v).all()) for k, v in src_ck["model"].items())
+    with pytest.raises(ValueError, match="--init-from .* not an avoid_policy dqn"):
+        ai.main([*fit, "--algo", "dqn", "--init-from", str(ckpt), "--run-name", "ai-ft-dqn"])
     # Features from one encoder, flown or fitted with another (here a random encoder of another
     # seed, as when --encoder-checkpoint is forgotten): refused, naming the fix.
     with pytest.raises(ValueError, match="--encoder-checkpoint"):

@@ -98,6 +98,10 @@ class AvoidImitateConfig:
     """start from another run's dataset.npz instead of the expert's round: round 0 then only
     trains on it (the baselines use --rounds 1: the same states, no flying), later rounds fly
     the net (DAgger) on seeds after seed_start + flights_per_round"""
+    init_from: Path | None = None
+    """start from this avoid-imitate checkpoint's policy weights (fine-tuning with a fresh
+    optimizer, e.g. more updates on another run's states with --expert-data); its encoder must
+    be the one given by --encoder-checkpoint"""
     env_id: str = "QuadAvoid-v0"
     """Gymnasium env id"""
     keep_rounds: bool = False
@@ -361,6 +365,20 @@ def train(cfg: AvoidImitateConfig) -> dict:
             data.encoder_digest = np.array(weights_digest(src_ck["encoder"]))
         data_from = {"dataset": str(cfg.expert_data), "run": src_ck.get("run_name"), "wall_s": src_ck.get("wall_s"), "states": len(data)}
     data.check_encoder(digest, Path(cfg.expert_data or data_path), encoder.source)
+    base = None
+    if cfg.init_from is not None and rounds_done == 0 and update == 0:
+        init = load_checkpoint(Path(cfg.init_from))
+        if init.get("kind") != "avoid_policy" or init.get("algo") != cfg.algo:
+            raise ValueError(f"--init-from {cfg.init_from}: a {init.get('kind')} {init.get('algo')} checkpoint, not an avoid_policy {cfg.algo} "
+                             f"(pass --algo {init.get('algo')} or another checkpoint)")
+        if "encoder" in init and weights_digest(init["encoder"]) != digest:
+            raise ValueError(f"--init-from {cfg.init_from}: its policy was trained on another encoder's features than "
+                             f"{encoder.source}; pass that run's --encoder-checkpoint")
+        net.load_state_dict(init["model"])
+        base = {"checkpoint": str(cfg.init_from), "run": init.get("run_name"), "steps": init.get("step"), "wall_s": init.get("wall_s"),
+                "method": init.get("method"), "config": init.get("config")}
+    elif update > 0:
+        base = ck.get("init")
     if not curve_path.exists() or rounds_done == 0:
         curve_path.write_text("step,return,success,agreement,states\n")
     envs = [simenv.make(cfg.env_id, family=FAMILIES[k % 3]) for k in range(cfg.envs)] if cfg.expert_data is None or cfg.val_flights or cfg.rounds > 1 else []
@@ -374,7 +392,8 @@ def train(cfg: AvoidImitateConfig) -> dict:
         return wall0 + time.perf_counter() - t_start
 
     who = f"the visible-only lookahead expert (obstacles seen in the last {cfg.expert_seen_frames} frames)" if cfg.expert_seen_frames else "the privileged lookahead expert"
-    method = f"imitation of {who} (sim_harness::avoid_expert), DART + DAgger, set cross-entropy on frozen encoder features"
+    method = f"imitation of {who} (sim_harness::avoid_expert), DART + DAgger, set cross-entropy on frozen encoder features" \
+        + (f", fine-tuned from {cfg.init_from}" if cfg.init_from else "")
 
     def checkpoint() -> None:
         save_checkpoint(ckpt_path, {
@@ -382,7 +401,7 @@ def train(cfg: AvoidImitateConfig) -> dict:
             "model": {k: v.cpu() for k, v in net.state_dict().items()}, "optimizer": opt.state_dict(),
             "encoder": {k: v.cpu() for k, v in encoder.encoder.state_dict().items()}, "encoder_source": encoder.source,
             "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": update, "rounds_done": rounds_done,
-            "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data), "data_from": data_from,
+            "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data), "data_from": data_from, "init": base,
             "numpy_rng_state": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
         })
 
