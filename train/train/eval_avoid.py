@@ -216,7 +216,7 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         "execution_hz": (decisions / decide_s) if encoder is not None and decide_s > 0 else None,
         "decision_ms": 1000.0 * decide_s / max(decisions, 1) if encoder is not None else None,
         "training_h": (ckpt.get("wall_s", 0.0) / 3600.0) if ckpt else None,
-        # fitted on another run's flights (--expert-data): the hours that run spent flying them
+        # fitted on another run's flights (--expert-data): that run's wall hours (its flying and its own updates)
         "data_h": ((ckpt.get("data_from") or {}).get("wall_s") or 0.0) / 3600.0 if ckpt and ckpt.get("data_from") else None,
         "checkpoint": str(cfg.checkpoint) if cfg.checkpoint else None,
         "onnx": str(cfg.onnx) if cfg.onnx else None,
