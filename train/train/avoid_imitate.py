@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from train import config as cfglib
 from train import networks, simenv, spec
-from train.common import ArrayStore, load_checkpoint, save_checkpoint, seed_everything
+from train.common import ArrayStore, load_checkpoint, load_init, save_checkpoint, seed_everything
 from train.plan_imitate import set_cross_entropy
 from train.vision import load_frozen_encoder, preprocess, weights_digest
 
@@ -367,16 +367,11 @@ def train(cfg: AvoidImitateConfig) -> dict:
     data.check_encoder(digest, Path(cfg.expert_data or data_path), encoder.source)
     base = None
     if cfg.init_from is not None and rounds_done == 0 and update == 0:
-        init = load_checkpoint(Path(cfg.init_from))
-        if init.get("kind") != "avoid_policy" or init.get("algo") != cfg.algo:
-            raise ValueError(f"--init-from {cfg.init_from}: a {init.get('kind')} {init.get('algo')} checkpoint, not an avoid_policy {cfg.algo} "
-                             f"(pass --algo {init.get('algo')} or another checkpoint)")
+        init, base = load_init(Path(cfg.init_from), "avoid_policy", cfg.algo)
         if "encoder" in init and weights_digest(init["encoder"]) != digest:
             raise ValueError(f"--init-from {cfg.init_from}: its policy was trained on another encoder's features than "
                              f"{encoder.source}; pass that run's --encoder-checkpoint")
         net.load_state_dict(init["model"])
-        base = {"checkpoint": str(cfg.init_from), "run": init.get("run_name"), "steps": init.get("step"), "wall_s": init.get("wall_s"),
-                "method": init.get("method"), "config": init.get("config")}
     elif update > 0:
         base = ck.get("init")
     if not curve_path.exists() or rounds_done == 0:

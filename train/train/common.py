@@ -57,6 +57,18 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     return ckpt
 
 
+def load_init(path: Path, kind: str, algo: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``--init-from``: the checkpoint (refused unless it is a ``kind`` ``algo`` one, naming the
+    fix) and the provenance record a fine-tune keeps under ``init`` (its card's ``fine_tuned_from``)."""
+    init = load_checkpoint(Path(path))
+    if init.get("kind") != kind or init.get("algo") != algo:
+        raise ValueError(f"--init-from {path}: a {init.get('kind')} {init.get('algo')} checkpoint, not {'an' if kind[0] in 'aeiou' else 'a'} {kind} {algo} "
+                         f"(pass --algo {init.get('algo')} or another checkpoint)")
+    base = {"checkpoint": str(path), "run": init.get("run_name"), "steps": init.get("step"), "wall_s": init.get("wall_s"),
+            "method": init.get("method"), "config": init.get("config")}
+    return init, base
+
+
 class ArrayStore:
     """Datasets held as named NumPy arrays (``FIELDS``), saved atomically to one ``.npz``."""
 

@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from train import config as cfglib
 from train import networks, plan_fly, simenv, spec
-from train.common import ArrayStore, load_checkpoint, save_checkpoint, seed_everything
+from train.common import ArrayStore, load_checkpoint, load_init, save_checkpoint, seed_everything
 
 MAP_H, MAP_W = 120, 160
 PLANE = MAP_H * MAP_W
@@ -306,12 +306,8 @@ def train(cfg: ImitateConfig) -> dict:
         data.save(data_path)
         curve_path.write_text("step,return,success,agreement,states\n")
         if cfg.init_from is not None:
-            init = load_checkpoint(cfg.init_from)
-            if init.get("kind") != "planner" or init.get("algo") != cfg.algo:
-                raise ValueError(f"--init-from {cfg.init_from}: a {init.get('kind')} {init.get('algo')} checkpoint, not a {cfg.algo} planner")
+            init, base = load_init(cfg.init_from, "planner", cfg.algo)
             net.load_state_dict(init["model"])
-            base = {"checkpoint": str(cfg.init_from), "run": init.get("run_name"), "steps": init.get("step"), "wall_s": init.get("wall_s"),
-                    "method": init.get("method"), "config": init.get("config")}
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(run))
