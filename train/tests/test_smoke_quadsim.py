@@ -302,3 +302,40 @@ def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(s
     with pytest.raises(ValueError, match="--expert-seen-frames -1"):
         ai.main([*tiny[:-1], "ai-bad-seen", "--expert-seen-frames", "-1"])
     assert not (runs / "ai-bad-seen").exists()
+
+
+def test_encoder_refit_decision_target_caches_the_expert_flights_conv_outputs_and_fits_only_the_fc(sim):
+    """encoder-refit --target decision: per decision of the expert's flights the cache holds the
+    conv outputs of the camera image (as the encoder computes them) and of an augmented view,
+    and the expert values; the fit keeps the shipped convs and changes the FC; the last flights
+    are held out by flight; a hold-out that leaves nothing to fit is refused."""
+    import torch
+
+    from train import encoder_refit, simenv
+    from train.common import load_checkpoint
+    from train.vision import load_frozen_encoder, preprocess
+
+    shipped = Path(__file__).resolve().parents[2] / "onnx-models" / "encoder.onnx"
+    argv = ["--init", str(shipped), "--target", "decision", "--decision-flights", "3", "--holdout-flights", "1", "--steps", "20",
+            "--batch-size", "8", "--lr", "1e-3", "--envs", "3", "--decision-seed-start", "600010", "--run-root", str(sim), "--run-name", "dec"]
+    assert encoder_refit.main(argv) == 0
+    ck = load_checkpoint(sim / "dec")
+    enc = load_frozen_encoder(shipped, 0).encoder
+    assert ck["kind"] == "encoder" and ck["init"]["checkpoint"] == str(shipped) and ck["init"]["card"].endswith("encoder.card.json")
+    assert all(torch.equal(ck["model"][k], v) for k, v in enc.state_dict().items() if k.startswith("convs."))
+    assert not torch.equal(ck["model"]["fc.weight"], enc.state_dict()["fc.weight"])
+    assert ck["seeds"] == [600010, 600012] and ck["aux_head"]["4.weight"].shape == (5, 256)
+    assert "eq. 8" in ck["method"] and "label-set cross-entropy" in ck["method"]  # what the exported card will state
+    cache = np.load(sim / "dec" / "conv_cache.npz")
+    env = simenv.make("QuadAvoid-v0", family="forest")  # flight 0 of 3 is slot 0: forest
+    obs, _ = env.reset(seed=600010)
+    with torch.no_grad():
+        want = torch.flatten(enc.convs(preprocess(obs)), 1).numpy()[0]
+    assert np.abs(cache["clean"][0].astype(np.float32) - want).max() < 2e-2 * max(1.0, float(want.max()))  # float16 storage
+    assert np.abs(cache["aug"][0].astype(np.float32) - cache["clean"][0].astype(np.float32)).max() > 1e-2
+    assert np.allclose(cache["values"][0], env.unwrapped.expert_values())
+    n_held = int((cache["flight"] == 2).sum())
+    assert ck["evaluation"]["after"]["holdout_states"] == n_held > 0 and 0.0 <= ck["evaluation"]["after"]["holdout_agree"] <= 1.0
+    assert load_frozen_encoder(sim / "dec" / "checkpoint.pt", 1)(obs).shape == (256,)
+    with pytest.raises(ValueError, match="--holdout-flights 3"):
+        encoder_refit.main([*argv[:6], "--holdout-flights", "3", "--run-root", str(sim)])

@@ -1,5 +1,6 @@
 """``python -m train encoder-refit``: re-fit the encoder's FC layer (Table 2's last layer, 10240 ->
-256, sigmoid) on its frozen conv stack, with eq. 8 plus an auxiliary range-scan loss.
+256, sigmoid) on its frozen conv stack, with eq. 8 plus an auxiliary loss: the range scan
+(``--target scan``) or the avoidance expert's decision (``--target decision``).
 
 Why: the 120-step contrastive encoder's features carry little of the scene's layout. A ridge
 probe from its 256 features to the eye-level range scan (``QuadAvoidEnv.range_scan``) explained
@@ -15,6 +16,17 @@ with ``eq8(z_clean, z_aug, z_aug of another image) + aux_weight * MSE(head(z_cle
 scan capped at ``spec.SCAN_CAP_M`` and scaled to [0, 1]. The anchor is the clean image because
 random perspective moves columns, and the scan target is per column. The last ``holdout`` images
 are not fitted; the checkpoint records the head's error on them.
+
+``--target decision`` (session 16): a probe on 6,894 states of 150 expert flights found that an
+MLP picks the expert's label set from one frame on 0.836 of held-out states from the eq. 8
+features, 0.865 from the range scan, and 0.876-0.889 from the conv stack's output through a
+refitted FC. So the convs keep what the decision needs and the eq. 8 FC discards it. This target
+flies ``decision_flights`` expert flights (DART noise, the labels of ``avoid-imitate``'s round 0),
+caches each decision's clean and augmented conv outputs, and fits the FC and an MLP head (256 ->
+256 -> 256 -> 5) with ``eq8_weight * eq8 + aux_weight * set cross-entropy`` on the label sets.
+Another stated deviation from 3.3: the expert's labels are privileged training targets, as the
+policy's are; the flown encoder is Table 2's and sees the camera image only. The last
+``holdout_flights`` flights are held out; the checkpoint records the head's agreement on them.
 """
 
 from __future__ import annotations
@@ -29,11 +41,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from typing import Literal
+
 from train import config as cfglib
-from train import spec
+from train import simenv, spec
 from train.collect import DEFAULT_IMAGES, scans_path
 from train.common import load_checkpoint, run_dir, save_checkpoint, seed_everything, write_json
 from train.train_encoder import load_images
+from train.plan_imitate import set_cross_entropy
 from train.vision import augment_batch, augmentation, contrastive_loss, load_frozen_encoder, preprocess, weights_digest
 
 
@@ -42,13 +57,31 @@ class EncoderRefitConfig:
     """Re-fit the encoder's FC on its frozen convs with eq. 8 + the auxiliary range-scan loss."""
 
     init: Path | None = None
-    """encoder checkpoint (`python -m train encoder`) whose convs are kept (required)"""
+    """encoder checkpoint (`python -m train encoder`) or exported encoder.onnx whose convs are kept (required)"""
+    target: Literal["scan", "decision"] = "scan"
+    """auxiliary target: the range scans of --images, or the expert's label sets on expert flights"""
+    decision_flights: int = 600
+    """decision target: expert flights flown for the cache (families forest/dense/urban in turn)"""
+    decision_seed_start: int = 200_000
+    """decision target: scenario seed of the first flight (training range, below 900,000)"""
+    holdout_flights: int = 60
+    """decision target: last flights kept out of the fit to measure the head's agreement"""
+    noise: float = 0.2
+    """decision target: DART noise, the expert's chance of a random action per decision"""
+    label_tolerance: float = 0.02
+    """decision target: actions within this of the best expert value are correct"""
+    critical_weight: float = 4.0
+    """decision target: weight of states with some incorrect action in the set cross-entropy"""
+    eq8_weight: float = 1.0
+    """weight of eq. 8 (0: the auxiliary loss alone)"""
+    envs: int = 12
+    """decision target: flights flown side by side (one batched conv pass per decision)"""
     images: Path = DEFAULT_IMAGES
     """uint8 .npy [N, 240, 320, 3] from `python -m train collect`"""
     scans: Path | None = None
     """float32 .npy [N, 32] range scans, m, aligned with images; default <images>.scans.npy"""
     aux_weight: float = 1.0
-    """weight of the auxiliary range-scan MSE against eq. 8 (0: eq. 8 alone)"""
+    """weight of the auxiliary loss (scan MSE or label-set cross-entropy) against eq. 8 (0: eq. 8 alone)"""
     steps: int = 3000
     """gradient steps"""
     batch_size: int = 64
@@ -73,7 +106,8 @@ class EncoderRefitConfig:
 
 
 def _name(cfg: EncoderRefitConfig) -> str:
-    return cfg.run_name or f"encoder-refit__w{cfg.aux_weight:g}__s{cfg.seed}"
+    tag = "" if cfg.target == "scan" else "decision__"
+    return cfg.run_name or f"encoder-refit__{tag}w{cfg.aux_weight:g}__s{cfg.seed}"
 
 
 def scan_targets(scans: np.ndarray, cap_m: float = spec.SCAN_CAP_M) -> torch.Tensor:
@@ -124,81 +158,188 @@ def _evaluate(fc: torch.nn.Linear, head: torch.nn.Linear, clean: torch.Tensor, t
         }
 
 
+class _ConvPair(torch.nn.Module):
+    """Clean and augmented conv outputs side by side, ``[B, 2 * 10240]``: what ``avoid_imitate.fly``
+    stores per decision in place of features, so the decision cache reuses the trainer's flights."""
+
+    def __init__(self, convs: torch.nn.Module) -> None:
+        super().__init__()
+        self.convs, self.aug = convs, augmentation()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x.contiguous()
+        return torch.cat([torch.flatten(self.convs(x), 1), torch.flatten(self.convs(augment_batch(self.aug, x)), 1)], 1)
+
+
+def decision_cache(encoder: torch.nn.Module, cfg: EncoderRefitConfig) -> dict[str, np.ndarray]:
+    """Fly ``cfg.decision_flights`` expert flights (DART noise ``cfg.noise``) on seeds
+    ``cfg.decision_seed_start ..``; per decision the clean and augmented conv outputs (fp16), the
+    expert values ``[5]`` and the flight's index."""
+    from types import SimpleNamespace
+
+    from train.avoid_imitate import FAMILIES, fly
+
+    envs = [simenv.make("QuadAvoid-v0", family=FAMILIES[k % 3]) for k in range(min(cfg.envs, cfg.decision_flights))]
+    seeds = range(cfg.decision_seed_start, cfg.decision_seed_start + cfg.decision_flights)
+    recs = fly(envs, seeds, SimpleNamespace(encoder=_ConvPair(encoder.convs).eval()), None, np.random.default_rng(cfg.seed),
+               noise=cfg.noise, desc="decision cache")
+    for e in envs:
+        e.close()
+    order = {s: n for n, s in enumerate(seeds)}
+    recs.sort(key=lambda r: order[r["seed"]])
+    pairs = np.concatenate([r["features"] for r in recs])
+    half = pairs.shape[1] // 2
+    return {"clean": pairs[:, :half], "aug": pairs[:, half:], "values": np.concatenate([r["values"] for r in recs]).astype(np.float32),
+            "flight": np.concatenate([np.full(len(r["values"]), n) for n, r in enumerate(recs)]),
+            "success": np.array([r["success"] for r in recs])}
+
+
+def label_sets(values: np.ndarray, tolerance: float) -> torch.Tensor:
+    """Expert values ``[N, 5]`` -> the correct actions (within ``tolerance`` of the best), bool."""
+    return torch.from_numpy(values >= values.max(-1, keepdims=True) - tolerance)
+
+
+def decision_head() -> torch.nn.Module:
+    """The decision target's head, 256 -> 256 -> 256 -> 5 (the probe's MLP): the features must hold
+    the decision, not be linear in it, since the policy's own layers come after them."""
+    return torch.nn.Sequential(torch.nn.Linear(spec.FEATURES, 256), torch.nn.ReLU(), torch.nn.Linear(256, 256), torch.nn.ReLU(),
+                               torch.nn.Linear(256, spec.AVOID_N_ACTIONS))
+
+
+def _evaluate_decision(fc: torch.nn.Linear, head: torch.nn.Module, clean: torch.Tensor, ok: torch.Tensor, held: np.ndarray) -> dict:
+    with torch.no_grad():
+        z = torch.sigmoid(fc(clean[held].float()))
+        pick = head(z).argmax(-1, keepdim=True)
+        t = ok[held]
+        crit = ~t.all(-1)
+        hit = t.gather(1, pick).squeeze(1).float()
+        return {"holdout_agree": float(hit.mean()), "holdout_agree_critical": float(hit[crit].mean()) if bool(crit.any()) else float("nan"),
+                "holdout_states": int(len(held)), "holdout_critical": int(crit.sum()), "feature_std": float(z.std(0).mean())}
+
+
+def _init_record(init: Path) -> dict:
+    """Where the convs came from: an encoder checkpoint's step and config, or an exported
+    encoder.onnx (its model card's training block, when the card is beside it)."""
+    if Path(init).suffix == ".onnx":
+        card = Path(init).with_name(Path(init).stem + ".card.json")
+        training = json.loads(card.read_text()).get("training") if card.exists() else None
+        return {"checkpoint": str(init), "card": str(card) if card.exists() else None, "training": training}
+    ck = load_checkpoint(init)
+    return {"checkpoint": str(init), "step": ck.get("step"), "wall_s": ck.get("wall_s"), "config": ck.get("config")}
+
+
 def train(cfg: EncoderRefitConfig) -> dict:
     if cfg.init is None:
-        raise ValueError("--init: name the encoder checkpoint whose convs to keep (from `python -m train encoder`)")
+        raise ValueError("--init: name the encoder checkpoint whose convs to keep (from `python -m train encoder`, or an exported encoder.onnx)")
+    decision = cfg.target == "decision"
+    if decision:
+        if not 0 < cfg.holdout_flights < cfg.decision_flights:
+            raise ValueError(f"--holdout-flights {cfg.holdout_flights}: must be in 1..{cfg.decision_flights - 1} (--decision-flights {cfg.decision_flights})")
+        if cfg.decision_seed_start < 0 or cfg.decision_seed_start + cfg.decision_flights > 900_000:
+            raise ValueError(f"--decision-seed-start {cfg.decision_seed_start}: flights must stay below the validation seeds (900,000 ..)")
     from torch.utils.tensorboard import SummaryWriter
 
     seed_everything(cfg.seed, cfg.threads)
     frozen = load_frozen_encoder(cfg.init, cfg.seed)
-    encoder = frozen.encoder
-    images = load_images(cfg.images)
-    spath, scans = load_scans(Path(cfg.images), cfg.scans, len(images))
-    if not 0 < cfg.holdout < len(images) - cfg.batch_size:
-        raise ValueError(f"--holdout {cfg.holdout}: must leave at least --batch-size {cfg.batch_size} of {len(images)} images to fit")
+    encoder = frozen.encoder.to(memory_format=torch.contiguous_format)
     out = run_dir(cfg.run_root, _name(cfg))
     ckpt_path = out / "checkpoint.pt"
     cache_path = Path(cfg.cache) if cfg.cache is not None else out / "conv_cache.npz"
-    key = {"encoder": weights_digest(encoder.state_dict()), "images": str(Path(cfg.images).resolve()), "n": len(images), "seed": cfg.seed, "chunk": cfg.chunk}
+    if decision:
+        key = {"encoder": weights_digest(encoder.state_dict()), "target": "decision", "flights": cfg.decision_flights,
+               "seed_start": cfg.decision_seed_start, "noise": cfg.noise, "seed": cfg.seed}
+    else:
+        images = load_images(cfg.images)
+        spath, scans = load_scans(Path(cfg.images), cfg.scans, len(images))
+        if not 0 < cfg.holdout < len(images) - cfg.batch_size:
+            raise ValueError(f"--holdout {cfg.holdout}: must leave at least --batch-size {cfg.batch_size} of {len(images)} images to fit")
+        key = {"encoder": weights_digest(encoder.state_dict()), "images": str(Path(cfg.images).resolve()), "n": len(images), "seed": cfg.seed, "chunk": cfg.chunk}
     t_start = time.perf_counter()
     cached = None
     if cache_path.exists():
         z = np.load(cache_path)
         if "key" in z.files and json.loads(str(z["key"])) == key:
-            cached = (z["clean"], z["aug"])
+            cached = {k: z[k] for k in z.files if k != "key"}
             print(f"reusing {cache_path}")
     if cached is None:
-        cached = conv_cache(encoder, images, cfg.chunk)
+        if decision:
+            cached = decision_cache(encoder, cfg)
+        else:
+            c, v = conv_cache(encoder, images, cfg.chunk)
+            cached = {"clean": c, "aug": v}
         tmp = cache_path.with_suffix(".tmp.npz")
-        np.savez(tmp, clean=cached[0], aug=cached[1], key=np.array(json.dumps(key)))
+        np.savez(tmp, **cached, key=np.array(json.dumps(key)))
         tmp.replace(cache_path)
     cache_s = time.perf_counter() - t_start
-    clean, view = torch.from_numpy(cached[0]), torch.from_numpy(cached[1])
-    targets = scan_targets(scans)
-    fit, held = np.arange(len(images) - cfg.holdout), np.arange(len(images) - cfg.holdout, len(images))
+    clean, view = torch.from_numpy(cached["clean"]), torch.from_numpy(cached["aug"])
+    if decision:
+        targets = label_sets(cached["values"], cfg.label_tolerance)
+        flight = cached["flight"]
+        fit = np.where(flight < cfg.decision_flights - cfg.holdout_flights)[0]
+        held = np.where(flight >= cfg.decision_flights - cfg.holdout_flights)[0]
+        if len(fit) < cfg.batch_size:
+            raise ValueError(f"{len(fit)} states to fit: fewer than --batch-size {cfg.batch_size}; fly more --decision-flights")
+    else:
+        targets = scan_targets(scans)
+        fit, held = np.arange(len(images) - cfg.holdout), np.arange(len(images) - cfg.holdout, len(images))
     torch.manual_seed(cfg.seed)
     fc = torch.nn.Linear(encoder.fc.in_features, spec.FEATURES)
     fc.load_state_dict(encoder.fc.state_dict())
-    head = torch.nn.Linear(spec.FEATURES, spec.SCAN_BINS)
+    head = decision_head() if decision else torch.nn.Linear(spec.FEATURES, spec.SCAN_BINS)
     opt = torch.optim.Adam(list(fc.parameters()) + list(head.parameters()), lr=cfg.lr)
     rng = np.random.default_rng(cfg.seed)
     writer = SummaryWriter(str(out))
-    before = _evaluate(fc, head, clean, targets, fit, held)
+
+    def evaluate() -> dict:
+        return _evaluate_decision(fc, head, clean, targets, held) if decision else _evaluate(fc, head, clean, targets, fit, held)
+
+    before = evaluate()
     t0 = time.perf_counter()
     last = {}
     for step in tqdm(range(1, cfg.steps + 1), desc=_name(cfg), unit="step", mininterval=2.0):
         i = torch.from_numpy(rng.choice(fit, cfg.batch_size, replace=False))
         z1, z2 = torch.sigmoid(fc(clean[i].float())), torch.sigmoid(fc(view[i].float()))
         l8, pos, neg = contrastive_loss(z1, z2, torch.roll(z2, 1, 0))
-        la = ((head(z1) - targets[i]) ** 2).mean()
-        loss = l8 + cfg.aux_weight * la
+        if decision:
+            la, agree = set_cross_entropy(head(z1), targets[i], cfg.critical_weight)
+        else:
+            la, agree = ((head(z1) - targets[i]) ** 2).mean(), None
+        loss = cfg.eq8_weight * l8 + cfg.aux_weight * la
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        last = {"eq8": l8.item(), "positive_dif": float(pos), "negative_dif": float(neg), "aux_mse": la.item()}
+        last = {"eq8": l8.item(), "positive_dif": float(pos), "negative_dif": float(neg), ("aux_set_ce" if decision else "aux_mse"): la.item()}
+        if agree is not None:
+            last["train_agree"] = float(agree)
         if step % 100 == 0 or step == cfg.steps:
             for k, v in last.items():
                 writer.add_scalar(f"losses/{k}", v, step)
-            for k, v in _evaluate(fc, head, clean, targets, fit, held).items():
+            for k, v in evaluate().items():
                 writer.add_scalar(f"holdout/{k}", v, step)
     fit_s = time.perf_counter() - t0
-    after = _evaluate(fc, head, clean, targets, fit, held)
+    after = evaluate()
     writer.close()
     state = {k: v.clone() for k, v in encoder.state_dict().items()}
     state["fc.weight"], state["fc.bias"] = fc.weight.detach().clone(), fc.bias.detach().clone()
     wall = time.perf_counter() - t_start
-    init_ck = load_checkpoint(cfg.init)
     evaluation = {"before": before, "after": after, **last}
+    data = ({"decision_flights": cfg.decision_flights, "seeds": [cfg.decision_seed_start, cfg.decision_seed_start + cfg.decision_flights - 1],
+             "states": int(len(targets)), "expert_success": float(np.mean(cached["success"])) if "success" in cached else None}
+            if decision else {"images": str(cfg.images), "scans": str(spath)})
     save_checkpoint(ckpt_path, {
-        "kind": "encoder", "algo": "contrastive + auxiliary range scan (FC re-fit on frozen convs)",
+        "kind": "encoder", "algo": f"contrastive + auxiliary {'expert decision' if decision else 'range scan'} (FC re-fit on frozen convs)",
+        # what the exported card states as the training method (export reads "method")
+        "method": (f"contrastive learning, eq. 8, on the five augmentations of section 3.3.1; then the FC re-fitted on the frozen convs "
+                   f"with {cfg.eq8_weight:g} x eq. 8 + {cfg.aux_weight:g} x " +
+                   ("the avoidance expert's label-set cross-entropy on expert flights (a stated deviation)" if decision else "the range-scan MSE (a stated deviation)")),
         "model": state, "aux_head": {k: v.detach().clone() for k, v in head.state_dict().items()},
         "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": cfg.steps, "wall_s": wall,
-        "run_name": _name(cfg), "run_dir": str(out), "images": str(cfg.images), "scans": str(spath),
-        "init": {"checkpoint": str(cfg.init), "step": init_ck.get("step"), "wall_s": init_ck.get("wall_s"), "config": init_ck.get("config")},
+        "run_name": _name(cfg), "run_dir": str(out), **data,
+        "init": _init_record(Path(cfg.init)),
         "evaluation": evaluation,
     })
     summary = {"run_dir": str(out), "checkpoint": str(ckpt_path), "steps": cfg.steps, "wall_s": round(wall, 1),
-               "cache_s": round(cache_s, 1), "fit_s": round(fit_s, 1), "before": before, "after": after}
+               "cache_s": round(cache_s, 1), "fit_s": round(fit_s, 1), "before": before, "after": after, **data}
     write_json(out / "summary.json", summary)
     return summary
 
