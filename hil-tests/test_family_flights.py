@@ -21,14 +21,14 @@ from find_family_seeds import FAMILIES, TEST_MODELS, fly, problems, shipped_mode
 
 # Chosen by `hil-tests/find_family_seeds.py --models onnx-models` (the first evaluation seed,
 # from 1,000,000 up, on which the shipped models survive 50 decisions in the SITL). The shipped
-# avoidance policy (session 10, `results/avoid/`) scores 0.833 in eval-avoid (forest 0.86, dense
-# 0.84, urban 0.80), so it does not survive every seed: it survived forest and dense 1,000,000 at
-# the first try, urban 1,000,001 after a collision on 1,000,000 (the search gave the same seeds
-# for the session-5 models). These flights guard that the
+# avoidance policy (session 16, `results/avoid/`) scores 0.876 in eval-avoid on 2,000 held-out
+# flights (forest 0.96, dense 0.84, urban 0.82), so it does not survive every seed; it survived
+# 1,000,000 of every family at the first try (the session-10 models needed 1,000,001 for urban).
+# These flights guard that the
 # trained stack (runtime, models, link, camera, SITL dynamics) still flies what it flew; the success
 # rate over 100 such flights is `hil-tests/sitl_success_rate.py`'s job. Shipping new models
 # changes the flights: rerun the search then and update the seeds.
-SHIPPED_MODEL_SEEDS = {"forest": 1_000_000, "dense": 1_000_000, "urban": 1_000_001}
+SHIPPED_MODEL_SEEDS = {"forest": 1_000_000, "dense": 1_000_000, "urban": 1_000_000}
 
 # The untrained test models hold one action, +0.25 rad/s at 2 m/s (a circle of radius 8 m) and
 # crash on most seeds; forest 1,000,013 is the first they survive (same search, --models

@@ -13,10 +13,11 @@ HERE = Path(__file__).parent
 ROWS = [
     ("straight", "Straight"),
     ("random", "Random"),
-    ("dqn", "DQN (fit only; states of the D3RQN mirror run)"),
+    ("dqn", "DQN (fit only; states of the D3RQN mirror run, session-10 encoder)"),
     ("d3qn", "D3QN (fit only; same states)"),
     ("drqn", "DRQN (fit only; same states)"),
-    ("d3rqn-imitate", "D3RQN (shipped)"),
+    ("d3rqn-imitate", "D3RQN (shipped; encoder FC refitted for the decision)"),
+    ("d3rqn-imitate-s10", "D3RQN (session-10 encoder, superseded)"),
     ("baselines-enc120/dqn", "DQN (120-step encoder)"),
     ("baselines-enc120/d3qn", "D3QN (120-step encoder)"),
     ("baselines-enc120/drqn", "DRQN (120-step encoder)"),

@@ -337,5 +337,10 @@ def test_encoder_refit_decision_target_caches_the_expert_flights_conv_outputs_an
     n_held = int((cache["flight"] == 2).sum())
     assert ck["evaluation"]["after"]["holdout_states"] == n_held > 0 and 0.0 <= ck["evaluation"]["after"]["holdout_agree"] <= 1.0
     assert load_frozen_encoder(sim / "dec" / "checkpoint.pt", 1)(obs).shape == (256,)
+    # A second fit reuses the cache, and its wall time still counts the flights that built it.
+    assert encoder_refit.main(argv) == 0
+    ck2 = load_checkpoint(sim / "dec")
+    assert ck2["cache_built_s"] == ck["cache_built_s"] > 0 and ck2["wall_s"] > ck2["cache_built_s"]
+    assert torch.equal(ck2["model"]["fc.weight"], ck["model"]["fc.weight"])
     with pytest.raises(ValueError, match="--holdout-flights 3"):
         encoder_refit.main([*argv[:6], "--holdout-flights", "3", "--run-root", str(sim)])

@@ -255,11 +255,13 @@ def train(cfg: EncoderRefitConfig) -> dict:
             raise ValueError(f"--holdout {cfg.holdout}: must leave at least --batch-size {cfg.batch_size} of {len(images)} images to fit")
         key = {"encoder": weights_digest(encoder.state_dict()), "images": str(Path(cfg.images).resolve()), "n": len(images), "seed": cfg.seed, "chunk": cfg.chunk}
     t_start = time.perf_counter()
-    cached = None
+    cached, built_s = None, None
     if cache_path.exists():
         z = np.load(cache_path)
         if "key" in z.files and json.loads(str(z["key"])) == key:
-            cached = {k: z[k] for k in z.files if k != "key"}
+            cached = {k: z[k] for k in z.files if k not in ("key", "built_s")}
+            # the wall time of the run that built it: a reused cache still cost that to make
+            built_s = float(z["built_s"]) if "built_s" in z.files else None
             print(f"reusing {cache_path}")
     if cached is None:
         if decision:
@@ -267,8 +269,9 @@ def train(cfg: EncoderRefitConfig) -> dict:
         else:
             c, v = conv_cache(encoder, images, cfg.chunk)
             cached = {"clean": c, "aug": v}
+        built_s = time.perf_counter() - t_start
         tmp = cache_path.with_suffix(".tmp.npz")
-        np.savez(tmp, **cached, key=np.array(json.dumps(key)))
+        np.savez(tmp, **cached, key=np.array(json.dumps(key)), built_s=np.array(built_s))
         tmp.replace(cache_path)
     cache_s = time.perf_counter() - t_start
     clean, view = torch.from_numpy(cached["clean"]), torch.from_numpy(cached["aug"])
@@ -321,7 +324,9 @@ def train(cfg: EncoderRefitConfig) -> dict:
     writer.close()
     state = {k: v.clone() for k, v in encoder.state_dict().items()}
     state["fc.weight"], state["fc.bias"] = fc.weight.detach().clone(), fc.bias.detach().clone()
-    wall = time.perf_counter() - t_start
+    run_s = time.perf_counter() - t_start
+    # what this FC cost: building its cache (even when an earlier run built it) and the fit
+    wall = (built_s if built_s is not None else cache_s) + fit_s
     evaluation = {"before": before, "after": after, **last}
     data = ({"decision_flights": cfg.decision_flights, "seeds": [cfg.decision_seed_start, cfg.decision_seed_start + cfg.decision_flights - 1],
              "states": int(len(targets)), "expert_success": float(np.mean(cached["success"])) if "success" in cached else None}
@@ -333,13 +338,13 @@ def train(cfg: EncoderRefitConfig) -> dict:
                    f"with {cfg.eq8_weight:g} x eq. 8 + {cfg.aux_weight:g} x " +
                    ("the avoidance expert's label-set cross-entropy on expert flights (a stated deviation)" if decision else "the range-scan MSE (a stated deviation)")),
         "model": state, "aux_head": {k: v.detach().clone() for k, v in head.state_dict().items()},
-        "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": cfg.steps, "wall_s": wall,
-        "run_name": _name(cfg), "run_dir": str(out), **data,
+        "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": cfg.steps, "wall_s": wall, "run_s": run_s,
+        "cache_built_s": built_s, "run_name": _name(cfg), "run_dir": str(out), **data,
         "init": _init_record(Path(cfg.init)),
         "evaluation": evaluation,
     })
     summary = {"run_dir": str(out), "checkpoint": str(ckpt_path), "steps": cfg.steps, "wall_s": round(wall, 1),
-               "cache_s": round(cache_s, 1), "fit_s": round(fit_s, 1), "before": before, "after": after, **data}
+               "run_s": round(run_s, 1), "cache_s": round(cache_s, 1), "cache_built_s": None if built_s is None else round(built_s, 1), "fit_s": round(fit_s, 1), "before": before, "after": after, **data}
     write_json(out / "summary.json", summary)
     return summary
 
