@@ -220,6 +220,11 @@ def fly(envs: list, seeds: Sequence[int], encoder, net: networks.QNet | None, rn
     return out
 
 
+def correct_actions(values: np.ndarray, tol: float) -> np.ndarray:
+    """Expert values ``[..., 5]`` -> the label set: the actions within ``tol`` of the best (bool)."""
+    return values >= values.max(axis=-1, keepdims=True) - tol
+
+
 def flight_stats(recs: list[dict]) -> dict:
     """Success rate as eval-avoid defines it (mean of per-family rates), pooled rate, mean return."""
     fams = sorted({r["family"] for r in recs})
@@ -275,8 +280,7 @@ class Dataset(ArrayStore):
         self.features, self.values, self.traj_start = np.concatenate(feats), np.concatenate(vals), np.concatenate(starts)
 
     def correct(self, idx: np.ndarray, tol: float) -> np.ndarray:
-        v = self.values[idx]
-        return v >= v.max(axis=-1, keepdims=True) - tol
+        return correct_actions(self.values[idx], tol)
 
     def surviving(self, idx: np.ndarray) -> np.ndarray:
         """Actions whose best primitive survives as many model steps as the state's best one (a

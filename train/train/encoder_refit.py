@@ -196,7 +196,9 @@ def decision_cache(encoder: torch.nn.Module, cfg: EncoderRefitConfig) -> dict[st
 
 def label_sets(values: np.ndarray, tolerance: float) -> torch.Tensor:
     """Expert values ``[N, 5]`` -> the correct actions (within ``tolerance`` of the best), bool."""
-    return torch.from_numpy(values >= values.max(-1, keepdims=True) - tolerance)
+    from train.avoid_imitate import correct_actions
+
+    return torch.from_numpy(correct_actions(values, tolerance))
 
 
 def decision_head() -> torch.nn.Module:
