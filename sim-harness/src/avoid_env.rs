@@ -47,6 +47,10 @@ pub struct AvoidStep {
     pub truncated: bool,
     /// Distance to the nearest obstacle surface after the step, m.
     pub nearest_obstacle_m: f32,
+    /// Closest approach to an obstacle surface during the step, over every physics step, m:
+    /// the clearance the SITL flight log reports per tick, so the two can be compared flight by
+    /// flight (the decision-time distance above misses a corner cut between two decisions).
+    pub min_obstacle_m: f32,
     /// Decisions taken so far.
     pub decisions: u32,
 }
@@ -146,8 +150,10 @@ impl AvoidEnv {
         let sim = self.sim.as_mut().ok_or(EnvError::NotReset)?;
         sim.set_command(Command::Velocity { frame: VelFrame::BodyFrd, v_mps: [act.forward_mps, 0.0, 0.0], yaw_rate_rps: act.yaw_rate_rps });
         let n = (self.cfg.decision_interval_s as f64 * sim.config().physics_hz as f64).round() as u64;
+        let mut closest = f32::INFINITY;
         for _ in 0..n {
             sim.step();
+            closest = closest.min(sim.nearest_obstacle_m());
             if sim.collision().is_some() {
                 break;
             }
@@ -162,7 +168,7 @@ impl AvoidEnv {
         let truncated = !collided && self.decisions >= self.cfg.success_decisions;
         self.done = terminated || truncated;
         let reward = if collided { -1.0 } else { avoid_reward(d, self.cfg.reward_cap_m) };
-        Ok(AvoidStep { reward, terminated, truncated, nearest_obstacle_m: d, decisions: self.decisions })
+        Ok(AvoidStep { reward, terminated, truncated, nearest_obstacle_m: d, min_obstacle_m: closest.min(d), decisions: self.decisions })
     }
 
     /// The latest camera frame, RGB8, row-major.

@@ -58,3 +58,26 @@ fn the_visible_scenario_holds_only_obstacles_the_camera_showed_within_the_window
     assert!(now.iter().all(|o| w100.contains(o)), "a window of 100 frames forgot an obstacle seen at the spawn");
     assert!(now.iter().any(|o| !w5.contains(o)), "after a 1.2 rad turn the 5-frame window still holds everything seen at the spawn");
 }
+
+#[test]
+fn min_obstacle_m_is_the_closest_approach_within_the_step_and_reaches_contact_on_a_collision() {
+    // Flying straight through a dense scenario ends in a collision; every step's closest approach
+    // is at most its end-of-step distance, and the colliding step's reaches the vehicle's ball.
+    let mut env = AvoidEnv::new(AvoidConfig { family: Some(Family::Dense), ..AvoidConfig::default() });
+    let radius = env.config().sim.vehicle.collision_radius_m;
+    for seed in 600_020..600_040u64 {
+        env.reset(seed).unwrap();
+        loop {
+            let s = env.step(0).unwrap();
+            assert!(s.min_obstacle_m <= s.nearest_obstacle_m, "seed {seed}: {} > {}", s.min_obstacle_m, s.nearest_obstacle_m);
+            if s.terminated {
+                assert!(s.min_obstacle_m <= radius + 0.05, "seed {seed}: collided {} m from the nearest surface", s.min_obstacle_m);
+                return;
+            }
+            if s.truncated {
+                break;
+            }
+        }
+    }
+    panic!("flying straight survived twenty dense scenarios: the test needs another family or seeds");
+}

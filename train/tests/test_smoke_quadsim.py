@@ -261,6 +261,10 @@ def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(s
     ckpt = runs / "ai" / "checkpoint.pt"
     assert eval_avoid.main(["--checkpoint", str(ckpt), "--episodes", "2", "--json", "--out", str(sim / "eval-ai")]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == 2
+    # each flight's closest approach over every physics step (as the SITL log has it): a collision reaches the vehicle's ball
+    lines = json.loads((sim / "eval-ai" / "results.json").read_text())["flights"]
+    assert all(isinstance(f["min_obstacle_m"], float) and f["min_obstacle_m"] < 60.0 for f in lines)
+    assert all(f["min_obstacle_m"] <= 0.30 for f in lines if f["collision"])  # ball radius 0.25 m
     assert export.main(["--init", "checkpoint", "--models", "avoid_policy", "--checkpoint", str(ckpt), "--out", str(sim / "exp-ai")]) == 0
     card = json.loads((sim / "exp-ai" / "avoid_policy.card.json").read_text())
     assert card["training"]["method"].startswith("imitation") and card["training"]["steps"] == 6
@@ -344,3 +348,20 @@ def test_encoder_refit_decision_target_caches_the_expert_flights_conv_outputs_an
     assert torch.equal(ck2["model"]["fc.weight"], ck["model"]["fc.weight"])
     with pytest.raises(ValueError, match="--holdout-flights 3"):
         encoder_refit.main([*argv[:6], "--holdout-flights", "3", "--run-root", str(sim)])
+    # avoid-imitate --decision-cache: the cached flights become training states, their features the
+    # refitted encoder's features of the flown image; another encoder is refused, naming the fix.
+    from train import avoid_imitate as ai
+
+    fit = ["--decision-cache", str(sim / "dec"), "--rounds", "1", "--updates-per-round", "2", "--batch-size", "4",
+           "--val-flights", "0", "--threads", "1", "--run-root", str(sim)]
+    assert ai.main([*fit, "--encoder-checkpoint", str(sim / "dec" / "checkpoint.pt"), "--run-name", "ai-cache"]) == 0
+    pol = load_checkpoint(sim / "ai-cache" / "checkpoint.pt")
+    assert pol["states"] == len(cache["values"]) and pol["decision_cache"]["flights"] == 3
+    assert pol["decision_cache"]["seed_start"] == 600010 and pol["decision_cache"]["built_s"] == ck["cache_built_s"]
+    data = ai.Dataset()
+    ai.add_decision_cache(data, sim / "dec", load_frozen_encoder(sim / "dec" / "checkpoint.pt", 1))
+    first = load_frozen_encoder(sim / "dec" / "checkpoint.pt", 1)(obs)
+    assert np.abs(data.features[0].astype(np.float32) - first).max() < 2e-2 and np.array_equal(data.values, cache["values"])
+    assert data.traj_start[-1] == len(data) - n_held  # the last flight starts its own windows
+    with pytest.raises(ValueError, match="--encoder-checkpoint .*dec/checkpoint.pt"):
+        ai.main([*fit, "--encoder-checkpoint", str(shipped), "--run-name", "ai-cache-other"])

@@ -96,8 +96,14 @@ class AvoidImitateConfig:
     """continue from runs/<run>/checkpoint.pt and dataset.npz when they exist"""
     expert_data: Path | None = None
     """start from another run's dataset.npz instead of the expert's round: round 0 then only
-    trains on it (the baselines use --rounds 1: the same states, no flying), later rounds fly
+    trains on it (with --decision-cache, on both) (the baselines use --rounds 1: the same states, no flying), later rounds fly
     the net (DAgger) on seeds after seed_start + flights_per_round"""
+    decision_cache: Path | None = None
+    """also train on the expert flights of an ``encoder-refit --target decision`` run (its folder):
+    each cached decision's clean conv outputs through this encoder's FC are its features, so
+    those flights need no flying here, and round 0 only trains. The encoder must be that run's checkpoint (refused
+    otherwise: the convs and FC must be the ones that made the cache and the features). Its
+    flying time is the encoder refit's, counted on the encoder's card"""
     init_from: Path | None = None
     """start from this avoid-imitate checkpoint's policy weights (fine-tuning with a fresh
     optimizer, e.g. more updates on another run's states with --expert-data); its encoder must
@@ -315,6 +321,38 @@ class Dataset(ArrayStore):
         return torch.from_numpy(self.features[j].astype(np.float32)), j
 
 
+def add_decision_cache(data: Dataset, run_dir: Path, encoder) -> dict:
+    """Append the expert flights of an ``encoder-refit --target decision`` run to ``data``: the
+    features of each cached decision are ``sigmoid(fc(conv))`` of its clean conv outputs, as the
+    refitted encoder computes them from the image. ``encoder`` (a ``FrozenEncoder``) must be that
+    run's encoder. Returns what the card names: states, flights, seeds, the cache's build time."""
+    ck_path, cache_path = run_dir / "checkpoint.pt", run_dir / "conv_cache.npz"
+    for p in (ck_path, cache_path):
+        if not p.exists():
+            raise FileNotFoundError(f"--decision-cache {run_dir}: no {p.name}; give the folder of an "
+                                    f"`encoder-refit --target decision` run")
+    ck = load_checkpoint(ck_path)
+    if ck.get("kind") != "encoder" or weights_digest(ck["model"]) != weights_digest(encoder.encoder.state_dict()):
+        raise ValueError(f"--decision-cache {run_dir}: its features are those of {ck_path}, not of this run's encoder "
+                         f"({encoder.source}); pass --encoder-checkpoint {ck_path}")
+    z = np.load(cache_path)
+    if "clean" not in z.files or "flight" not in z.files:
+        raise ValueError(f"--decision-cache {run_dir}: {cache_path.name} is not a decision cache (no clean conv outputs); "
+                         f"it needs `encoder-refit --target decision`")
+    clean, values, flight = z["clean"], z["values"].astype(np.float32), z["flight"]
+    fc = encoder.encoder.fc
+    feats = np.empty((len(values), fc.out_features), np.float16)
+    with torch.no_grad():
+        for i in range(0, len(values), 2048):
+            x = torch.from_numpy(clean[i:i + 2048].astype(np.float32)).to(fc.weight.device)
+            feats[i:i + 2048] = torch.sigmoid(fc(x)).cpu().numpy().astype(np.float16)
+    n = int(flight.max()) + 1 if len(flight) else 0
+    data.add([{"features": feats[flight == k], "values": values[flight == k]} for k in range(n)])
+    key = json.loads(str(z["key"])) if "key" in z.files else {}
+    return {"states": len(values), "flights": n, "seed_start": key.get("seed_start"), "noise": key.get("noise"),
+            "built_s": float(z["built_s"]) if "built_s" in z.files else None}
+
+
 def survival_loss(q: torch.Tensor, surviving: torch.Tensor) -> torch.Tensor:
     """``-log sum_{a surviving} softmax(q)_a``, averaged over every row: zero where no action is
     fatal, so it spends its weight only on the states where the expert's lookahead says some
@@ -369,6 +407,11 @@ def train(cfg: AvoidImitateConfig) -> dict:
             data.encoder_digest = np.array(weights_digest(src_ck["encoder"]))
         data_from = {"dataset": str(cfg.expert_data), "run": src_ck.get("run_name"), "wall_s": src_ck.get("wall_s"), "states": len(data)}
     data.check_encoder(digest, Path(cfg.expert_data or data_path), encoder.source)
+    cache_from = None
+    if cfg.decision_cache is not None:
+        cache_from = {"run": Path(cfg.decision_cache).name}
+        if rounds_done == 0 and update == 0:  # a resumed run's dataset already holds them
+            cache_from.update(add_decision_cache(data, Path(cfg.decision_cache), encoder))
     base = None
     if cfg.init_from is not None and rounds_done == 0 and update == 0:
         init, base = load_init(Path(cfg.init_from), "avoid_policy", cfg.algo)
@@ -380,7 +423,8 @@ def train(cfg: AvoidImitateConfig) -> dict:
         base = ck.get("init")
     if not curve_path.exists() or rounds_done == 0:
         curve_path.write_text("step,return,success,agreement,states\n")
-    envs = [simenv.make(cfg.env_id, family=FAMILIES[k % 3]) for k in range(cfg.envs)] if cfg.expert_data is None or cfg.val_flights or cfg.rounds > 1 else []
+    given = cfg.expert_data is not None or cfg.decision_cache is not None  # round 0 trains on these states, flies nothing
+    envs = [simenv.make(cfg.env_id, family=FAMILIES[k % 3]) for k in range(cfg.envs)] if not given or cfg.val_flights or cfg.rounds > 1 else []
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(run))
@@ -400,13 +444,13 @@ def train(cfg: AvoidImitateConfig) -> dict:
             "model": {k: v.cpu() for k, v in net.state_dict().items()}, "optimizer": opt.state_dict(),
             "encoder": {k: v.cpu() for k, v in encoder.encoder.state_dict().items()}, "encoder_source": encoder.source,
             "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": update, "rounds_done": rounds_done,
-            "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data), "data_from": data_from, "init": base,
+            "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data), "data_from": data_from, "decision_cache": cache_from, "init": base,
             "numpy_rng_state": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
         })
 
     agree_ema, loss_ema, val = float("nan"), float("nan"), {}
     while rounds_done < cfg.rounds:
-        if cfg.expert_data is None or rounds_done > 0:
+        if not given or rounds_done > 0:
             s0 = cfg.seed_start + rounds_done * cfg.flights_per_round
             t0 = time.perf_counter()
             flights = fly(envs, range(s0, s0 + cfg.flights_per_round), encoder, None if rounds_done == 0 else net, rng,

@@ -141,9 +141,12 @@ def _policy(cfg: EvalAvoidConfig):
 
 
 def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generator) -> tuple[dict, float]:
-    """One flight of scenario ``seed``: ``({"success", "collision", "decisions"}, seconds spent deciding)``."""
+    """One flight of scenario ``seed``: ``({"success", "collision", "decisions", "min_obstacle_m"},
+    seconds spent deciding)``. ``min_obstacle_m``: the closest approach to an obstacle surface over
+    every physics step of the flight, m, as the SITL flight log reports it."""
     obs, info = env.reset(seed=seed)
     done, steps, decide_s = False, 0, 0.0
+    closest = float(info.get("nearest_obstacle_m", float("inf")))
     while not done:
         t0 = time.perf_counter()
         if encoder is not None:
@@ -155,10 +158,14 @@ def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generat
         a = act(window.array() if encoder is not None else None, rng)
         decide_s += time.perf_counter() - t0
         obs, _, terminated, truncated, info = env.step(a)
+        closest = min(closest, float(info.get("min_obstacle_m", info.get("nearest_obstacle_m", closest))))
         steps += 1
         done = bool(terminated or truncated)
     ok = bool(info.get("success", truncated and not terminated))
-    return {"success": ok, "collision": bool(info.get("collision", terminated)), "decisions": steps}, decide_s
+    rec = {"success": ok, "collision": bool(info.get("collision", terminated)), "decisions": steps}
+    if closest != float("inf"):
+        rec["min_obstacle_m"] = round(closest, 3)
+    return rec, decide_s
 
 
 def family_rates(flights: list[dict], families: Sequence[str]) -> dict:

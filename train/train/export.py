@@ -289,6 +289,8 @@ def _training_info(ckpt: dict[str, Any] | None, seed: int) -> dict[str, Any]:
         **({"fine_tuned_from": ckpt["init"]} if ckpt.get("init") else {}),
         # a fit on another run's flights (--expert-data): that run's wall time is part of the cost
         **({"data_from": ckpt["data_from"]} if ckpt.get("data_from") else {}),
+        # expert flights taken from an encoder refit's decision cache (their flying is the encoder's time)
+        **({"decision_cache": ckpt["decision_cache"]} if ckpt.get("decision_cache") else {}),
     }
 
 

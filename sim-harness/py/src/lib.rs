@@ -48,10 +48,12 @@ impl AvoidEnv {
     }
 
     /// Holds `action` for one decision; returns (frame, reward, terminated, truncated, info).
+    /// `info["min_obstacle_m"]`: the closest approach to an obstacle during the step, m.
     fn step<'py>(&mut self, py: Python<'py>, action: usize) -> PyResult<(Bound<'py, PyAny>, f32, bool, bool, Bound<'py, PyDict>)> {
         let s = self.env.step(action).map_err(|e| PyValueError::new_err(e.to_string()))?;
         let info = self.info(py)?;
         info.set_item("success", s.truncated)?;
+        info.set_item("min_obstacle_m", s.min_obstacle_m)?;
         Ok((self.frame(py)?, s.reward, s.terminated, s.truncated, info))
     }
 
