@@ -17,6 +17,7 @@ ROWS = [
     ("d3qn", "D3QN (fit only; same states)"),
     ("drqn", "DRQN (fit only; same states)"),
     ("d3rqn-imitate", "D3RQN (shipped; encoder FC refitted for the decision)"),
+    ("d3rqn-big17", "D3RQN (candidate, session 17: 6x the states, same encoder; not shipped yet)"),
     ("d3rqn-imitate-s10", "D3RQN (session-10 encoder, superseded)"),
     ("baselines-enc120/dqn", "DQN (120-step encoder)"),
     ("baselines-enc120/d3qn", "D3QN (120-step encoder)"),
