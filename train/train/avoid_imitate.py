@@ -96,7 +96,7 @@ class AvoidImitateConfig:
     """continue from runs/<run>/checkpoint.pt and dataset.npz when they exist"""
     expert_data: Path | None = None
     """start from another run's dataset.npz instead of the expert's round: round 0 then only
-    trains on it (with --decision-cache, on both) (the baselines use --rounds 1: the same states, no flying), later rounds fly
+    trains on it, and on --decision-cache's states if given (the baselines use --rounds 1: the same states, no flying), later rounds fly
     the net (DAgger) on seeds after seed_start + flights_per_round"""
     decision_cache: Path | None = None
     """also train on the expert flights of an ``encoder-refit --target decision`` run (its folder):
@@ -409,9 +409,10 @@ def train(cfg: AvoidImitateConfig) -> dict:
     data.check_encoder(digest, Path(cfg.expert_data or data_path), encoder.source)
     cache_from = None
     if cfg.decision_cache is not None:
-        cache_from = {"run": Path(cfg.decision_cache).name}
-        if rounds_done == 0 and update == 0:  # a resumed run's dataset already holds them
-            cache_from.update(add_decision_cache(data, Path(cfg.decision_cache), encoder))
+        if rounds_done == 0 and update == 0:
+            cache_from = {"run": Path(cfg.decision_cache).name, **add_decision_cache(data, Path(cfg.decision_cache), encoder)}
+        else:  # a resumed run's dataset already holds them; its checkpoint says what they were
+            cache_from = ck.get("decision_cache")
     base = None
     if cfg.init_from is not None and rounds_done == 0 and update == 0:
         init, base = load_init(Path(cfg.init_from), "avoid_policy", cfg.algo)
