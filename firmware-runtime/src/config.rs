@@ -25,7 +25,8 @@
 //! clock = "wall"                     # "wall" (fixed rate) | "frame" (tick per frame, lockstep SITL)
 //! loop_rate_hz = 15.0                # ticks per second; rate x 0.4 s must be a whole number of ticks
 //! cruise_speed_mps = 2.0             # forward speed of every Table 4 action, m/s, (0, 5]
-//! takeoff_altitude_m = 1.5           # climb to this height above take-off before avoiding, m, [0.5, 50]; 1.5 = the altitude QuadAvoid-v0 trains at
+//! takeoff_altitude_m = 1.5           # altitude above ground to climb to and avoid at, m, [0.5, 50]; 1.5 = the altitude QuadAvoid-v0 trains at
+//! rest_height_m = 0.25               # height above ground of the position reference while landed, m, [0, 2]; 0.25 = the SITL quad
 //! climb_rate_mps = 1.0               # take-off climb speed, m/s, [0.1, 3]
 //! avoid_duration_s = 120.0           # avoid-phase length, s; 0 = until a land/hold command
 //! end_action = "land"                # "land" | "hold"
@@ -175,8 +176,14 @@ pub struct ControlConfig {
     pub loop_rate_hz: f64,
     /// Forward speed of the avoidance actions, m/s, (0, 5]. Default 2.0 (Table 4).
     pub cruise_speed_mps: f32,
-    /// Take-off height, m, [0.5, 50]. Default 1.5 (the altitude QuadAvoid-v0 trains at).
+    /// Altitude above ground to climb to and fly the policy at, m, [0.5, 50]. Default 1.5 (the
+    /// altitude QuadAvoid-v0 trains at: the policy has only seen images from there).
     pub takeoff_altitude_m: f32,
+    /// Height above ground of the vehicle's position reference (what LOCAL_POSITION_NED z
+    /// reports) while landed, m, [0, 2], below `takeoff_altitude_m` by at least 0.25 m. The climb
+    /// is the difference, above the take-off point. Default 0.25 (the SITL quad, whose centre
+    /// rests 0.25 m up); measure it on a real airframe.
+    pub rest_height_m: f32,
     /// Take-off climb speed, m/s, [0.1, 3]. Default 1.0.
     pub climb_rate_mps: f32,
     /// Avoid-phase length, s, >= 0 (0 = until commanded). Default 120.
@@ -202,6 +209,7 @@ impl Default for ControlConfig {
             loop_rate_hz: 15.0,
             cruise_speed_mps: 2.0,
             takeoff_altitude_m: 1.5,
+            rest_height_m: 0.25,
             climb_rate_mps: 1.0,
             avoid_duration_s: 120.0,
             end_action: EndAction::Land,
@@ -334,6 +342,13 @@ impl Config {
         )?;
         check("control.cruise_speed_mps", c.cruise_speed_mps, in_range(f64::from(c.cruise_speed_mps), 0.0, 5.0, true), "(0, 5] m/s")?;
         check("control.takeoff_altitude_m", c.takeoff_altitude_m, in_range(f64::from(c.takeoff_altitude_m), 0.5, 50.0, false), "[0.5, 50] m")?;
+        check("control.rest_height_m", c.rest_height_m, in_range(f64::from(c.rest_height_m), 0.0, 2.0, false), "[0, 2] m")?;
+        check(
+            "control.rest_height_m",
+            c.rest_height_m,
+            c.takeoff_altitude_m - c.rest_height_m >= 0.25,
+            "at least 0.25 m below control.takeoff_altitude_m (the climb is their difference)",
+        )?;
         check("control.climb_rate_mps", c.climb_rate_mps, in_range(f64::from(c.climb_rate_mps), 0.1, 3.0, false), "[0.1, 3] m/s")?;
         check("control.avoid_duration_s", c.avoid_duration_s, in_range(c.avoid_duration_s, 0.0, 86_400.0, false), "[0, 86400] s (0 = until commanded)")?;
         check("control.inference_wait_s", c.inference_wait_s, in_range(c.inference_wait_s, 0.0, 5.0, false), "[0, 5] s")?;
@@ -364,6 +379,7 @@ impl Config {
             setpoint_frame: self.link.setpoint_frame,
             cruise_speed_mps: self.control.cruise_speed_mps,
             takeoff_altitude_m: self.control.takeoff_altitude_m,
+            rest_height_m: self.control.rest_height_m,
             climb_rate_mps: self.control.climb_rate_mps,
             decision_every_ticks: self.decision_every_ticks(),
             offboard_stream_s: self.failsafe.offboard_stream_s,

@@ -23,6 +23,10 @@ fn bad_config_field_named() {
     assert!(e.contains("link.system_id") && e.contains("1..=255"), "{e}");
     let e = err("[models]\ninference_threads = 0\n");
     assert!(e.contains("models.inference_threads") && e.contains("1..=64"), "{e}");
+    let e = err("[control]\ntakeoff_altitude_m = 1.0\nrest_height_m = 0.9\n");
+    assert!(e.contains("control.rest_height_m") && e.contains("below control.takeoff_altitude_m"), "{e}");
+    let e = err("[control]\nrest_height_m = -0.1\n");
+    assert!(e.contains("control.rest_height_m") && e.contains("[0, 2]"), "{e}");
     let e = err("[camera]\nsource = \"replay\"\n");
     assert!(e.contains("camera.replay_dir"), "{e}");
     // Unknown fields and wrong types are named by the TOML parser.

@@ -10,6 +10,15 @@ use super::ports::{
 use super::setpoint::{select, QValues, VelocitySetpoint};
 use super::window::{FeatureWindow, Features, WindowTensor};
 
+/// Climb speed commanded per metre still to climb during take-off, 1/s (capped at the climb
+/// rate). The climb slows into its altitude instead of arriving at full speed: the avoid phase
+/// holds the altitude at which it starts (vertical setpoint 0 = altitude lock); a 1 m/s arrival
+/// overshot, and in the SITL the policy started between 1.22 and 1.74 m instead of its trained 1.5 m.
+pub const TAKEOFF_APPROACH_GAIN_PER_S: f32 = 1.0;
+
+/// The take-off is over once less than this is left to climb, m.
+pub const TAKEOFF_TOLERANCE_M: f32 = 0.03;
+
 /// What to do when the avoidance flight's duration is over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -27,9 +36,15 @@ pub struct FlightConfig {
     pub setpoint_frame: SetpointFrame,
     /// Forward speed of every avoidance action, m/s (Table 4: 2.0).
     pub cruise_speed_mps: f32,
-    /// Altitude above the take-off point at which avoidance starts, m.
+    /// Altitude above ground of the vehicle's reference point (the one LOCAL_POSITION_NED z
+    /// reports) at which avoidance starts and is flown, m: the altitude the policy was trained
+    /// at (QuadAvoid-v0: 1.5).
     pub takeoff_altitude_m: f32,
-    /// Climb speed during take-off, m/s (positive = up).
+    /// Height of that reference point above ground while landed, m. The climb is
+    /// `takeoff_altitude_m - rest_height_m` above the take-off point (LOCAL_POSITION_NED z is
+    /// relative to the EKF origin, not to the ground).
+    pub rest_height_m: f32,
+    /// Highest climb speed during take-off, m/s (positive = up).
     pub climb_rate_mps: f32,
     /// Control ticks per policy decision (loop rate x 0.4 s; 6 at 15 Hz).
     pub decision_every_ticks: u32,
@@ -298,13 +313,13 @@ impl Controller {
             Phase::Takeoff => {
                 // Height above where the climb started (LOCAL_POSITION_NED z is relative to the
                 // EKF/world origin, not to the ground under the vehicle).
-                let climb = -self.cfg.takeoff_altitude_m * 0.95;
                 if self.takeoff_start_down_m.is_none() {
                     self.takeoff_start_down_m = self.down_m;
                 }
-                let reached = match (self.down_m, self.takeoff_start_down_m) {
-                    (Some(down), Some(start)) => down - start <= climb,
-                    _ => in_phase_s >= f64::from(self.cfg.takeoff_altitude_m / self.cfg.climb_rate_mps) + 1.0,
+                let reached = match self.takeoff_left_m() {
+                    // One-sided: an overshoot (or a stale altitude) ends the climb, never loops it.
+                    Some(left) => left <= TAKEOFF_TOLERANCE_M,
+                    None => in_phase_s >= f64::from(self.takeoff_climb_m() / self.cfg.climb_rate_mps) + 1.0,
                 };
                 if reached {
                     self.enter(now_s, Phase::Avoid);
@@ -320,6 +335,24 @@ impl Controller {
             Phase::Land if !hb.armed() => self.enter(now_s, Phase::Done),
             _ => {}
         }
+    }
+
+    /// Metres to climb from the take-off point: to `takeoff_altitude_m` above ground.
+    fn takeoff_climb_m(&self) -> f32 {
+        self.cfg.takeoff_altitude_m - self.cfg.rest_height_m
+    }
+
+    /// Metres still to climb (negative above the target), once the altitude is known.
+    fn takeoff_left_m(&self) -> Option<f32> {
+        let (down, start) = (self.down_m?, self.takeoff_start_down_m?);
+        Some(self.takeoff_climb_m() - (start - down))
+    }
+
+    /// Take-off climb speed, m/s up: proportional to the height left, in [0, climb rate] (a
+    /// take-off never descends); the full rate while the altitude is unknown.
+    fn takeoff_climb_mps(&self) -> f32 {
+        let rate = self.cfg.climb_rate_mps;
+        self.takeoff_left_m().map_or(rate, |left| (TAKEOFF_APPROACH_GAIN_PER_S * left).clamp(0.0, rate))
     }
 
     /// A new camera frame arrived at tick time `now_s`.
@@ -462,7 +495,7 @@ impl Controller {
         let body = match self.phase {
             Phase::WaitHeartbeat | Phase::Done => None,
             Phase::StreamSetpoints | Phase::RequestOffboard | Phase::Arm | Phase::Hold => Some(VelocitySetpoint::HOVER),
-            Phase::Takeoff => Some(VelocitySetpoint::climb(self.cfg.climb_rate_mps)),
+            Phase::Takeoff => Some(VelocitySetpoint::climb(self.takeoff_climb_mps())),
             Phase::Avoid => {
                 let setpoint = self.avoid_setpoint(now_s);
                 self.avoid_ticks += 1;
