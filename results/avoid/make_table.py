@@ -13,9 +13,10 @@ HERE = Path(__file__).parent
 ROWS = [
     ("straight", "Straight"),
     ("random", "Random"),
+    ("dqn-s18", "DQN (fit only; the shipped D3RQN's 172,714 states and encoder)"),
     ("dqn", "DQN (fit only; states of the D3RQN mirror run, session-10 encoder)"),
-    ("d3qn", "D3QN (fit only; same states)"),
-    ("drqn", "DRQN (fit only; same states)"),
+    ("d3qn", "D3QN (fit only; the session-10 mirror run's states and encoder)"),
+    ("drqn", "DRQN (fit only; the session-10 mirror run's states and encoder)"),
     ("d3rqn-imitate", "D3RQN (shipped; 172,714 states of 3,600 flights, encoder FC refitted for the decision)"),
     ("d3rqn-imitate-s16", "D3RQN (session 16: 28,571 states, same encoder; superseded)"),
     ("d3rqn-imitate-s10", "D3RQN (session-10 encoder, superseded)"),
