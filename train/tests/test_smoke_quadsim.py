@@ -365,3 +365,44 @@ def test_encoder_refit_decision_target_caches_the_expert_flights_conv_outputs_an
     assert data.traj_start[-1] == len(data) - n_held  # the last flight starts its own windows
     with pytest.raises(ValueError, match="--encoder-checkpoint .*dec/checkpoint.pt"):
         ai.main([*fit, "--encoder-checkpoint", str(shipped), "--run-name", "ai-cache-other"])
+
+
+def test_encoder_refit_train_convs_caches_the_frozen_prefix_and_fits_the_last_convs_with_the_fc(sim):
+    """encoder-refit --train-convs 1: the cache holds the output of the frozen convs before the
+    last one, the fit changes that last conv and the FC and keeps every earlier conv, and
+    avoid-imitate's --decision-cache features are the refitted encoder's features of the flown
+    image. Out-of-range K and K with the scan target are refused, naming the option."""
+    import torch
+
+    from train import avoid_imitate as ai
+    from train import encoder_refit, simenv
+    from train.common import load_checkpoint
+    from train.vision import load_frozen_encoder, preprocess
+
+    shipped = Path(__file__).resolve().parents[2] / "onnx-models" / "encoder.onnx"
+    argv = ["--init", str(shipped), "--target", "decision", "--train-convs", "1", "--decision-flights", "3", "--holdout-flights", "1",
+            "--steps", "20", "--batch-size", "8", "--lr", "1e-3", "--envs", "3", "--decision-seed-start", "600010",
+            "--run-root", str(sim), "--run-name", "dec-tc1"]
+    assert encoder_refit.main(argv) == 0
+    ck = load_checkpoint(sim / "dec-tc1")
+    enc = load_frozen_encoder(shipped, 0).encoder
+    old = enc.state_dict()
+    assert all(torch.equal(ck["model"][k], v) for k, v in old.items() if k.startswith("convs.") and int(k.split(".")[1]) < 18)
+    assert not torch.equal(ck["model"]["convs.18.weight"], old["convs.18.weight"])
+    assert not torch.equal(ck["model"]["fc.weight"], old["fc.weight"])
+    assert "last 1 conv layers" in ck["method"]
+    cache = np.load(sim / "dec-tc1" / "conv_cache.npz")
+    assert int(cache["conv_from"]) == 18 and tuple(cache["conv_shape"]) == (128, 8, 10) and cache["clean"].shape[1] == 10240
+    env = simenv.make("QuadAvoid-v0", family="forest")
+    obs, _ = env.reset(seed=600010)
+    with torch.no_grad():
+        want = torch.flatten(enc.convs[:18](preprocess(obs)), 1).numpy()[0]
+    assert np.abs(cache["clean"][0].astype(np.float32) - want).max() < 2e-2 * max(1.0, float(want.max()))
+    refit = load_frozen_encoder(sim / "dec-tc1" / "checkpoint.pt", 1)
+    data = ai.Dataset()
+    ai.add_decision_cache(data, sim / "dec-tc1", refit)
+    assert np.abs(data.features[0].astype(np.float32) - refit(obs)).max() < 2e-2 and np.array_equal(data.values, cache["values"])
+    with pytest.raises(ValueError, match="--train-convs 11: give 0..10"):
+        encoder_refit.main([*argv[:4], "--train-convs", "11", "--run-root", str(sim), "--run-name", "dec-tc-bad"])
+    with pytest.raises(ValueError, match="--train-convs 1: only with --target decision"):
+        encoder_refit.main(["--init", str(shipped), "--train-convs", "1", "--run-root", str(sim), "--run-name", "dec-tc-scan"])

@@ -323,8 +323,9 @@ class Dataset(ArrayStore):
 
 def add_decision_cache(data: Dataset, run_dir: Path, encoder) -> dict:
     """Append the expert flights of an ``encoder-refit --target decision`` run to ``data``: the
-    features of each cached decision are ``sigmoid(fc(conv))`` of its clean conv outputs, as the
-    refitted encoder computes them from the image. ``encoder`` (a ``FrozenEncoder``) must be that
+    features of each cached decision are ``sigmoid(fc(conv))`` of its clean conv outputs (through
+    the fitted convs first, for a ``--train-convs`` cache), as the refitted encoder computes them
+    from the image. ``encoder`` (a ``FrozenEncoder``) must be that
     run's encoder. Returns what the card names: states, flights, seeds, the cache's build time."""
     ck_path, cache_path = run_dir / "checkpoint.pt", run_dir / "conv_cache.npz"
     for p in (ck_path, cache_path):
@@ -341,11 +342,17 @@ def add_decision_cache(data: Dataset, run_dir: Path, encoder) -> dict:
                          f"it needs `encoder-refit --target decision`")
     clean, values, flight = z["clean"], z["values"].astype(np.float32), z["flight"]
     fc = encoder.encoder.fc
+    # an `encoder-refit --train-convs K` cache holds the output of the frozen convs before the K fitted ones
+    cut = int(z["conv_from"]) if "conv_from" in z.files else None
+    shape = tuple(int(d) for d in z["conv_shape"]) if cut is not None else None
     feats = np.empty((len(values), fc.out_features), np.float16)
+    step = 2048 if cut is None else 256
     with torch.no_grad():
-        for i in range(0, len(values), 2048):
-            x = torch.from_numpy(clean[i:i + 2048].astype(np.float32)).to(fc.weight.device)
-            feats[i:i + 2048] = torch.sigmoid(fc(x)).cpu().numpy().astype(np.float16)
+        for i in range(0, len(values), step):
+            x = torch.from_numpy(clean[i:i + step].astype(np.float32)).to(fc.weight.device)
+            if cut is not None:
+                x = torch.flatten(encoder.encoder.convs[cut:](x.reshape((-1,) + shape)), 1)
+            feats[i:i + step] = torch.sigmoid(fc(x)).cpu().numpy().astype(np.float16)
     n = int(flight.max()) + 1 if len(flight) else 0
     data.add([{"features": feats[flight == k], "values": values[flight == k]} for k in range(n)])
     key = json.loads(str(z["key"])) if "key" in z.files else {}

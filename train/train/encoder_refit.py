@@ -27,10 +27,18 @@ caches each decision's clean and augmented conv outputs, and fits the FC and an 
 Another stated deviation from 3.3: the expert's labels are privileged training targets, as the
 policy's are; the flown encoder is Table 2's and sees the camera image only. The last
 ``holdout_flights`` flights are held out; the checkpoint records the head's agreement on them.
+
+``--train-convs K`` (session 19, decision target only) also fits the conv stack's last K conv
+layers: the cache then holds the output of the frozen layers before them (for K = 2, 256 x 15 x
+20 per view instead of 10,240), and the fit runs those K convs, the FC and the head. Why: the
+FC-only refit lifted the shipped policy from 0.829 to 0.876 on 2,000 held-out flights, and the
+last convs were trained by eq. 8 alone; this lets the decision reach one layer further back at
+the cost of a larger cache, without a full backward pass through the 320 x 240 image.
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from dataclasses import dataclass
@@ -72,6 +80,9 @@ class EncoderRefitConfig:
     """decision target: actions within this of the best expert value are correct"""
     critical_weight: float = 4.0
     """decision target: weight of states with some incorrect action in the set cross-entropy"""
+    train_convs: int = 0
+    """decision target: also fit the conv stack's last K conv layers (0: the FC alone, as session 16);
+    the layers before them stay frozen and their output is what the cache holds"""
     eq8_weight: float = 1.0
     """weight of eq. 8 (0: the auxiliary loss alone)"""
     envs: int = 12
@@ -158,8 +169,17 @@ def _evaluate(fc: torch.nn.Linear, head: torch.nn.Linear, clean: torch.Tensor, t
         }
 
 
+def conv_split(encoder: torch.nn.Module, train_convs: int) -> int:
+    """Index into ``encoder.convs`` of the first module fitted by ``--train-convs train_convs``
+    (Table 2's stack is 10 x [Conv2d, ReLU]); errors name the option and its range."""
+    convs = [m for m in encoder.convs if isinstance(m, torch.nn.Conv2d)]
+    if not 0 <= train_convs <= len(convs):
+        raise ValueError(f"--train-convs {train_convs}: give 0..{len(convs)} (the encoder has {len(convs)} conv layers)")
+    return len(encoder.convs) - 2 * train_convs
+
+
 class _ConvPair(torch.nn.Module):
-    """Clean and augmented conv outputs side by side, ``[B, 2 * 10240]``: what ``avoid_imitate.fly``
+    """Clean and augmented outputs of ``convs`` (the whole stack, or its frozen part) side by side, ``[B, 2 * D]``: what ``avoid_imitate.fly``
     stores per decision in place of features, so the decision cache reuses the trainer's flights."""
 
     def __init__(self, convs: torch.nn.Module) -> None:
@@ -171,27 +191,41 @@ class _ConvPair(torch.nn.Module):
         return torch.cat([torch.flatten(self.convs(x), 1), torch.flatten(self.convs(augment_batch(self.aug, x)), 1)], 1)
 
 
-def decision_cache(encoder: torch.nn.Module, cfg: EncoderRefitConfig) -> dict[str, np.ndarray]:
+def decision_cache(encoder: torch.nn.Module, cfg: EncoderRefitConfig, cut: int | None = None) -> dict[str, np.ndarray]:
     """Fly ``cfg.decision_flights`` expert flights (DART noise ``cfg.noise``) on seeds
-    ``cfg.decision_seed_start ..``; per decision the clean and augmented conv outputs (fp16), the
-    expert values ``[5]`` and the flight's index."""
+    ``cfg.decision_seed_start ..``; per decision the clean and augmented outputs (fp16) of
+    ``encoder.convs[:cut]`` (default the whole stack), flattened, the expert values ``[5]`` and the
+    flight's index. With a cut, also ``conv_from`` (the cut) and ``conv_shape`` (C, H, W)."""
     from types import SimpleNamespace
 
     from train.avoid_imitate import FAMILIES, fly
 
     envs = [simenv.make("QuadAvoid-v0", family=FAMILIES[k % 3]) for k in range(min(cfg.envs, cfg.decision_flights))]
     seeds = range(cfg.decision_seed_start, cfg.decision_seed_start + cfg.decision_flights)
-    recs = fly(envs, seeds, SimpleNamespace(encoder=_ConvPair(encoder.convs).eval()), None, np.random.default_rng(cfg.seed),
+    cut = len(encoder.convs) if cut is None else cut
+    prefix = encoder.convs[:cut]
+    recs = fly(envs, seeds, SimpleNamespace(encoder=_ConvPair(prefix).eval()), None, np.random.default_rng(cfg.seed),
                noise=cfg.noise, desc="decision cache")
     for e in envs:
         e.close()
     order = {s: n for n, s in enumerate(seeds)}
     recs.sort(key=lambda r: order[r["seed"]])
-    pairs = np.concatenate([r["features"] for r in recs])
-    half = pairs.shape[1] // 2
-    return {"clean": pairs[:, :half], "aug": pairs[:, half:], "values": np.concatenate([r["values"] for r in recs]).astype(np.float32),
-            "flight": np.concatenate([np.full(len(r["values"]), n) for n, r in enumerate(recs)]),
-            "success": np.array([r["success"] for r in recs])}
+    n, half = sum(len(r["values"]) for r in recs), recs[0]["features"].shape[1] // 2
+    # copied flight by flight and freed as it goes: at --train-convs 2 the pairs are 300 KB a decision
+    clean, aug, i = np.empty((n, half), np.float16), np.empty((n, half), np.float16), 0
+    for r in recs:
+        f = r.pop("features")
+        clean[i:i + len(f)], aug[i:i + len(f)] = f[:, :half], f[:, half:]
+        i += len(f)
+        del f
+    out = {"clean": clean, "aug": aug, "values": np.concatenate([r["values"] for r in recs]).astype(np.float32),
+           "flight": np.concatenate([np.full(len(r["values"]), n) for n, r in enumerate(recs)]),
+           "success": np.array([r["success"] for r in recs])}
+    if cut < len(encoder.convs):
+        with torch.no_grad():
+            shape = prefix(torch.zeros(1, 3, spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH)).shape[1:]
+        out["conv_from"], out["conv_shape"] = np.array(cut), np.array(tuple(shape))
+    return out
 
 
 def label_sets(values: np.ndarray, tolerance: float) -> torch.Tensor:
@@ -208,9 +242,10 @@ def decision_head() -> torch.nn.Module:
                                torch.nn.Linear(256, spec.AVOID_N_ACTIONS))
 
 
-def _evaluate_decision(fc: torch.nn.Linear, head: torch.nn.Module, clean: torch.Tensor, ok: torch.Tensor, held: np.ndarray) -> dict:
+def _evaluate_decision(features, head: torch.nn.Module, clean: torch.Tensor, ok: torch.Tensor, held: np.ndarray) -> dict:
+    """``features``: cached rows (float) -> the encoder's 256 features, as the fit computes them."""
     with torch.no_grad():
-        z = torch.sigmoid(fc(clean[held].float()))
+        z = torch.cat([features(clean[held[k:k + 512]].float()) for k in range(0, len(held), 512)])
         pick = head(z).argmax(-1, keepdim=True)
         t = ok[held]
         crit = ~t.all(-1)
@@ -234,6 +269,8 @@ def train(cfg: EncoderRefitConfig) -> dict:
     if cfg.init is None:
         raise ValueError("--init: name the encoder checkpoint whose convs to keep (from `python -m train encoder`, or an exported encoder.onnx)")
     decision = cfg.target == "decision"
+    if cfg.train_convs and not decision:
+        raise ValueError(f"--train-convs {cfg.train_convs}: only with --target decision (the scan target fits the FC alone)")
     if decision:
         if not 0 < cfg.holdout_flights < cfg.decision_flights:
             raise ValueError(f"--holdout-flights {cfg.holdout_flights}: must be in 1..{cfg.decision_flights - 1} (--decision-flights {cfg.decision_flights})")
@@ -244,12 +281,14 @@ def train(cfg: EncoderRefitConfig) -> dict:
     seed_everything(cfg.seed, cfg.threads)
     frozen = load_frozen_encoder(cfg.init, cfg.seed)
     encoder = frozen.encoder.to(memory_format=torch.contiguous_format)
+    cut = conv_split(encoder, cfg.train_convs)
     out = run_dir(cfg.run_root, _name(cfg))
     ckpt_path = out / "checkpoint.pt"
     cache_path = Path(cfg.cache) if cfg.cache is not None else out / "conv_cache.npz"
     if decision:
         key = {"encoder": weights_digest(encoder.state_dict()), "target": "decision", "flights": cfg.decision_flights,
-               "seed_start": cfg.decision_seed_start, "noise": cfg.noise, "seed": cfg.seed}
+               "seed_start": cfg.decision_seed_start, "noise": cfg.noise, "seed": cfg.seed,
+               **({"train_convs": cfg.train_convs} if cfg.train_convs else {})}
     else:
         images = load_images(cfg.images)
         spath, scans = load_scans(Path(cfg.images), cfg.scans, len(images))
@@ -267,7 +306,7 @@ def train(cfg: EncoderRefitConfig) -> dict:
             print(f"reusing {cache_path}")
     if cached is None:
         if decision:
-            cached = decision_cache(encoder, cfg)
+            cached = decision_cache(encoder, cfg, cut)
         else:
             c, v = conv_cache(encoder, images, cfg.chunk)
             cached = {"clean": c, "aug": v}
@@ -290,20 +329,30 @@ def train(cfg: EncoderRefitConfig) -> dict:
     torch.manual_seed(cfg.seed)
     fc = torch.nn.Linear(encoder.fc.in_features, spec.FEATURES)
     fc.load_state_dict(encoder.fc.state_dict())
+    tail = copy.deepcopy(encoder.convs[cut:])  # the fitted convs (empty at --train-convs 0)
+    for p in tail.parameters():
+        p.requires_grad_(True)
+    shape = tuple(int(d) for d in cached["conv_shape"]) if "conv_shape" in cached else None
+
+    def features(x: torch.Tensor) -> torch.Tensor:
+        if shape is not None:
+            x = torch.flatten(tail(x.reshape((-1,) + shape)), 1)
+        return torch.sigmoid(fc(x))
+
     head = decision_head() if decision else torch.nn.Linear(spec.FEATURES, spec.SCAN_BINS)
-    opt = torch.optim.Adam(list(fc.parameters()) + list(head.parameters()), lr=cfg.lr)
+    opt = torch.optim.Adam(list(tail.parameters()) + list(fc.parameters()) + list(head.parameters()), lr=cfg.lr)
     rng = np.random.default_rng(cfg.seed)
     writer = SummaryWriter(str(out))
 
     def evaluate() -> dict:
-        return _evaluate_decision(fc, head, clean, targets, held) if decision else _evaluate(fc, head, clean, targets, fit, held)
+        return _evaluate_decision(features, head, clean, targets, held) if decision else _evaluate(fc, head, clean, targets, fit, held)
 
     before = evaluate()
     t0 = time.perf_counter()
     last = {}
     for step in tqdm(range(1, cfg.steps + 1), desc=_name(cfg), unit="step", mininterval=2.0):
         i = torch.from_numpy(rng.choice(fit, cfg.batch_size, replace=False))
-        z1, z2 = torch.sigmoid(fc(clean[i].float())), torch.sigmoid(fc(view[i].float()))
+        z1, z2 = features(clean[i].float()), features(view[i].float())
         l8, pos, neg = contrastive_loss(z1, z2, torch.roll(z2, 1, 0))
         if decision:
             la, agree = set_cross_entropy(head(z1), targets[i], cfg.critical_weight)
@@ -326,6 +375,8 @@ def train(cfg: EncoderRefitConfig) -> dict:
     writer.close()
     state = {k: v.clone() for k, v in encoder.state_dict().items()}
     state["fc.weight"], state["fc.bias"] = fc.weight.detach().clone(), fc.bias.detach().clone()
+    for k, v in tail.state_dict().items():  # a slice of a Sequential keeps its modules' indices: "18.weight" is convs.18
+        state[f"convs.{k}"] = v.detach().clone()
     run_s = time.perf_counter() - t_start
     # what this FC cost: building its cache (even when an earlier run built it) and the fit
     wall = (built_s if built_s is not None else cache_s) + fit_s
@@ -334,9 +385,11 @@ def train(cfg: EncoderRefitConfig) -> dict:
              "states": int(len(targets)), "expert_success": float(np.mean(cached["success"])) if "success" in cached else None}
             if decision else {"images": str(cfg.images), "scans": str(spath)})
     save_checkpoint(ckpt_path, {
-        "kind": "encoder", "algo": f"contrastive + auxiliary {'expert decision' if decision else 'range scan'} (FC re-fit on frozen convs)",
+        "kind": "encoder", "algo": f"contrastive + auxiliary {'expert decision' if decision else 'range scan'} "
+                + (f"(FC and last {cfg.train_convs} convs re-fit)" if cfg.train_convs else "(FC re-fit on frozen convs)"),
         # what the exported card states as the training method (export reads "method")
-        "method": (f"contrastive learning, eq. 8, on the five augmentations of section 3.3.1; then the FC re-fitted on the frozen convs "
+        "method": (f"contrastive learning, eq. 8, on the five augmentations of section 3.3.1; then the FC "
+                   + (f"and the last {cfg.train_convs} conv layers re-fitted on the frozen convs before them " if cfg.train_convs else "re-fitted on the frozen convs ") +
                    f"with {cfg.eq8_weight:g} x eq. 8 + {cfg.aux_weight:g} x " +
                    ("the avoidance expert's label-set cross-entropy on expert flights (a stated deviation)" if decision else "the range-scan MSE (a stated deviation)")),
         "model": state, "aux_head": {k: v.detach().clone() for k, v in head.state_dict().items()},
