@@ -340,6 +340,8 @@ def add_decision_cache(data: Dataset, run_dir: Path, encoder) -> dict:
     if "clean" not in z.files or "flight" not in z.files:
         raise ValueError(f"--decision-cache {run_dir}: {cache_path.name} is not a decision cache (no clean conv outputs); "
                          f"it needs `encoder-refit --target decision`")
+    from train.encoder_refit import cached_features
+
     clean, values, flight = z["clean"], z["values"].astype(np.float32), z["flight"]
     fc = encoder.encoder.fc
     # an `encoder-refit --train-convs K` cache holds the output of the frozen convs before the K fitted ones
@@ -350,9 +352,8 @@ def add_decision_cache(data: Dataset, run_dir: Path, encoder) -> dict:
     with torch.no_grad():
         for i in range(0, len(values), step):
             x = torch.from_numpy(clean[i:i + step].astype(np.float32)).to(fc.weight.device)
-            if cut is not None:
-                x = torch.flatten(encoder.encoder.convs[cut:](x.reshape((-1,) + shape)), 1)
-            feats[i:i + step] = torch.sigmoid(fc(x)).cpu().numpy().astype(np.float16)
+            z_i = cached_features(encoder.encoder.convs[cut:] if cut is not None else None, fc, x, shape)
+            feats[i:i + step] = z_i.cpu().numpy().astype(np.float16)
     n = int(flight.max()) + 1 if len(flight) else 0
     data.add([{"features": feats[flight == k], "values": values[flight == k]} for k in range(n)])
     key = json.loads(str(z["key"])) if "key" in z.files else {}

@@ -228,6 +228,15 @@ def decision_cache(encoder: torch.nn.Module, cfg: EncoderRefitConfig, cut: int |
     return out
 
 
+def cached_features(tail: torch.nn.Module, fc: torch.nn.Linear, rows: torch.Tensor, shape: tuple[int, ...] | None) -> torch.Tensor:
+    """Cached rows (float) -> the encoder's 256 features: through the fitted convs ``tail`` first
+    when the cache holds a frozen prefix's output of ``shape`` (C, H, W), then ``sigmoid(fc)``.
+    The one place both the refit and ``avoid-imitate --decision-cache`` compute them."""
+    if shape is not None:
+        rows = torch.flatten(tail(rows.reshape((-1,) + shape)), 1)
+    return torch.sigmoid(fc(rows))
+
+
 def label_sets(values: np.ndarray, tolerance: float) -> torch.Tensor:
     """Expert values ``[N, 5]`` -> the correct actions (within ``tolerance`` of the best), bool."""
     from train.avoid_imitate import correct_actions
@@ -335,9 +344,7 @@ def train(cfg: EncoderRefitConfig) -> dict:
     shape = tuple(int(d) for d in cached["conv_shape"]) if "conv_shape" in cached else None
 
     def features(x: torch.Tensor) -> torch.Tensor:
-        if shape is not None:
-            x = torch.flatten(tail(x.reshape((-1,) + shape)), 1)
-        return torch.sigmoid(fc(x))
+        return cached_features(tail, fc, x, shape)
 
     head = decision_head() if decision else torch.nn.Linear(spec.FEATURES, spec.SCAN_BINS)
     opt = torch.optim.Adam(list(tail.parameters()) + list(fc.parameters()) + list(head.parameters()), lr=cfg.lr)
