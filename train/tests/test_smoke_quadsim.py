@@ -402,6 +402,19 @@ def test_encoder_refit_train_convs_caches_the_frozen_prefix_and_fits_the_last_co
     data = ai.Dataset()
     ai.add_decision_cache(data, sim / "dec-tc1", refit)
     assert np.abs(data.features[0].astype(np.float32) - refit(obs)).max() < 2e-2 and np.array_equal(data.values, cache["values"])
+    # A refit started from this refit has the same frozen convs before the cut (only conv 10 and
+    # the FC changed), so it reuses the cache; at another cut the frozen convs differ: rebuilt.
+    import shutil
+
+    path = sim / "dec-tc1" / "conv_cache.npz"
+    stamp = path.stat().st_mtime_ns
+    again = [*argv[:-2], "--init", str(sim / "dec-tc1" / "checkpoint.pt"), "--cache", str(path), "--run-name", "dec-tc1-again"]
+    assert encoder_refit.main(again) == 0
+    assert path.stat().st_mtime_ns == stamp and load_checkpoint(sim / "dec-tc1-again")["cache_built_s"] == ck["cache_built_s"]
+    other = sim / "other_cache.npz"
+    shutil.copy(path, other)
+    assert encoder_refit.main([*again[:-2], "--train-convs", "0", "--cache", str(other), "--run-name", "dec-tc0-again"]) == 0
+    assert "conv_from" not in np.load(other).files and load_checkpoint(sim / "dec-tc0-again")["cache_built_s"] != ck["cache_built_s"]
     with pytest.raises(ValueError, match="--train-convs 11: give 0..10"):
         encoder_refit.main([*argv[:4], "--train-convs", "11", "--run-root", str(sim), "--run-name", "dec-tc-bad"])
     with pytest.raises(ValueError, match="--train-convs 1: only with --target decision"):

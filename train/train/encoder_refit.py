@@ -113,7 +113,7 @@ class EncoderRefitConfig:
     """run folder name; default encoder-refit__w<aux_weight>__s<seed>"""
     cache: Path | None = None
     """conv-output cache (.npz, fp16); default <run>/conv_cache.npz. Reused when it was made
-    from the same encoder, images and seed"""
+    from the same frozen convs, flights (or images) and seed; otherwise rebuilt in its place"""
 
 
 def _name(cfg: EncoderRefitConfig) -> str:
@@ -228,6 +228,16 @@ def decision_cache(encoder: torch.nn.Module, cfg: EncoderRefitConfig, cut: int |
     return out
 
 
+def cache_keys(encoder: torch.nn.Module, cut: int, what: dict) -> tuple[dict, dict]:
+    """(key, legacy key) of a conv cache: what it was computed from. The cache holds the outputs
+    of ``encoder.convs[:cut]`` alone, so the key names those weights (``convs``) and the cut,
+    not the whole encoder: a refit that starts from another refit of the same convs (its FC or
+    later convs changed) reuses the cache. Caches written before this carry the whole encoder's
+    digest (``encoder``), which still matches a run from that same encoder."""
+    key = {"convs": weights_digest(encoder.convs[:cut].state_dict()), "conv_from": int(cut), **what}
+    return key, {"encoder": weights_digest(encoder.state_dict()), **what}
+
+
 def cached_features(tail: torch.nn.Module, fc: torch.nn.Linear, rows: torch.Tensor, shape: tuple[int, ...] | None) -> torch.Tensor:
     """Cached rows (float) -> the encoder's 256 features: through the fitted convs ``tail`` first
     when the cache holds a frozen prefix's output of ``shape`` (C, H, W), then ``sigmoid(fc)``.
@@ -295,20 +305,20 @@ def train(cfg: EncoderRefitConfig) -> dict:
     ckpt_path = out / "checkpoint.pt"
     cache_path = Path(cfg.cache) if cfg.cache is not None else out / "conv_cache.npz"
     if decision:
-        key = {"encoder": weights_digest(encoder.state_dict()), "target": "decision", "flights": cfg.decision_flights,
-               "seed_start": cfg.decision_seed_start, "noise": cfg.noise, "seed": cfg.seed,
-               **({"train_convs": cfg.train_convs} if cfg.train_convs else {})}
+        what = {"target": "decision", "flights": cfg.decision_flights, "seed_start": cfg.decision_seed_start, "noise": cfg.noise,
+                "seed": cfg.seed, **({"train_convs": cfg.train_convs} if cfg.train_convs else {})}
     else:
         images = load_images(cfg.images)
         spath, scans = load_scans(Path(cfg.images), cfg.scans, len(images))
         if not 0 < cfg.holdout < len(images) - cfg.batch_size:
             raise ValueError(f"--holdout {cfg.holdout}: must leave at least --batch-size {cfg.batch_size} of {len(images)} images to fit")
-        key = {"encoder": weights_digest(encoder.state_dict()), "images": str(Path(cfg.images).resolve()), "n": len(images), "seed": cfg.seed, "chunk": cfg.chunk}
+        what = {"images": str(Path(cfg.images).resolve()), "n": len(images), "seed": cfg.seed, "chunk": cfg.chunk}
+    key, legacy = cache_keys(encoder, cut, what)
     t_start = time.perf_counter()
     cached, built_s = None, None
     if cache_path.exists():
         z = np.load(cache_path)
-        if "key" in z.files and json.loads(str(z["key"])) == key:
+        if "key" in z.files and json.loads(str(z["key"])) in (key, legacy):
             cached = {k: z[k] for k in z.files if k not in ("key", "built_s")}
             # the wall time of the run that built it: a reused cache still cost that to make
             built_s = float(z["built_s"]) if "built_s" in z.files else None
