@@ -411,6 +411,25 @@ def test_encoder_refit_train_convs_caches_the_frozen_prefix_and_fits_the_last_co
     again = [*argv[:-2], "--init", str(sim / "dec-tc1" / "checkpoint.pt"), "--cache", str(path), "--run-name", "dec-tc1-again"]
     assert encoder_refit.main(again) == 0
     assert path.stat().st_mtime_ns == stamp and load_checkpoint(sim / "dec-tc1-again")["cache_built_s"] == ck["cache_built_s"]
+    import copy
+
+    # --precision bf16: the fit runs the fitted convs under bfloat16 autocast and stores fp32
+    # weights; on cached rows its features and its gradient of the fitted conv follow fp32's.
+    bf16 = [*argv[:-2], "--precision", "bf16", "--cache", str(path), "--run-name", "dec-tc1-bf16"]
+    assert encoder_refit.main(bf16) == 0
+    ck16 = load_checkpoint(sim / "dec-tc1-bf16")
+    assert ck16["config"]["precision"] == "bf16" and ck16["model"]["convs.18.weight"].dtype == torch.float32
+    assert not torch.equal(ck16["model"]["convs.18.weight"], old["convs.18.weight"])
+    rows, w = torch.from_numpy(cache["clean"][:8]).float(), torch.randn(8, 256, generator=torch.Generator().manual_seed(0))
+    got = {}
+    for on in (False, True):
+        tail, fc = copy.deepcopy(refit.encoder.convs[18:]).requires_grad_(True), refit.encoder.fc
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=on):
+            z = encoder_refit.cached_features(tail, fc, rows, tuple(cache["conv_shape"]))
+        (z * w).sum().backward()
+        got[on] = (z.detach(), tail[0].weight.grad.flatten().clone())
+    assert got[True][0].dtype == torch.float32 and (got[True][0] - got[False][0]).abs().max() < 2e-2
+    assert float(torch.nn.functional.cosine_similarity(got[True][1], got[False][1], dim=0)) > 0.95
     other = sim / "other_cache.npz"
     shutil.copy(path, other)
     assert encoder_refit.main([*again[:-2], "--train-convs", "0", "--cache", str(other), "--run-name", "dec-tc0-again"]) == 0

@@ -83,6 +83,10 @@ class EncoderRefitConfig:
     train_convs: int = 0
     """decision target: also fit the conv stack's last K conv layers (0: the FC alone, as session 16);
     the layers before them stay frozen and their output is what the cache holds"""
+    precision: Literal["fp32", "bf16"] = "fp32"
+    """bf16: the fit's forward and backward through the fitted convs under bfloat16 autocast,
+    channels-last (~9x faster steps at --train-convs 3 on this machine's AMX CPU); the cache, the
+    hold-out evaluation and the stored weights stay fp32"""
     eq8_weight: float = 1.0
     """weight of eq. 8 (0: the auxiliary loss alone)"""
     envs: int = 12
@@ -243,8 +247,11 @@ def cached_features(tail: torch.nn.Module, fc: torch.nn.Linear, rows: torch.Tens
     when the cache holds a frozen prefix's output of ``shape`` (C, H, W), then ``sigmoid(fc)``.
     The one place both the refit and ``avoid-imitate --decision-cache`` compute them."""
     if shape is not None:
-        rows = torch.flatten(tail(rows.reshape((-1,) + shape)), 1)
-    return torch.sigmoid(fc(rows))
+        x = rows.reshape((-1,) + shape)
+        if torch.is_autocast_enabled("cpu"):  # bf16 convs are fast in channels-last only
+            x = x.contiguous(memory_format=torch.channels_last)
+        rows = torch.flatten(tail(x), 1)
+    return torch.sigmoid(fc(rows)).float()
 
 
 def label_sets(values: np.ndarray, tolerance: float) -> torch.Tensor:
@@ -369,7 +376,8 @@ def train(cfg: EncoderRefitConfig) -> dict:
     last = {}
     for step in tqdm(range(1, cfg.steps + 1), desc=_name(cfg), unit="step", mininterval=2.0):
         i = torch.from_numpy(rng.choice(fit, cfg.batch_size, replace=False))
-        z1, z2 = features(clean[i].float()), features(view[i].float())
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
+            z1, z2 = features(clean[i].float()), features(view[i].float())
         l8, pos, neg = contrastive_loss(z1, z2, torch.roll(z2, 1, 0))
         if decision:
             la, agree = set_cross_entropy(head(z1), targets[i], cfg.critical_weight)
