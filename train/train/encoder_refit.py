@@ -85,7 +85,7 @@ class EncoderRefitConfig:
     the layers before them stay frozen and their output is what the cache holds"""
     precision: Literal["fp32", "bf16"] = "fp32"
     """bf16: the fit's forward and backward through the fitted convs under bfloat16 autocast,
-    channels-last (~9x faster steps at --train-convs 3 on this machine's AMX CPU); the cache, the
+    channels-last (~8x faster steps at --train-convs 3 on this machine's AMX CPU); the cache, the
     hold-out evaluation and the stored weights stay fp32"""
     eq8_weight: float = 1.0
     """weight of eq. 8 (0: the auxiliary loss alone)"""
