@@ -308,6 +308,69 @@ def test_avoid_imitate_labels_flights_trains_resumes_and_feeds_eval_and_export(s
     assert not (runs / "ai-bad-seen").exists()
 
 
+def test_avoid_imitate_stopped_mid_round_resumes_to_the_same_states_and_weights(sim, monkeypatch):
+    """A run stopped anywhere resumes to what the uninterrupted run gives: stopped during a
+    round's updates (dataset.npz already holds that round's flights, the checkpoint does not),
+    the flights after the checkpoint are dropped and flown again, not kept twice; with
+    --flight-chunk, stopped between chunks, it flies only the rest of the round."""
+    import torch
+
+    from train import avoid_imitate as ai
+    from train.common import load_checkpoint
+
+    runs = sim / "runs-resume"
+    base = ["--flights-per-round", "2", "--envs", "2", "--rounds", "2", "--updates-per-round", "2", "--batch-size", "4",
+            "--val-flights", "0", "--threads", "1", "--run-root", str(runs)]
+
+    class Stop(Exception):
+        pass
+
+    def stop_at(name: str, n: int):
+        real, calls = getattr(ai, name), []
+
+        def wrapped(*a, **k):
+            calls.append(1)
+            if len(calls) == n:
+                raise Stop(f"{name} call {n}")
+            return real(*a, **k)
+        monkeypatch.setattr(ai, name, wrapped)
+        return calls
+
+    def result(name: str):
+        d, ck = ai.Dataset.load(runs / name / "dataset.npz"), load_checkpoint(runs / name / "checkpoint.pt")
+        return d, ck
+
+    def same(a: str, b: str) -> None:
+        (da, ca), (db, cb) = result(a), result(b)
+        assert len(da) == len(db) and np.array_equal(da.features, db.features) and np.array_equal(da.values, db.values)
+        assert np.array_equal(da.traj_start, db.traj_start) and ca["step"] == cb["step"] == 4
+        assert all(torch.equal(ca["model"][k], cb["model"][k]) for k in ca["model"])
+
+    for chunk, stop in (("0", ("set_cross_entropy", 4)), ("1", ("fly", 4))):
+        # chunk 0: stopped in round 1's updates (call 4: rounds have 2 each); chunk 1: stopped before
+        # round 1's second flight (call 4: one flight per call), after a mid-round checkpoint
+        assert ai.main([*base, "--flight-chunk", chunk, "--run-name", f"whole-{chunk}"]) == 0
+        calls = stop_at(*stop)
+        with pytest.raises(Stop):
+            ai.main([*base, "--flight-chunk", chunk, "--run-name", f"stopped-{chunk}"])
+        assert len(calls) == 4
+        monkeypatch.undo()
+        _, ck = result(f"stopped-{chunk}")
+        assert (ck["rounds_done"], ck["round_flights_done"]) == ((1, 0) if chunk == "0" else (1, 1))
+        if chunk == "0":  # the dataset already holds round 1's flights, the checkpoint only round 0's
+            assert len(ai.Dataset.load(runs / "stopped-0" / "dataset.npz")) > ck["states"]
+        flown = stop_at("fly", 0)  # counts the calls, stops none
+        assert ai.main([*base, "--flight-chunk", chunk, "--run-name", f"stopped-{chunk}"]) == 0
+        assert len(flown) == 1  # chunk 0: round 1 flown again, whole; chunk 1: only its second flight
+        monkeypatch.undo()
+        same(f"whole-{chunk}", f"stopped-{chunk}")
+    with pytest.raises(ValueError, match="--flight-chunk -1"):
+        ai.main([*base, "--flight-chunk", "-1", "--run-name", "bad-chunk"])
+    d = ai.Dataset.load(runs / "whole-0" / "dataset.npz")
+    with pytest.raises(ValueError, match="do not end a flight"):
+        d.truncate(int(d.traj_start[-1]) + 1, runs / "whole-0" / "dataset.npz")
+
+
 def test_encoder_refit_decision_target_caches_the_expert_flights_conv_outputs_and_fits_only_the_fc(sim):
     """encoder-refit --target decision: per decision of the expert's flights the cache holds the
     conv outputs of the camera image (as the encoder computes them) and of an augmented view,

@@ -112,6 +112,11 @@ class AvoidImitateConfig:
     """Gymnasium env id"""
     keep_rounds: bool = False
     """also keep each round's checkpoint as checkpoint_round<k>.pt (to pick one on more flights)"""
+    flight_chunk: int = 0
+    """flights per checkpoint inside a round (0: the whole round in one go). A run stopped
+    mid-round then resumes after its last finished chunk instead of flying the round again (a
+    1,200-flight round takes ~30 min). Chunks change which flights fly side by side, and so the
+    random stream: a run is repeatable for a given chunk, not across chunks"""
     mirror: bool = False
     """also store every training flight mirrored left-right: the image flipped, the expert's
     values of +r and -r yaw rate swapped (the scenario families are symmetric, the sun is drawn
@@ -268,6 +273,15 @@ class Dataset(ArrayStore):
     def __len__(self) -> int:
         return len(self.values)
 
+    def truncate(self, n: int, path: Path) -> None:
+        """Keep the first ``n`` states: what a checkpoint counted, when the dataset was saved
+        after flights that the run's next checkpoint did not get to record. ``n`` must end a
+        flight; ``path`` names the file in the error."""
+        if not 0 <= n <= len(self) or (n < len(self) and self.traj_start[n] != n):
+            raise ValueError(f"{path}: {n} states do not end a flight of its {len(self)}; the dataset is not this run's "
+                             f"checkpoint's, delete the run folder to start over")
+        self.features, self.values, self.traj_start = self.features[:n], self.values[:n], self.traj_start[:n]
+
     def add(self, flights: list[dict]) -> None:
         """Append each flight as one trajectory, and its mirror image as another when the flight
         carries ``mirror_features`` (values of +r and -r swapped)."""
@@ -385,6 +399,8 @@ def train(cfg: AvoidImitateConfig) -> dict:
         raise ValueError(f"--survival-weight {cfg.survival_weight}: give a weight >= 0")
     if cfg.expert_seen_frames < 0:
         raise ValueError(f"--expert-seen-frames {cfg.expert_seen_frames}: give 0 (privileged expert) or a number of frames >= 1")
+    if cfg.flight_chunk < 0:
+        raise ValueError(f"--flight-chunk {cfg.flight_chunk}: give 0 (the whole round at once) or a number of flights >= 1")
     seed_everything(cfg.seed, cfg.threads)
     rng = np.random.default_rng(cfg.seed)
     run = Path(cfg.run_root) / (cfg.run_name or f"avoid-imitate__{cfg.algo}__s{cfg.seed}")
@@ -394,6 +410,7 @@ def train(cfg: AvoidImitateConfig) -> dict:
     net = networks.make_avoid_net(cfg.algo)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     update, rounds_done, wall0, data = 0, 0, 0.0, Dataset()
+    round_flown = 0  # flights of the current round already in `data` (mid-round checkpoints, --flight-chunk)
     if cfg.resume and ckpt_path.exists() and data_path.exists():
         ck = load_checkpoint(ckpt_path)
         net.load_state_dict(ck["model"])
@@ -402,8 +419,15 @@ def train(cfg: AvoidImitateConfig) -> dict:
         update, rounds_done, wall0 = ck["step"], ck["rounds_done"], ck["wall_s"]
         rng.bit_generator.state = ck["numpy_rng_state"]
         torch.set_rng_state(ck["torch_rng"])
+        round_flown = ck.get("round_flights_done", 0)
         data = Dataset.load(data_path)
-        print(f"resumed {run} after round {rounds_done}, update {update}, {len(data)} states")
+        # dataset.npz is saved as soon as flights land, the checkpoint after the round's updates:
+        # states past the checkpoint's count are flown again (from its random state), not kept twice
+        if len(data) != ck["states"]:
+            print(f"{data_path}: {len(data)} states, the checkpoint has {ck['states']}; dropping the flights after it (flown again)")
+            data.truncate(ck["states"], data_path)
+        print(f"resumed {run} after round {rounds_done}" + (f" and {round_flown} of its next round's flights" if round_flown else "")
+              + f", update {update}, {len(data)} states")
     elif cfg.expert_data is not None:
         data = Dataset.load(Path(cfg.expert_data))
     data_from = None
@@ -452,25 +476,31 @@ def train(cfg: AvoidImitateConfig) -> dict:
             "kind": "avoid_policy", "algo": cfg.algo, "method": method,
             "model": {k: v.cpu() for k, v in net.state_dict().items()}, "optimizer": opt.state_dict(),
             "encoder": {k: v.cpu() for k, v in encoder.encoder.state_dict().items()}, "encoder_source": encoder.source,
-            "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": update, "rounds_done": rounds_done,
+            "config": cfglib.to_dict(cfg), "seed": cfg.seed, "step": update, "rounds_done": rounds_done, "round_flights_done": round_flown,
             "wall_s": wall(), "run_name": run.name, "run_dir": str(run), "states": len(data), "data_from": data_from, "decision_cache": cache_from, "init": base,
             "numpy_rng_state": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
         })
 
     agree_ema, loss_ema, val = float("nan"), float("nan"), {}
     while rounds_done < cfg.rounds:
-        if not given or rounds_done > 0:
-            s0 = cfg.seed_start + rounds_done * cfg.flights_per_round
+        s0 = cfg.seed_start + rounds_done * cfg.flights_per_round
+        chunk = cfg.flight_chunk or cfg.flights_per_round
+        while (not given or rounds_done > 0) and round_flown < cfg.flights_per_round:
+            n = min(chunk, cfg.flights_per_round - round_flown)
             t0 = time.perf_counter()
-            flights = fly(envs, range(s0, s0 + cfg.flights_per_round), encoder, None if rounds_done == 0 else net, rng,
-                          noise=cfg.noise, expert_share=cfg.dagger_expert_share, desc=f"round {rounds_done} flights",
+            flights = fly(envs, range(s0 + round_flown, s0 + round_flown + n), encoder, None if rounds_done == 0 else net, rng,
+                          noise=cfg.noise, expert_share=cfg.dagger_expert_share, desc=f"round {rounds_done} flights"
+                          + (f" {round_flown + 1}-{round_flown + n}/{cfg.flights_per_round}" if n < cfg.flights_per_round else ""),
                           mirror=cfg.mirror, seen_frames=cfg.expert_seen_frames)
             timings["fly_s"] += time.perf_counter() - t0
             data.add(flights)
             data.save(data_path)
-            st = flight_stats(flights)
+            round_flown += n
+            st = flight_stats(flights)  # per chunk when chunked
             writer.add_scalar("rounds/flight_success", st["success"], update)
             writer.add_scalar("perf/decisions_per_s", sum(f["decisions"] for f in flights) / max(time.perf_counter() - t0, 1e-9), update)
+            if cfg.flight_chunk:
+                checkpoint()
         t0 = time.perf_counter()
         for _ in tqdm(range(cfg.updates_per_round), desc=f"round {rounds_done} updates", unit="upd", mininterval=2.0):
             ends = rng.integers(len(data), size=cfg.batch_size)
@@ -492,7 +522,7 @@ def train(cfg: AvoidImitateConfig) -> dict:
                 writer.add_scalar("losses/set_cross_entropy", loss_ema, update)
                 writer.add_scalar("losses/agreement", agree_ema, update)
         timings["update_s"] += time.perf_counter() - t0
-        rounds_done += 1
+        rounds_done, round_flown = rounds_done + 1, 0
         if cfg.val_flights:
             t0 = time.perf_counter()
             recs = fly(envs, range(cfg.val_seed_start, cfg.val_seed_start + cfg.val_flights), encoder, net, rng, label=False, desc="validation")
