@@ -130,6 +130,23 @@ def test_encoder_in_bf16_trains_and_its_gradient_step_follows_the_fp32_one(work,
     assert deltas["bf16"].abs().max() > 0 and cos > 0.9, cos
 
 
+def test_bf16_on_a_cpu_without_native_bf16_warns_and_names_fp32(work, images, encoder_ckpt, monkeypatch, capsys):
+    """Without AVX512-BF16 or AMX torch emulates bfloat16, and --precision bf16 runs slower than
+    fp32 (~11x on an AVX2 EPYC): the entry point still trains, but says so and names the fix;
+    on a CPU that has it, or in fp32, nothing is printed."""
+    from train import common
+
+    base = ["--images", str(images), "--steps", "1", "--batch-size", "3", "--init-from", str(encoder_ckpt), "--run-root", str(work / "runs")]
+    for native, prec, warned in ((False, "bf16", True), (True, "bf16", False), (False, "fp32", False)):
+        monkeypatch.setattr(common, "native_bf16_cpu", lambda: native)
+        capsys.readouterr()
+        assert train_encoder.main([*base, "--precision", prec, "--run-name", f"enc-warn-{native}-{prec}"]) == 0
+        err = capsys.readouterr().err
+        assert ("no native bfloat16" in err and "pass --precision fp32" in err) == warned, err[-500:]
+    monkeypatch.undo()  # this CPU, as it is: the message exactly where there is no native bf16
+    assert (common.bf16_cpu_warning() is None) == common.native_bf16_cpu()
+
+
 def test_encoder_starts_from_an_exported_onnx_with_its_weights(work, images, encoder_ckpt):
     """--init-from encoder.onnx: step 0 is the exported model's weights (fp16-stored, so within
     fp16 rounding of the checkpoint it was exported from)."""

@@ -27,6 +27,22 @@ def seed_everything(seed: int, threads: int | None = None) -> torch.Generator:
     return g
 
 
+def native_bf16_cpu() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX512-BF16 or AMX). Without either, torch
+    emulates it and bf16 autocast runs slower than fp32, not faster."""
+    return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"))
+
+
+def bf16_cpu_warning() -> str | None:
+    """The message for ``--precision bf16`` on a CPU without native bfloat16 (None where it has
+    it): the flag still works there, but at a cost the user should choose knowingly."""
+    if native_bf16_cpu():
+        return None
+    return (f"--precision bf16: this CPU (torch capability {torch.backends.cpu.get_cpu_capability()}) has no native bfloat16 "
+            "(AVX512-BF16 or AMX), so bf16 is emulated and slower than fp32 (encoder-refit --train-convs 3 on a 2-core AVX2 "
+            "EPYC: ~10 s a step against 0.9 s in fp32); pass --precision fp32")
+
+
 def run_dir(root: Path, name: str) -> Path:
     """The folder of one run, ``root/name``, created if missing."""
     path = Path(root) / name

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import copy
 import json
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,7 +55,7 @@ from typing import Literal
 from train import config as cfglib
 from train import simenv, spec
 from train.collect import DEFAULT_IMAGES, scans_path
-from train.common import load_checkpoint, run_dir, save_checkpoint, seed_everything, write_json
+from train.common import bf16_cpu_warning, load_checkpoint, run_dir, save_checkpoint, seed_everything, write_json
 from train.train_encoder import load_images
 from train.plan_imitate import set_cross_entropy
 from train.vision import augment_batch, augmentation, contrastive_loss, load_frozen_encoder, preprocess, weights_digest
@@ -85,8 +86,9 @@ class EncoderRefitConfig:
     the layers before them stay frozen and their output is what the cache holds"""
     precision: Literal["fp32", "bf16"] = "fp32"
     """bf16: the fit's forward and backward through the fitted convs under bfloat16 autocast,
-    channels-last (~8x faster steps at --train-convs 3 on this machine's AMX CPU); the cache, the
-    hold-out evaluation and the stored weights stay fp32"""
+    channels-last; the cache, the hold-out evaluation and the stored weights stay fp32. Only on
+    CPUs with native bf16: ~8x faster steps at --train-convs 3 on an AMX Xeon, ~11x slower on an
+    AVX2-only EPYC (a warning says so at start)"""
     eq8_weight: float = 1.0
     """weight of eq. 8 (0: the auxiliary loss alone)"""
     envs: int = 12
@@ -304,6 +306,8 @@ def train(cfg: EncoderRefitConfig) -> dict:
             raise ValueError(f"--decision-seed-start {cfg.decision_seed_start}: flights must stay below the validation seeds (900,000 ..)")
     from torch.utils.tensorboard import SummaryWriter
 
+    if cfg.precision == "bf16" and (slow := bf16_cpu_warning()):
+        print(f"warning: {slow}", file=sys.stderr)
     seed_everything(cfg.seed, cfg.threads)
     frozen = load_frozen_encoder(cfg.init, cfg.seed)
     encoder = frozen.encoder.to(memory_format=torch.contiguous_format)

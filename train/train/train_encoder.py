@@ -11,6 +11,7 @@ z'_{i+1}): one encoder pass fewer per step, the same loss otherwise.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +24,7 @@ from tqdm import tqdm
 from train import config as cfglib
 from train import networks, spec
 from train.collect import DEFAULT_IMAGES
-from train.common import load_checkpoint, rng_state, run_dir, save_checkpoint, seed_everything, set_rng_state, write_json
+from train.common import bf16_cpu_warning, load_checkpoint, rng_state, run_dir, save_checkpoint, seed_everything, set_rng_state, write_json
 from train.vision import augment_batch, augmentation, contrastive_loss, encoder_from_onnx, preprocess
 
 
@@ -81,7 +82,8 @@ class EncoderConfig:
     near field (the expert's 12-decision lookahead covers ~10 m); at most the scans' 15 m cap"""
     precision: Literal["fp32", "bf16"] = "fp32"
     """bf16: the encoder's forward and backward under bfloat16 autocast, channels-last (weights,
-    Adam state and the losses stay fp32). On this machine's AMX cores that is ~6x faster per
+    Adam state and the losses stay fp32). Only on CPUs with native bf16 (a warning says so
+    otherwise: an AVX2-only CPU emulates it, slower than fp32). On an AMX Xeon that is ~6x faster per
     image (fwd+bwd 0.032 s against 0.197 s, batch 16, 1 thread) and per step (1.15 s against
     7.74 s, batch 32, 2 threads). The exported model is fp32
     either way; fp32 here is the reference path"""
@@ -170,6 +172,8 @@ def train(cfg: EncoderConfig) -> dict:
         encoder.load_state_dict(src["model"])
     encoder = encoder.to(device)
     bf16 = cfg.precision == "bf16"
+    if bf16 and device.type == "cpu" and (slow := bf16_cpu_warning()):
+        print(f"warning: {slow}", file=sys.stderr)
     if bf16:
         encoder = encoder.to(memory_format=torch.channels_last)
     head, targets, n_fit = None, None, len(images)
