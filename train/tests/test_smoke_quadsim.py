@@ -366,12 +366,19 @@ def test_avoid_imitate_stopped_mid_round_resumes_to_the_same_states_and_weights(
         same(f"whole-{chunk}", f"stopped-{chunk}")
     with pytest.raises(ValueError, match="--flight-chunk -1"):
         ai.main([*base, "--flight-chunk", "-1", "--run-name", "bad-chunk"])
+    # a checkpoint whose flown states are lost (dataset.npz gone) is refused, naming the fix,
+    # not silently trained again from nothing over that checkpoint
+    (runs / "whole-1" / "dataset.npz").unlink()
+    before = (runs / "whole-1" / "checkpoint.pt").read_bytes()
+    with pytest.raises(FileNotFoundError, match="no dataset.npz beside it .*--no-resume"):
+        ai.main([*base, "--flight-chunk", "1", "--run-name", "whole-1"])
+    assert (runs / "whole-1" / "checkpoint.pt").read_bytes() == before
     d = ai.Dataset.load(runs / "whole-0" / "dataset.npz")
     with pytest.raises(ValueError, match="do not end a flight"):
         d.truncate(int(d.traj_start[-1]) + 1, runs / "whole-0" / "dataset.npz")
 
 
-def test_encoder_refit_decision_target_caches_the_expert_flights_conv_outputs_and_fits_only_the_fc(sim):
+def test_encoder_refit_decision_target_caches_the_expert_flights_conv_outputs_and_fits_only_the_fc(sim, capsys):
     """encoder-refit --target decision: per decision of the expert's flights the cache holds the
     conv outputs of the camera image (as the encoder computes them) and of an augmented view,
     and the expert values; the fit keeps the shipped convs and changes the FC; the last flights
@@ -421,6 +428,20 @@ def test_encoder_refit_decision_target_caches_the_expert_flights_conv_outputs_an
     pol = load_checkpoint(sim / "ai-cache" / "checkpoint.pt")
     assert pol["states"] == len(cache["values"]) and pol["decision_cache"]["flights"] == 3
     assert pol["decision_cache"]["seed_start"] == 600010 and pol["decision_cache"]["built_s"] == ck["cache_built_s"]
+    # round 0 flew nothing and still saved what it trained on, so a second round resumes from it
+    saved = ai.Dataset.load(sim / "ai-cache" / "dataset.npz")
+    assert len(saved) == pol["states"]
+    # a run from before that save (checkpoint, no dataset.npz) resumes too: the cache is read again
+    (sim / "ai-cache" / "dataset.npz").unlink()
+    more = [*fit[:2], "--rounds", "2", *fit[4:], "--flights-per-round", "1", "--envs", "1",
+            "--encoder-checkpoint", str(sim / "dec" / "checkpoint.pt"), "--run-name", "ai-cache"]
+    capsys.readouterr()
+    assert ai.main(more) == 0
+    out = capsys.readouterr().out
+    assert "built again from the given data" in out and "resumed" in out and "after round 1, update 2" in out
+    pol2, grown = load_checkpoint(sim / "ai-cache" / "checkpoint.pt"), ai.Dataset.load(sim / "ai-cache" / "dataset.npz")
+    assert (pol2["rounds_done"], pol2["step"]) == (2, 4) and len(grown) == pol2["states"] > len(saved)
+    assert np.array_equal(grown.features[:len(saved)], saved.features) and np.array_equal(grown.values[:len(saved)], saved.values)
     data = ai.Dataset()
     ai.add_decision_cache(data, sim / "dec", load_frozen_encoder(sim / "dec" / "checkpoint.pt", 1))
     first = load_frozen_encoder(sim / "dec" / "checkpoint.pt", 1)(obs)

@@ -411,8 +411,17 @@ def train(cfg: AvoidImitateConfig) -> dict:
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     update, rounds_done, wall0, data = 0, 0, 0.0, Dataset()
     round_flown = 0  # flights of the current round already in `data` (mid-round checkpoints, --flight-chunk)
-    if cfg.resume and ckpt_path.exists() and data_path.exists():
+    given = cfg.expert_data is not None or cfg.decision_cache is not None  # round 0 trains on these states, flies nothing
+    rebuild_given = False  # resumed after a round 0 that flew nothing, from a checkpoint without dataset.npz
+    if cfg.resume and ckpt_path.exists():
         ck = load_checkpoint(ckpt_path)
+        if not data_path.exists():
+            # runs before this check saved no dataset.npz when round 0 flew nothing (its states are the
+            # given ones, built again below); any other checkpoint without its dataset cannot resume
+            if not (given and ck["rounds_done"] <= 1 and ck.get("round_flights_done", 0) == 0):
+                raise FileNotFoundError(f"{ckpt_path} has no {data_path.name} beside it (its {ck['states']} states); restore "
+                                        f"{data_path}, or pass --no-resume (or another --run-name) to start over")
+            rebuild_given = True
         net.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         encoder.encoder.load_state_dict(ck["encoder"])
@@ -420,10 +429,13 @@ def train(cfg: AvoidImitateConfig) -> dict:
         rng.bit_generator.state = ck["numpy_rng_state"]
         torch.set_rng_state(ck["torch_rng"])
         round_flown = ck.get("round_flights_done", 0)
-        data = Dataset.load(data_path)
+        if rebuild_given and cfg.expert_data is not None:
+            data = Dataset.load(Path(cfg.expert_data))
+        elif not rebuild_given:
+            data = Dataset.load(data_path)
         # dataset.npz is saved as soon as flights land, the checkpoint after the round's updates:
         # states past the checkpoint's count are flown again (from its random state), not kept twice
-        if len(data) != ck["states"]:
+        if not rebuild_given and len(data) != ck["states"]:
             print(f"{data_path}: {len(data)} states, the checkpoint has {ck['states']}; dropping the flights after it (flown again)")
             data.truncate(ck["states"], data_path)
         print(f"resumed {run} after round {rounds_done}" + (f" and {round_flown} of its next round's flights" if round_flown else "")
@@ -441,10 +453,16 @@ def train(cfg: AvoidImitateConfig) -> dict:
     data.check_encoder(digest, Path(cfg.expert_data or data_path), encoder.source)
     cache_from = None
     if cfg.decision_cache is not None:
-        if rounds_done == 0 and update == 0:
+        if (rounds_done == 0 and update == 0) or rebuild_given:
             cache_from = {"run": Path(cfg.decision_cache).name, **add_decision_cache(data, Path(cfg.decision_cache), encoder)}
         else:  # a resumed run's dataset already holds them; its checkpoint says what they were
             cache_from = ck.get("decision_cache")
+    if rebuild_given:
+        if len(data) != ck["states"]:
+            raise ValueError(f"{ckpt_path}: {ck['states']} states, but its given data (--expert-data / --decision-cache) now "
+                             f"holds {len(data)}; pass the run's own --expert-data / --decision-cache, or --no-resume")
+        data.save(data_path)
+        print(f"{data_path}: built again from the given data ({len(data)} states, what {ckpt_path.name} trained on)")
     base = None
     if cfg.init_from is not None and rounds_done == 0 and update == 0:
         init, base = load_init(Path(cfg.init_from), "avoid_policy", cfg.algo)
@@ -456,7 +474,6 @@ def train(cfg: AvoidImitateConfig) -> dict:
         base = ck.get("init")
     if not curve_path.exists() or rounds_done == 0:
         curve_path.write_text("step,return,success,agreement,states\n")
-    given = cfg.expert_data is not None or cfg.decision_cache is not None  # round 0 trains on these states, flies nothing
     envs = [simenv.make(cfg.env_id, family=FAMILIES[k % 3]) for k in range(cfg.envs)] if not given or cfg.val_flights or cfg.rounds > 1 else []
     from torch.utils.tensorboard import SummaryWriter
 
@@ -522,6 +539,8 @@ def train(cfg: AvoidImitateConfig) -> dict:
                 writer.add_scalar("losses/set_cross_entropy", loss_ema, update)
                 writer.add_scalar("losses/agreement", agree_ema, update)
         timings["update_s"] += time.perf_counter() - t0
+        if not data_path.exists():  # round 0 on given states flew nothing, so saved nothing: a resume needs them
+            data.save(data_path)
         rounds_done, round_flown = rounds_done + 1, 0
         if cfg.val_flights:
             t0 = time.perf_counter()
