@@ -439,7 +439,7 @@ def train(cfg: AvoidImitateConfig) -> dict:
             print(f"{data_path}: {len(data)} states, the checkpoint has {ck['states']}; dropping the flights after it (flown again)")
             data.truncate(ck["states"], data_path)
         print(f"resumed {run} after round {rounds_done}" + (f" and {round_flown} of its next round's flights" if round_flown else "")
-              + f", update {update}, {len(data)} states")
+              + f", update {update}, {ck['states']} states")
     elif cfg.expert_data is not None:
         data = Dataset.load(Path(cfg.expert_data))
     data_from = None
