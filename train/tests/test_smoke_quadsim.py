@@ -49,6 +49,24 @@ def test_collect_encoder_avoid_eval_export_on_the_simulator(sim, capsys):
     assert export.main(["--init", "checkpoint", "--checkpoint", f"{enc},{ckpt}", "--models", "encoder,avoid_policy", "--out", str(sim / "models")]) == 0
 
 
+def test_eval_avoid_flights_do_not_depend_on_the_worker_count(sim):
+    """--workers 2 flies the same flights (seeds, families, random actions) to the same outcomes as
+    one process, and reports them in flight order."""
+    from train import eval_avoid
+
+    one = eval_avoid.evaluate(eval_avoid.EvalAvoidConfig(policy="random", episodes=8, seed_start=1_000_000, seed=5,
+                                                         out=sim / "ea-w1"))
+    two = eval_avoid.evaluate(eval_avoid.EvalAvoidConfig(policy="random", episodes=8, seed_start=1_000_000, seed=5,
+                                                         workers=2, out=sim / "ea-w2"))
+    assert [f["seed"] for f in two["flights"]] == list(range(1_000_000, 1_000_008))
+    assert [f["family"] for f in two["flights"]][:3] == ["forest", "dense", "urban"]
+    assert one["flights"] == two["flights"] and two["workers"] == 2
+    # the random baseline's actions come from (seed, scenario): another --seed flies other actions
+    other = eval_avoid.evaluate(eval_avoid.EvalAvoidConfig(policy="random", episodes=8, seed_start=1_000_000, seed=6,
+                                                           out=sim / "ea-s6"))
+    assert [f["decisions"] for f in other["flights"]] != [f["decisions"] for f in one["flights"]]
+
+
 def test_plan_and_eval_plan_with_astar_and_rrt_on_the_simulator(sim, capsys):
     from train import eval_plan, plan
 

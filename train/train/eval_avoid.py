@@ -12,8 +12,10 @@ into ``--out``; ``--json`` prints ``{"success_rate": ..., "episodes": ...}`` as 
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Literal, Sequence
 
@@ -59,7 +61,12 @@ class EvalAvoidConfig:
     json: bool = False
     """print {"success_rate", "episodes"} as JSON on the last line"""
     threads: int = 1
-    """torch CPU threads"""
+    """CPU threads per worker (torch or onnxruntime)"""
+    workers: int = 1
+    """processes flying flights side by side, each with its own policy, envs and --threads; the flights and
+    their outcomes do not depend on it. The batch-1 encoder in onnxruntime is no faster at 2 threads than at 1
+    on a 2-core machine, so --workers 2 --threads 1 flies ~2x the flights per hour there; the decision times
+    are then measured with both workers busy"""
 
 
 class OnnxAvoid:
@@ -168,6 +175,45 @@ def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generat
     return rec, decide_s
 
 
+_CHUNK = 6
+"""flights per task handed to a worker: small enough for a smooth progress bar, large enough that
+the hand-over costs nothing beside ~4 s flights"""
+
+_WORKER: dict = {}
+"""this process's policy, encoder, envs and window (a worker's, or the main process's at --workers 1)"""
+
+
+def _worker_init(cfg: EvalAvoidConfig, loaded=None) -> None:
+    """Build what one process flies with: the policy (``loaded`` = (act, encoder) when the caller has
+    it already), one env per family and the feature window."""
+    seed_everything(cfg.seed, cfg.threads)
+    act, encoder = loaded if loaded is not None else _policy(cfg)[:2]
+    families = [f.strip() for f in cfg.families.split(",") if f.strip()]
+    _WORKER.update(act=act, encoder=encoder, seed=cfg.seed, window=Window(spec.WINDOW),
+                   envs={fam: simenv.make(cfg.env_id, family=fam) for fam in families})
+
+
+def _worker_close() -> None:
+    for env in _WORKER.pop("envs", {}).values():
+        env.close()
+    _WORKER.clear()
+
+
+def _fly_flights(ks: Sequence[int], seed_start: int, families: Sequence[str]) -> list[tuple[int, dict, float]]:
+    """Fly flights ``ks`` (flight k: seed ``seed_start + k``, family ``families[k % len]``) with this
+    process's policy: ``[(k, flight line, seconds deciding)]``. The random baseline draws from a
+    generator seeded by (config seed, scenario seed), so a flight's actions do not depend on which
+    process flew it or what it flew before."""
+    w = _WORKER
+    out = []
+    for k in ks:
+        fam, seed = families[k % len(families)], seed_start + k
+        rng = np.random.default_rng([w["seed"], seed])
+        rec, seconds = fly_one(w["envs"][fam], seed, w["act"], w["encoder"], w["window"], rng)
+        out.append((k, {"seed": seed, "family": fam, **rec}, seconds))
+    return out
+
+
 def family_rates(flights: list[dict], families: Sequence[str]) -> dict:
     """Per family: episodes, successes, collisions, decisions, success_rate, from one line per flight."""
     per = {f: {"episodes": 0, "successes": 0, "collisions": 0, "decisions": 0} for f in families}
@@ -193,25 +239,35 @@ def score_flights(flights: list[dict], families: Sequence[str]) -> dict:
 
 def evaluate(cfg: EvalAvoidConfig) -> dict:
     seed_everything(cfg.seed, cfg.threads)
-    rng = np.random.default_rng(cfg.seed)
     families = [f.strip() for f in cfg.families.split(",") if f.strip()]
     if cfg.episodes <= 0 or not families:
         raise ValueError("--episodes must be positive and --families non-empty")
     seed_start = cfg.seed_start if cfg.seed_start is not None else simenv.eval_seed_start()
     if cfg.env_id.startswith("Quad") and seed_start < simenv.eval_seed_start():
         print(f"warning: seed_start {seed_start} is inside the training range (< {simenv.eval_seed_start()})")
+    if cfg.workers < 1:
+        raise ValueError("--workers must be at least 1")
+    # loaded here too (not only in the workers): bad --onnx/--checkpoint fails before a pool starts
     act, encoder, ckpt, label = _policy(cfg)
-    envs = {fam: simenv.make(cfg.env_id, family=fam) for fam in families}
-    window = Window(spec.WINDOW)
-    decide_s, decisions, flights = 0.0, 0, []
-    for k in tqdm(range(cfg.episodes), desc=f"eval-avoid {label}", unit="flight", mininterval=2.0):
-        fam = families[k % len(families)]
-        rec, seconds = fly_one(envs[fam], seed_start + k, act, encoder, window, rng)
-        flights.append({"seed": seed_start + k, "family": fam, **rec})
-        decide_s += seconds
-        decisions += rec["decisions"]
-    for env in envs.values():
-        env.close()
+    chunks = [list(range(k, min(k + _CHUNK, cfg.episodes))) for k in range(0, cfg.episodes, _CHUNK)]
+    done: list[tuple[int, dict, float]] = []
+    bar = tqdm(total=cfg.episodes, desc=f"eval-avoid {label}", unit="flight", mininterval=2.0)
+    if cfg.workers == 1:
+        _worker_init(cfg, (act, encoder))
+        for ks in chunks:
+            done += _fly_flights(ks, seed_start, families)
+            bar.update(len(ks))
+        _worker_close()
+    else:
+        with mp.get_context("spawn").Pool(cfg.workers, initializer=_worker_init, initargs=(cfg, None)) as pool:
+            for part in pool.imap_unordered(partial(_fly_flights, seed_start=seed_start, families=families), chunks):
+                done += part
+                bar.update(len(part))
+    bar.close()
+    done.sort(key=lambda d: d[0])
+    flights = [rec for _, rec, _ in done]
+    decide_s = sum(s for _, _, s in done)
+    decisions = sum(rec["decisions"] for rec in flights)
     score = score_flights(flights, families)
     result = {
         "policy": label,
@@ -229,6 +285,8 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         "onnx": str(cfg.onnx) if cfg.onnx else None,
         "backend": ("onnxruntime" if cfg.onnx else "torch") if encoder is not None else None,
         "training_steps": ckpt.get("step") if ckpt else None,
+        "workers": cfg.workers,
+        "threads": cfg.threads,
         "flights": flights,
     }
     run = Path(ckpt["run_dir"]) if ckpt and ckpt.get("run_dir") else None
