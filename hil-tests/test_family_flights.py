@@ -21,10 +21,10 @@ from find_family_seeds import FAMILIES, TEST_MODELS, fly, problems, shipped_mode
 
 # Chosen by `hil-tests/find_family_seeds.py --models onnx-models` (the first evaluation seed,
 # from 1,000,000 up, on which the shipped models survive 50 decisions in the SITL). The shipped
-# avoidance policy (session 17's, shipped in session 18, `results/avoid/`) scores 0.903 in
-# eval-avoid on 2,000 held-out flights (forest 0.96, dense 0.90, urban 0.85), so it does not
-# survive every seed; it survived 1,000,000 of every family at the first try, as session 16's did
-# (the session-10 models needed 1,000,001 for urban).
+# avoidance policy (session 23's, shipped in session 24, `results/avoid/`) scores 0.930 in
+# eval-avoid on 2,000 held-out flights (forest 0.98, dense 0.92, urban 0.89), so it does not
+# survive every seed; it survived 1,000,000 of every family at the first try, as sessions 16's
+# and 17's did (the session-10 models needed 1,000,001 for urban).
 # These flights guard that the
 # trained stack (runtime, models, link, camera, SITL dynamics) still flies what it flew; the success
 # rate over 100 such flights is `hil-tests/sitl_success_rate.py`'s job. Shipping new models
