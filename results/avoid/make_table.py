@@ -13,6 +13,7 @@ HERE = Path(__file__).parent
 ROWS = [
     ("straight", "Straight"),
     ("random", "Random"),
+    ("dqn-s24", "DQN (fit only; the shipped D3RQN's 144,541 states, encoder and fit recipe)"),
     ("dqn-s18", "DQN (fit only; the session-18 D3RQN's 172,714 states and encoder)"),
     ("dqn", "DQN (fit only; states of the D3RQN mirror run, session-10 encoder)"),
     ("d3qn", "D3QN (fit only; the session-10 mirror run's states and encoder)"),
