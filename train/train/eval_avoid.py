@@ -177,10 +177,15 @@ def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generat
 
 _CHUNK = 6
 """flights per task handed to a worker: small enough for a smooth progress bar, large enough that
-the hand-over costs nothing beside ~4 s flights"""
+the hand-over costs nothing beside flights of 1-4 s"""
 
 _WORKER: dict = {}
 """this process's policy, encoder, envs and window (a worker's, or the main process's at --workers 1)"""
+
+
+def _families(cfg: EvalAvoidConfig) -> list[str]:
+    """The scenario families of ``--families``, in flight order (flight k flies ``[k % len]``)."""
+    return [f.strip() for f in cfg.families.split(",") if f.strip()]
 
 
 def _worker_init(cfg: EvalAvoidConfig, loaded=None) -> None:
@@ -188,9 +193,8 @@ def _worker_init(cfg: EvalAvoidConfig, loaded=None) -> None:
     it already), one env per family and the feature window."""
     seed_everything(cfg.seed, cfg.threads)
     act, encoder = loaded if loaded is not None else _policy(cfg)[:2]
-    families = [f.strip() for f in cfg.families.split(",") if f.strip()]
     _WORKER.update(act=act, encoder=encoder, seed=cfg.seed, window=Window(spec.WINDOW),
-                   envs={fam: simenv.make(cfg.env_id, family=fam) for fam in families})
+                   envs={fam: simenv.make(cfg.env_id, family=fam) for fam in _families(cfg)})
 
 
 def _worker_close() -> None:
@@ -239,7 +243,7 @@ def score_flights(flights: list[dict], families: Sequence[str]) -> dict:
 
 def evaluate(cfg: EvalAvoidConfig) -> dict:
     seed_everything(cfg.seed, cfg.threads)
-    families = [f.strip() for f in cfg.families.split(",") if f.strip()]
+    families = _families(cfg)
     if cfg.episodes <= 0 or not families:
         raise ValueError("--episodes must be positive and --families non-empty")
     seed_start = cfg.seed_start if cfg.seed_start is not None else simenv.eval_seed_start()
