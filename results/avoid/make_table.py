@@ -16,6 +16,7 @@ ROWS = [
     ("dqn-s24", "DQN (fit only; the shipped D3RQN's 144,541 states, encoder and fit recipe)"),
     ("dqn-s18", "DQN (fit only; the session-18 D3RQN's 172,714 states and encoder)"),
     ("dqn", "DQN (fit only; states of the D3RQN mirror run, session-10 encoder)"),
+    ("d3qn-s25", "D3QN (fit only; the shipped D3RQN's 144,541 states, encoder and fit recipe)"),
     ("d3qn", "D3QN (fit only; the session-10 mirror run's states and encoder)"),
     ("drqn", "DRQN (fit only; the session-10 mirror run's states and encoder)"),
     ("d3rqn-imitate", "D3RQN (shipped; 144,541 states of 3,600 flights refitted ~6 epochs at batch 128, encoder FC refitted for the decision)"),
