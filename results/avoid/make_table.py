@@ -18,6 +18,7 @@ ROWS = [
     ("dqn", "DQN (fit only; states of the D3RQN mirror run, session-10 encoder)"),
     ("d3qn-s25", "D3QN (fit only; the shipped D3RQN's 144,541 states, encoder and fit recipe)"),
     ("d3qn", "D3QN (fit only; the session-10 mirror run's states and encoder)"),
+    ("drqn-s25", "DRQN (fit only; the shipped D3RQN's 144,541 states, encoder and fit recipe)"),
     ("drqn", "DRQN (fit only; the session-10 mirror run's states and encoder)"),
     ("d3rqn-imitate", "D3RQN (shipped; 144,541 states of 3,600 flights refitted ~6 epochs at batch 128, encoder FC refitted for the decision)"),
     ("d3rqn-imitate-s18", "D3RQN (sessions 18-23: 172,714 states, session-16 encoder; superseded)"),
