@@ -40,11 +40,17 @@ pub struct ExpertConfig {
     pub margin_m: f32,
     /// Clearance above which open space scores no better, m.
     pub clearance_cap_m: f32,
+    /// Share (0..1) of the sub-step bonus given to openness instead of clearance: the fraction
+    /// of an action's 25 continuations that survive the whole horizon. Why: the expert's failures
+    /// are traps (dead ends it sees only one horizon ahead); an action that keeps more escapes
+    /// open is less likely to lead into one. 0 (default): clearance alone, the labels every
+    /// shipped model was trained on.
+    pub openness_weight: f32,
 }
 
 impl Default for ExpertConfig {
     fn default() -> Self {
-        ExpertConfig { decision_interval_s: 0.4, horizon_decisions: 12, middle_decisions: 3, substeps: 4, velocity_lag_s: 0.45, yaw_rate_lag_s: 0.15, margin_m: 0.5, clearance_cap_m: 3.0 }
+        ExpertConfig { decision_interval_s: 0.4, horizon_decisions: 12, middle_decisions: 3, substeps: 4, velocity_lag_s: 0.45, yaw_rate_lag_s: 0.15, margin_m: 0.5, clearance_cap_m: 3.0, openness_weight: 0.0 }
     }
 }
 
@@ -136,13 +142,19 @@ impl ExpertConfig {
     }
 
     /// Value of each Table 4 action from `state` in `scenario`: the best primitive's score,
-    /// survived model steps plus mean capped clearance / (cap + 1) (so survival dominates).
+    /// survived model steps plus a bonus below 1 (so survival dominates): (1 - w) x mean capped
+    /// clearance / (cap + 1) + w x cap / (cap + 1) x the share of the action's continuations
+    /// that survive the whole horizon, w = `openness_weight`.
     pub fn action_values(&self, scenario: &Scenario, state: &VehicleState) -> [f32; AVOID_ACTIONS_N] {
         let start = Self::point(state);
         let mid = self.middle_decisions.min(self.horizon_decisions.saturating_sub(1));
         let last = self.horizon_decisions.saturating_sub(1 + mid);
         let mut values = [f32::NEG_INFINITY; AVOID_ACTIONS_N];
+        let w = self.openness_weight.clamp(0.0, 1.0);
+        let full = self.full_horizon_steps();
+        let open_scale = w * self.clearance_cap_m / (self.clearance_cap_m + 1.0) / (AVOID_ACTIONS_N * AVOID_ACTIONS_N) as f32;
         for (a0, v) in values.iter_mut().enumerate() {
+            let mut open = 0u32;
             let mut s0 = Score { alive: true, survived: 0, clearance_sum: 0.0 };
             let p0 = self.fly(scenario, start, a0, 1, &mut s0);
             for a1 in 0..AVOID_ACTIONS_N {
@@ -154,8 +166,9 @@ impl ExpertConfig {
                         self.fly(scenario, p1, a2, last, &mut s2);
                     }
                     let mean = if s2.survived > 0 { s2.clearance_sum / s2.survived as f32 } else { 0.0 };
-                    let score = s2.survived as f32 + mean / (self.clearance_cap_m + 1.0);
+                    let score = s2.survived as f32 + (1.0 - w) * mean / (self.clearance_cap_m + 1.0);
                     *v = v.max(score);
+                    open += u32::from(s2.alive && s2.survived >= full);
                     if !s1.alive {
                         break;
                     }
@@ -164,6 +177,7 @@ impl ExpertConfig {
                     break;
                 }
             }
+            *v += open as f32 * open_scale;
         }
         values
     }
@@ -265,5 +279,39 @@ mod tests {
         let a = best_action(&v);
         assert!(AVOID_ACTIONS[a].yaw_rate_rps < 0.0, "chose {a} ({:?}) from {v:?}", AVOID_ACTIONS[a]);
         assert!(v[a] > v[0], "straight must score lower: {v:?}");
+    }
+
+    #[test]
+    fn the_openness_bonus_keeps_every_survival_tier_and_stays_below_one_step() {
+        // `openness_weight` only re-weights the sub-step bonus, so floor(value), the steps
+        // survived that labels and the survival loss read, must not move; and with weight 0 the
+        // values are exactly the defaults the shipped models were trained on.
+        let base = ExpertConfig::default();
+        assert_eq!(base.openness_weight, 0.0);
+        let open = ExpertConfig { openness_weight: 0.5, ..base };
+        let mut differ = 0;
+        for family in [crate::world::Family::Forest, crate::world::Family::Dense, crate::world::Family::Urban] {
+            for seed in 0..3u64 {
+                let s = Scenario::generate(family, seed);
+                for k in 0..6 {
+                    let (n, e, yaw) = (-12.0 + 4.0 * k as f32, 1.5 * (k as f32 - 2.5), 0.3 * (k as f32 - 2.0));
+                    let state = VehicleState {
+                        position_ned_m: [n, e, -1.5],
+                        velocity_ned_mps: [2.0 * yaw.cos(), 2.0 * yaw.sin(), 0.0],
+                        attitude_wxyz: [1.0, 0.0, 0.0, 0.0],
+                        euler_rad: [0.0, 0.0, yaw],
+                        body_rates_rps: [0.0; 3],
+                        landed: false,
+                    };
+                    let (v0, v1) = (base.action_values(&s, &state), open.action_values(&s, &state));
+                    for a in 0..AVOID_ACTIONS_N {
+                        assert_eq!(v0[a].floor(), v1[a].floor(), "{family:?} seed {seed} state {k} action {a}: {v0:?} vs {v1:?}");
+                        assert!(v1[a] - v1[a].floor() < 1.0);
+                    }
+                    differ += usize::from(v0 != v1);
+                }
+            }
+        }
+        assert!(differ > 0, "the openness bonus changed no value: it is not wired in");
     }
 }

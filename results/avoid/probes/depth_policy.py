@@ -1,4 +1,4 @@
-# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k, ACTS=1, LOSS=set|soft|tier, TEMP, TIERW, HID, SHARE)
+# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k, ACTS=1, LOSS=set|soft|tier, TEMP, TIERW, HID, SHARE, SAVE=dir)
 """Feasibility probe (not shipped): how well can a camera-FOV policy with PERFECT perception do on
 QuadAvoid-v0? Input: per-frame depth scan (min depth over the horizon band rows 96..124, min-pooled
 into 32 column bins of the 90 deg camera), window of the last 5 scans; labels: the privileged
@@ -18,6 +18,7 @@ TEMP = float(os.environ.get("TEMP", "0.1"))
 TIERW = float(os.environ.get("TIERW", "4"))
 HID = int(os.environ.get("HID", "256"))
 SHARE = float(os.environ.get("SHARE", "0.2"))
+SAVE = os.environ.get("SAVE")  # folder: after each round, the net (round<k>.pt) and all states so far (states.npz)
 FEAT = BINS + (5 if ACTS else 0)
 torch.set_num_threads(1)
 
@@ -127,6 +128,10 @@ def main():
                 loss = l1 + TIERW * l2
             opt.zero_grad(); loss.backward(); opt.step()
         tu = time.time()
+        if SAVE:
+            os.makedirs(SAVE, exist_ok=True)
+            torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "round": rd}, os.path.join(SAVE, f"round{rd}.pt"))
+            np.savez(os.path.join(SAVE, "states.npz"), X=np.stack(X).astype(np.float32), Y=Ya)
         _, _, vrec = fly(range(900_100, 900_100 + val_n), net, rng, label=False)
         print(json.dumps({"round": rd, "states": len(Xa), "train_flight_sr": sr(recs)[0], "agree": round(float(agree), 3), "fatal_val": round(fatal(net, Xa, Ya), 3),
                           "val_sr": sr(vrec), "diag": diag(vrec), "fly_s": round(tf - t0, 1), "upd_s": round(tu - tf, 1), "val_s": round(time.time() - tu, 1)}), flush=True)
