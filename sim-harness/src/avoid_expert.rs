@@ -46,11 +46,22 @@ pub struct ExpertConfig {
     /// open is less likely to lead into one. 0 (default): clearance alone, the labels every
     /// shipped model was trained on.
     pub openness_weight: f32,
+    /// Second-stage lookahead (0: off, the default every shipped label used; at most
+    /// [`MAX_SECOND_STAGE`]): for each action, the `second_stage` best primitives that survive
+    /// the whole horizon are followed by a second search from their end states, and the action
+    /// is valued by the best stage-one score plus the steps the second stage survives (up to
+    /// twice the horizon). Why: the expert's failures are dead ends it sees only one horizon
+    /// ahead, when no escape is left; a second horizon sees them a horizon earlier without the
+    /// cost of a deeper primitive tree.
+    pub second_stage: u32,
 }
+
+/// Most primitives per action that the second stage follows.
+pub const MAX_SECOND_STAGE: usize = 4;
 
 impl Default for ExpertConfig {
     fn default() -> Self {
-        ExpertConfig { decision_interval_s: 0.4, horizon_decisions: 12, middle_decisions: 3, substeps: 4, velocity_lag_s: 0.45, yaw_rate_lag_s: 0.15, margin_m: 0.5, clearance_cap_m: 3.0, openness_weight: 0.0 }
+        ExpertConfig { decision_interval_s: 0.4, horizon_decisions: 12, middle_decisions: 3, substeps: 4, velocity_lag_s: 0.45, yaw_rate_lag_s: 0.15, margin_m: 0.5, clearance_cap_m: 3.0, openness_weight: 0.0, second_stage: 0 }
     }
 }
 
@@ -144,9 +155,54 @@ impl ExpertConfig {
     /// Value of each Table 4 action from `state` in `scenario`: the best primitive's score,
     /// survived model steps plus a bonus below 1 (so survival dominates): (1 - w) x mean capped
     /// clearance / (cap + 1) + w x cap / (cap + 1) x the share of the action's continuations
-    /// that survive the whole horizon, w = `openness_weight`.
+    /// that survive the whole horizon, w = `openness_weight`. With `second_stage` k > 0, an
+    /// action whose primitives survive the horizon is valued instead by the best of its k best
+    /// such primitives' score plus the steps a second search from that primitive's end state
+    /// survives (at most one more horizon).
     pub fn action_values(&self, scenario: &Scenario, state: &VehicleState) -> [f32; AVOID_ACTIONS_N] {
         let start = Self::point(state);
+        let keep = (self.second_stage as usize).min(MAX_SECOND_STAGE);
+        let full = self.full_horizon_steps();
+        // Stage-one candidates per action: (score, end state), best first, no heap.
+        let mut tops = [[(f32::NEG_INFINITY, start); MAX_SECOND_STAGE]; AVOID_ACTIONS_N];
+        let mut values = self.stage_one(scenario, start, |a0, score, end| {
+            if keep > 0 {
+                let top = &mut tops[a0][..keep];
+                if let Some(i) = top.iter().position(|(s, _)| score > *s) {
+                    top.copy_within(i..keep - 1, i + 1);
+                    top[i] = (score, end);
+                }
+            }
+        });
+        if keep > 0 {
+            for (v, top) in values.iter_mut().zip(&tops) {
+                for &(score, end) in top[..keep].iter().filter(|(s, _)| s.is_finite()) {
+                    *v = v.max(score + self.survival_from(scenario, end, full) as f32);
+                }
+            }
+        }
+        values
+    }
+
+    /// Most model steps any primitive from `start` survives, stopping at `full`.
+    fn survival_from(&self, scenario: &Scenario, start: Point, full: u32) -> u32 {
+        let mut best = 0;
+        self.stage_one_until(scenario, start, &mut |_, _, _| {}, &mut best, full);
+        best
+    }
+
+    /// The primitive search from `start`: each action's value as documented on
+    /// [`Self::action_values`] (without the second stage); `on_full(a0, score, end)` sees every
+    /// primitive that survives the whole horizon.
+    fn stage_one(&self, scenario: &Scenario, start: Point, mut on_full: impl FnMut(usize, f32, Point)) -> [f32; AVOID_ACTIONS_N] {
+        let mut best = 0;
+        self.stage_one_until(scenario, start, &mut on_full, &mut best, u32::MAX)
+    }
+
+    /// [`Self::stage_one`], tracking the most steps survived in `best` and returning as soon as
+    /// it reaches `stop` (the returned values are then incomplete; callers that stop early use
+    /// only `best`).
+    fn stage_one_until(&self, scenario: &Scenario, start: Point, on_full: &mut impl FnMut(usize, f32, Point), best: &mut u32, stop: u32) -> [f32; AVOID_ACTIONS_N] {
         let mid = self.middle_decisions.min(self.horizon_decisions.saturating_sub(1));
         let last = self.horizon_decisions.saturating_sub(1 + mid);
         let mut values = [f32::NEG_INFINITY; AVOID_ACTIONS_N];
@@ -162,13 +218,19 @@ impl ExpertConfig {
                 let p1 = if s1.alive { self.fly(scenario, p0, a1, mid, &mut s1) } else { p0 };
                 for a2 in 0..AVOID_ACTIONS_N {
                     let mut s2 = s1;
-                    if s2.alive {
-                        self.fly(scenario, p1, a2, last, &mut s2);
-                    }
+                    let p2 = if s2.alive { self.fly(scenario, p1, a2, last, &mut s2) } else { p1 };
                     let mean = if s2.survived > 0 { s2.clearance_sum / s2.survived as f32 } else { 0.0 };
                     let score = s2.survived as f32 + (1.0 - w) * mean / (self.clearance_cap_m + 1.0);
                     *v = v.max(score);
-                    open += u32::from(s2.alive && s2.survived >= full);
+                    *best = (*best).max(s2.survived);
+                    if *best >= stop {
+                        return values;
+                    }
+                    let survives = s2.alive && s2.survived >= full;
+                    open += u32::from(survives);
+                    if survives {
+                        on_full(a0, score, p2);
+                    }
                     if !s1.alive {
                         break;
                     }
@@ -313,5 +375,36 @@ mod tests {
             }
         }
         assert!(differ > 0, "the openness bonus changed no value: it is not wired in");
+    }
+
+    #[test]
+    fn the_second_stage_sees_a_dead_end_that_one_horizon_misses() {
+        // A corridor 6 m wide (wall faces at east +-3 m) ending in a wall 11 m ahead. Flying
+        // straight on stays clear for the first horizon (9.6 m at 2 m/s), so stage one values
+        // it as surviving; but at 2 m/s and at most 0.5 rad/s (radius 4 m) the vehicle cannot
+        // turn round in 6 m, so no second horizon survives. The second stage must see that;
+        // in open space it must find both horizons clear.
+        let wall = |x: f32, y: f32, hx: f32, hy: f32| Obstacle {
+            kind: ObstacleKind::Wall,
+            known: false,
+            footprint: Footprint::Rect { x, y, hx, hy, yaw: 0.0 },
+            bottom_m: 0.0,
+            top_m: 5.0,
+            colour: [0, 0, 0],
+            texture: Texture::Plain,
+        };
+        let mut dead_end = one_pole(100.0, 100.0);
+        dead_end.obstacles = vec![wall(0.0, 3.2, 12.0, 0.2), wall(0.0, -3.2, 12.0, 0.2), wall(11.2, 0.0, 0.2, 3.4)];
+        let state = hover_at_origin_facing_north();
+        let one = ExpertConfig::default();
+        let two = ExpertConfig { second_stage: 2, ..one };
+        let (v1, v2) = (one.action_values(&dead_end, &state), two.action_values(&dead_end, &state));
+        assert!(v1[0] >= 48.0, "stage one sees straight on survive its horizon: {v1:?}");
+        assert!(v2.iter().all(|v| *v < 96.0), "no action survives two horizons in the dead end: {v2:?}");
+        for k in 0..AVOID_ACTIONS_N {
+            assert!(v2[k] >= v1[k], "the second stage only adds steps: {v1:?} -> {v2:?}");
+        }
+        let open = two.action_values(&one_pole(100.0, 100.0), &state);
+        assert!(open.iter().all(|v| *v >= 96.0), "open space survives both horizons: {open:?}");
     }
 }

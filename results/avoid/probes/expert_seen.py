@@ -1,6 +1,6 @@
 # usage: python results/avoid/probes/expert_seen.py SEEN_FRAMES|none FLIGHTS [MARGIN_M] [steady]
 #   env START=seed (default 900,100), HORIZON=decisions (default: ExpertConfig's 12), OUT=file.json,
-#   OPEN=openness_weight (default 0), CAP=clearance_cap_m (default 3)
+#   OPEN=openness_weight (default 0), CAP=clearance_cap_m (default 3), STAGE2=second_stage (default 0)
 """The expert itself flying (argmax of its values) on validation seeds 900,100..: privileged, or
 restricted to the obstacles the camera showed at eye level in the last SEEN_FRAMES frames.
 `steady`: it plans as if flying straight along its heading (no yaw rate, no sideslip), without
@@ -16,6 +16,8 @@ steady = len(sys.argv) > 4 and sys.argv[4] == "steady"
 start = int(os.environ.get("START", "900100"))
 horizon = int(os.environ["HORIZON"]) if os.environ.get("HORIZON") else None
 opt = {k: float(os.environ[e]) for k, e in (("openness_weight", "OPEN"), ("clearance_cap_m", "CAP")) if os.environ.get(e)}
+if os.environ.get("STAGE2"):
+    opt["second_stage"] = int(os.environ["STAGE2"])
 res = {f: [] for f in FAM}; flights = []; t0 = time.time()
 for k, s in enumerate(range(start, start + n)):
     fam = FAM[k % 3] if start >= 1_000_000 else FAM[s % 3]

@@ -100,16 +100,16 @@ impl AvoidEnv {
     /// The privileged expert's value of each Table 4 action in the current state (5 floats:
     /// model steps survived plus a clearance bonus < 1; see `sim_harness::avoid_expert`).
     /// Uses the true obstacles, so it labels states for imitation; a camera policy never sees it.
-    /// `horizon_decisions`, `middle_decisions`, `margin_m`, `clearance_cap_m`, `openness_weight`:
-    /// lookahead settings (None: the defaults the shipped models were trained with).
+    /// `horizon_decisions`, `middle_decisions`, `margin_m`, `clearance_cap_m`, `openness_weight`,
+    /// `second_stage`: lookahead settings (None: the defaults the shipped models were trained with).
     /// `seen_frames`: None looks ahead over every obstacle; k over only those the camera showed
     /// at eye level in one of the last k frames (the visible-only expert).
     /// `steady_motion`: plan as if the vehicle flew straight along its heading at its current
     /// horizontal speed (no yaw rate, no sideslip): an expert that does not know the lagging
     /// motion state a camera policy can only infer from its frames (a diagnostic).
-    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None, seen_frames=None, steady_motion=false, clearance_cap_m=None, openness_weight=None))]
+    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None, seen_frames=None, steady_motion=false, clearance_cap_m=None, openness_weight=None, second_stage=None))]
     #[allow(clippy::too_many_arguments)]
-    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, seen_frames: Option<u32>, steady_motion: bool, clearance_cap_m: Option<f32>, openness_weight: Option<f32>) -> PyResult<Vec<f32>> {
+    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, seen_frames: Option<u32>, steady_motion: bool, clearance_cap_m: Option<f32>, openness_weight: Option<f32>, second_stage: Option<u32>) -> PyResult<Vec<f32>> {
         let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
         let mut state = sim.state();
         if steady_motion {
@@ -128,6 +128,7 @@ impl AvoidEnv {
             margin_m: margin_m.unwrap_or(d.margin_m).max(0.0),
             clearance_cap_m: clearance_cap_m.unwrap_or(d.clearance_cap_m).max(0.0),
             openness_weight: openness_weight.unwrap_or(d.openness_weight).clamp(0.0, 1.0),
+            second_stage: second_stage.unwrap_or(d.second_stage).min(sim_harness::avoid_expert::MAX_SECOND_STAGE as u32),
             ..d
         };
         Ok(match seen_frames {
