@@ -136,5 +136,6 @@ def main():
         print(json.dumps({"round": rd, "states": len(Xa), "train_flight_sr": sr(recs)[0], "agree": round(float(agree), 3), "fatal_val": round(fatal(net, Xa, Ya), 3),
                           "val_sr": sr(vrec), "diag": diag(vrec), "fly_s": round(tf - t0, 1), "upd_s": round(tu - tf, 1), "val_s": round(time.time() - tu, 1)}), flush=True)
 
-print(json.dumps({k: os.environ.get(k) for k in ('LOSS','TEMP','TIERW','HID','SHARE','ACTS','SEEN')}), flush=True)
-main()
+if __name__ == "__main__":
+    print(json.dumps({k: os.environ.get(k) for k in ('LOSS','TEMP','TIERW','HID','SHARE','ACTS','SEEN')}), flush=True)
+    main()
