@@ -1,4 +1,4 @@
-# usage: python results/avoid/probes/depth_refit.py STATES_NPZ UPDATES VAL_FLIGHTS [INIT.pt]  (env HID, BATCH, LR, SEED)
+# usage: python results/avoid/probes/depth_refit.py STATES_NPZ UPDATES VAL_FLIGHTS [INIT.pt]  (env HID, BATCH, LR, SEED, TOL: label set tolerance, default 0.02)
 """Offline refit of the perfect-perception student (depth_policy.py) on a run's saved states
 (its SAVE folder's states.npz): does a wider net or more updates on the same DAgger states fly
 better? Same set cross-entropy (0.02 label set, critical weight 4); flies the same validation
@@ -17,7 +17,8 @@ def main():
     if len(sys.argv) > 4:
         net.load_state_dict(torch.load(sys.argv[4])["net"])
     d = np.load(path); Xa = torch.from_numpy(d["X"]); Ya = d["Y"]
-    ok = torch.from_numpy(Ya >= Ya.max(-1, keepdims=True) - 0.02)
+    tol = float(os.environ.get("TOL", "0.02"))
+    ok = torch.from_numpy(Ya >= Ya.max(-1, keepdims=True) - tol)
     t0 = time.time(); agree = float("nan")
     for u in range(updates):
         i = torch.from_numpy(rng.integers(len(Xa), size=batch))
@@ -25,7 +26,7 @@ def main():
         opt.zero_grad(); loss.backward(); opt.step()
     tu = time.time()
     _, _, vrec = dp.fly(range(900_100, 900_100 + val_n), net, rng, label=False)
-    print(json.dumps({"states": len(Xa), "hid": dp.HID, "updates": updates, "batch": batch, "lr": lr, "init": sys.argv[4] if len(sys.argv) > 4 else None,
+    print(json.dumps({"states": len(Xa), "hid": dp.HID, "tol": tol, "updates": updates, "batch": batch, "lr": lr, "init": sys.argv[4] if len(sys.argv) > 4 else None,
                       "agree_last_batch": round(float(agree), 3), "fatal_train": round(dp.fatal(net, Xa, Ya), 4), "val_sr": dp.sr(vrec), "diag": dp.diag(vrec),
                       "upd_s": round(tu - t0, 1), "val_s": round(time.time() - tu, 1)}), flush=True)
 
