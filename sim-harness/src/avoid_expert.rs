@@ -41,18 +41,19 @@ pub struct ExpertConfig {
     /// Clearance above which open space scores no better, m.
     pub clearance_cap_m: f32,
     /// Share (0..1) of the sub-step bonus given to openness instead of clearance: the fraction
-    /// of an action's 25 continuations that survive the whole horizon. Why: the expert's failures
-    /// are traps (dead ends it sees only one horizon ahead); an action that keeps more escapes
-    /// open is less likely to lead into one. 0 (default): clearance alone, the labels every
-    /// shipped model was trained on.
+    /// of an action's 25 continuations that survive the whole horizon. Why: an action that keeps
+    /// more escapes open should be less likely to lead into a dead end. A diagnostic: on 600
+    /// validation flights 0.5 flew level with 0 and 1.0 worse (session 26). 0 (default):
+    /// clearance alone, the labels every shipped model was trained on.
     pub openness_weight: f32,
     /// Second-stage lookahead (0: off, the default every shipped label used; at most
     /// [`MAX_SECOND_STAGE`]): for each action, the `second_stage` best primitives that survive
     /// the whole horizon are followed by a second search from their end states, and the action
     /// is valued by the best stage-one score plus the steps the second stage survives (up to
-    /// twice the horizon). Why: the expert's failures are dead ends it sees only one horizon
-    /// ahead, when no escape is left; a second horizon sees them a horizon earlier without the
-    /// cost of a deeper primitive tree.
+    /// twice the horizon). Why: the expert's failures begin about one horizon before the
+    /// crash, when no escape is left; a second horizon sees a dead end a horizon earlier without
+    /// the cost of a deeper primitive tree. A diagnostic: on 600 validation flights 1 and 2 flew
+    /// level with 0 (session 26), so the failures are not only dead ends beyond the horizon.
     pub second_stage: u32,
 }
 
