@@ -70,6 +70,9 @@ pub enum EnvError {
     /// Depth buffer of the wrong size for the camera.
     #[error("depth buffer holds {0} floats; the camera needs width * height = {1}")]
     DepthBuffer(usize, usize),
+    /// An expert rollout asked of an episode that has already ended.
+    #[error("the episode has ended (collision or success); call reset() first")]
+    Finished,
     /// Simulator could not be built.
     #[error(transparent)]
     Sim(#[from] SimError),
@@ -146,6 +149,36 @@ impl AvoidEnv {
 
     /// Holds action `a` for one decision interval, then renders the next frame.
     pub fn step(&mut self, a: usize) -> Result<AvoidStep, EnvError> {
+        self.advance(a, true)
+    }
+
+    /// [`Self::step`] without rendering the frame: the same physics, for replays and lookahead
+    /// rollouts that never look at the camera (a render is most of a step's cost). The frame
+    /// stays that of the last rendered step; the camera's sighting record still advances.
+    pub fn step_blind(&mut self, a: usize) -> Result<AvoidStep, EnvError> {
+        self.advance(a, false)
+    }
+
+    /// Lets the privileged expert `cfg` fly blind from the current state until the episode
+    /// ends: whether the flight can still be saved from here, as outcome labels need (branch a
+    /// recorded flight at a decision, try an action, see if anyone could finish). Returns the
+    /// last step (its `truncated` is the success); an already finished episode is
+    /// [`EnvError::Finished`].
+    pub fn expert_rollout(&mut self, cfg: &crate::avoid_expert::ExpertConfig) -> Result<AvoidStep, EnvError> {
+        if self.done {
+            return Err(EnvError::Finished);
+        }
+        loop {
+            let sim = self.sim.as_ref().ok_or(EnvError::NotReset)?;
+            let a = crate::avoid_expert::best_action(&cfg.action_values(sim.scenario(), &sim.state()));
+            let s = self.advance(a, false)?;
+            if s.terminated || s.truncated {
+                return Ok(s);
+            }
+        }
+    }
+
+    fn advance(&mut self, a: usize, render: bool) -> Result<AvoidStep, EnvError> {
         let act = avoid_action(a).ok_or(EnvError::BadAction(a, nav_core::avoid::AVOID_ACTIONS_N))?;
         let sim = self.sim.as_mut().ok_or(EnvError::NotReset)?;
         sim.set_command(Command::Velocity { frame: VelFrame::BodyFrd, v_mps: [act.forward_mps, 0.0, 0.0], yaw_rate_rps: act.yaw_rate_rps });
@@ -159,7 +192,9 @@ impl AvoidEnv {
             }
         }
         self.decisions += 1;
-        sim.render_rgb(&mut self.rgb);
+        if render {
+            sim.render_rgb(&mut self.rgb);
+        }
         self.mark_seen();
         let sim = self.sim.as_mut().ok_or(EnvError::NotReset)?;
         let d = sim.nearest_obstacle_m();

@@ -81,3 +81,48 @@ fn min_obstacle_m_is_the_closest_approach_within_the_step_and_reaches_contact_on
     }
     panic!("flying straight survived twenty dense scenarios: the test needs another family or seeds");
 }
+
+#[test]
+fn blind_steps_fly_the_same_physics_as_rendered_steps() {
+    let mut seen = AvoidEnv::new(AvoidConfig { family: Some(Family::Urban), ..AvoidConfig::default() });
+    let mut blind = AvoidEnv::new(AvoidConfig { family: Some(Family::Urban), ..AvoidConfig::default() });
+    seen.reset(600_123).unwrap();
+    blind.reset(600_123).unwrap();
+    for k in 0..30usize {
+        let a = [0, 1, 3, 0, 2, 4][k % 6];
+        let s = seen.step(a).unwrap();
+        let b = blind.step_blind(a).unwrap();
+        assert_eq!((s.terminated, s.truncated, s.decisions), (b.terminated, b.truncated, b.decisions), "step {k}");
+        assert_eq!(seen.sim().unwrap().state(), blind.sim().unwrap().state(), "state after step {k}");
+        if s.terminated {
+            break;
+        }
+    }
+}
+
+#[test]
+fn the_expert_rollout_ends_where_the_expert_flying_step_by_step_ends() {
+    let expert = ExpertConfig::default();
+    let mut env = AvoidEnv::new(AvoidConfig { family: Some(Family::Dense), ..AvoidConfig::default() });
+    for seed in [600_007u64, 600_011] {
+        // A few decisions of a bad pilot (always the hardest left turn), then the expert.
+        env.reset(seed).unwrap();
+        for _ in 0..4 {
+            env.step(4).unwrap();
+        }
+        let roll = env.expert_rollout(&expert).unwrap();
+        env.reset(seed).unwrap();
+        for _ in 0..4 {
+            env.step(4).unwrap();
+        }
+        let last = loop {
+            let sim = env.sim().unwrap();
+            let s = env.step(best_action(&expert.action_values(sim.scenario(), &sim.state()))).unwrap();
+            if s.terminated || s.truncated {
+                break s;
+            }
+        };
+        assert_eq!((roll.terminated, roll.truncated, roll.decisions), (last.terminated, last.truncated, last.decisions), "seed {seed}");
+        assert!(matches!(env.expert_rollout(&expert), Err(sim_harness::avoid_env::EnvError::Finished)), "a finished episode is an error, not a silent no-op");
+    }
+}

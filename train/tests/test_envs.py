@@ -140,3 +140,33 @@ def test_steady_motion_expert_matches_at_rest_and_differs_in_a_hard_turn():
     for _ in range(4):
         env.step(3)  # +0.5 rad/s
     assert not np.allclose(u._env.expert_values(steady_motion=True), u._env.expert_values(), atol=1e-3)
+
+
+def test_blind_replay_and_expert_rollout_reproduce_the_flights_they_stand_for():
+    # Outcome labels branch a recorded flight: replay_blind must end where the rendered flight
+    # ended, and expert_rollout must end where the expert flying step by step ends.
+    env = quadsim.AvoidEnv("dense")
+    env.reset(11)
+    rng = np.random.default_rng(0)
+    actions = []
+    for _ in range(50):
+        a = int(rng.integers(5)) if rng.random() < 0.5 else int(np.argmax(env.expert_values()))
+        actions.append(a)
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            break
+    state = np.asarray(env.info()["position_ned"])
+    assert env.replay_blind(11, actions) == (term, trunc, len(actions))
+    assert np.array_equal(np.asarray(env.info()["position_ned"]), state)
+    env.replay_blind(11, actions[:5])
+    success, decisions = env.expert_rollout()
+    env.replay_blind(11, actions[:5])
+    n = 5
+    while True:
+        _, _, term, trunc, _ = env.step(int(np.argmax(env.expert_values())))
+        n += 1
+        if term or trunc:
+            break
+    assert (success, decisions) == (trunc, n)
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.expert_rollout()

@@ -57,6 +57,38 @@ impl AvoidEnv {
         Ok((self.frame(py)?, s.reward, s.terminated, s.truncated, info))
     }
 
+    /// Resets to `seed` and holds `actions` in turn without rendering (a recorded flight
+    /// replayed, e.g. to branch it at a decision); stops early if one collides. Returns
+    /// (terminated, truncated, decisions) of the last step taken; the frame is left stale.
+    fn replay_blind(&mut self, seed: u64, actions: Vec<usize>) -> PyResult<(bool, bool, u32)> {
+        self.env.reset(seed).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        let mut last = (false, false, 0);
+        for a in actions {
+            let s = self.env.step_blind(a).map_err(|e| PyValueError::new_err(e.to_string()))?;
+            last = (s.terminated, s.truncated, s.decisions);
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+        Ok(last)
+    }
+
+    /// The privileged expert (defaults, or `margin_m` / `horizon_decisions`) flies blind from
+    /// here to the end of the episode; returns (success, decisions). Whether the flight can
+    /// still be saved from the current state: outcome labels for the probes.
+    #[pyo3(signature = (margin_m=None, horizon_decisions=None))]
+    fn expert_rollout(&mut self, margin_m: Option<f32>, horizon_decisions: Option<u32>) -> PyResult<(bool, u32)> {
+        let d = ExpertConfig::default();
+        let cfg = ExpertConfig {
+            decision_interval_s: self.env.config().decision_interval_s,
+            horizon_decisions: horizon_decisions.unwrap_or(d.horizon_decisions).clamp(1, 100),
+            margin_m: margin_m.unwrap_or(d.margin_m).max(0.0),
+            ..d
+        };
+        let s = self.env.expert_rollout(&cfg).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok((s.truncated, s.decisions))
+    }
+
     /// Current frame, uint8 (240, 320, 3).
     fn frame<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let c = self.env.config().sim.camera;

@@ -1,0 +1,187 @@
+# usage: python results/avoid/probes/depth_hindsight.py ROUNDS FLIGHTS_PER_ROUND UPDATES VAL_FLIGHTS
+#   env HINDSIGHT=1|0 (default 1), BACK=decisions examined before each crash (default 8),
+#   HREP=times each outcome-labelled state is added (default 10), WORKERS (default 2), SAVE=dir,
+#   MARGIN (expert margin, default 0.5), SHARE (DAgger expert share, default 0.2)
+"""Outcome labels for the perfect-perception student (depth_policy.py): does learning from how
+flights end lift it past the ~0.94 where imitation of the lookahead expert stops?
+
+Same recipe as depth_policy.py (five eye-level depth scans, MLP 256 x 2, the expert's 0.02 label
+set with critical weight 4, DART 0.2 in round 0, DAgger with expert share 0.2, 20,000 updates of
+128 a round, validation flights 900,100..). Added: after each round's training flights, every
+failed flight is replayed from its seed (the simulator is deterministic in lockstep). At each of
+its last BACK decisions (going back from the crash, stopping at the first where every action
+survives), each of the five actions is tried and the privileged expert then flies on to decision 50. A state where some actions survive and some do not is relabelled by that
+outcome (the surviving actions correct, the others fatal) and added HREP times. This reaches the
+crashes whose cause the expert's 12-decision horizon does not see (session 26: about half of the
+student's failures had no expert-fatal choice in their last five decisions).
+Flights run in WORKERS processes, so the random stream differs from depth_policy.py's."""
+import json, os, sys, time
+import multiprocessing as mp
+import numpy as np, torch
+sys.path.insert(0, os.path.dirname(__file__))
+import depth_policy as dp
+import quadsim
+from train.plan_imitate import set_cross_entropy
+
+HINDSIGHT = os.environ.get("HINDSIGHT", "1") == "1"
+BACK = int(os.environ.get("BACK", "8"))
+HREP = int(os.environ.get("HREP", "10"))
+WORKERS = int(os.environ.get("WORKERS", "2"))
+SAVE = os.environ.get("SAVE")
+FAM = dp.FAM
+
+
+def fly_chunk(args):
+    """Flies `seeds` (student `sd`, or the noisy expert when `sd` is None); returns the windows,
+    expert values, and per flight its seed, actions and outcome."""
+    seeds, sd, noise, share, rseed, label = args
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(rseed)
+    net = None
+    if sd is not None:
+        net = dp.Net(); net.load_state_dict(sd); net.eval()
+    X, Y, recs = [], [], []
+    for s in seeds:
+        env = quadsim.AvoidEnv(FAM[s % 3])
+        env.reset(int(s))
+        win, succ, acts, x0, fatal = None, False, [], len(X), []
+        for t in range(50):
+            z = dp.scan(env)
+            win = np.repeat(z[None], dp.WIN, 0) if win is None else np.concatenate([win[1:], z[None]])
+            v = np.asarray(env.expert_values(margin_m=dp.MARGIN), np.float32)
+            if label:
+                X.append(win.astype(np.float32)); Y.append(v)
+            if net is None or rng.random() < share:
+                a = int(rng.integers(5)) if (net is None and rng.random() < noise) else int(np.argmax(v))
+            else:
+                with torch.no_grad():
+                    a = int(net(torch.from_numpy(win[None].astype(np.float32))).argmax())
+            fatal.append(int(np.floor(v[a]) < np.floor(v).max()))
+            acts.append(a)
+            _, _, term, trunc, _ = env.step(a)
+            if term:
+                break
+            if trunc:
+                succ = True
+                break
+        recs.append({"seed": int(s), "family": FAM[s % 3], "success": succ, "actions": acts, "x0": x0, "fatal": fatal})
+    return X, Y, recs
+
+
+def survives(env, seed, prefix, b):
+    """Replays `prefix` from `seed` blind, takes `b`, then the privileged expert flies blind to
+    the end (`AvoidEnv.replay_blind`, `AvoidEnv.expert_rollout`). None: the replay collided
+    before `b`, so it diverged from the recorded flight."""
+    term, trunc, _ = env.replay_blind(int(seed), [int(a) for a in prefix])
+    if term:
+        return None
+    term, trunc, _ = env.replay_blind(int(seed), [int(a) for a in prefix] + [int(b)])
+    if term:
+        return False
+    if trunc:
+        return True
+    return env.expert_rollout(margin_m=dp.MARGIN)[0]
+
+
+def hindsight_chunk(flights):
+    """For each failed flight, the survival of every action at each of its last BACK decisions,
+    going back from the crash and stopping at the first decision where every action survives."""
+    out, diverged = [], 0
+    for seed, acts in flights:
+        env = quadsim.AvoidEnv(FAM[seed % 3])
+        T = len(acts) - 1
+        rows = []
+        for t in range(T, max(-1, T - BACK), -1):
+            surv = []
+            for b in range(5):
+                if t == T and b == acts[T]:
+                    surv.append(False)  # the recorded crash
+                    continue
+                r = survives(env, seed, acts[:t], b)
+                if r is None:
+                    diverged += 1
+                    r = False
+                surv.append(r)
+            rows.append((t, surv))
+            if all(surv):
+                break  # the flight could be saved from here by any action: the mistakes came later
+        out.append((seed, rows))
+    return out, diverged
+
+
+def split(xs, n):
+    return [xs[i::n] for i in range(n)]
+
+
+def main():
+    rounds, per_round, updates, val_n = (int(a) for a in sys.argv[1:5])
+    rng = np.random.default_rng(1); torch.manual_seed(1)
+    net = dp.Net(); opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    X, Y = [], []
+    pool = mp.get_context("fork").Pool(WORKERS)
+    for rd in range(rounds):
+        t0 = time.time()
+        s0 = rd * per_round
+        sd = None if rd == 0 else {k: v.clone() for k, v in net.state_dict().items()}
+        parts = pool.map(fly_chunk, [(c, sd, 0.2, dp.SHARE, 1000 * rd + i, True) for i, c in enumerate(split(list(range(s0, s0 + per_round)), WORKERS))])
+        recs = []
+        for x, y, r in parts:
+            base = len(X)
+            for q in r:
+                q["x0"] += base
+            X += x; Y += y; recs += r
+        tf = time.time()
+        hs = {"failed": 0, "states_examined": 0, "relabelled": 0, "doomed": 0, "all_survive": 0, "own_action_survives": 0, "diverged": 0}
+        if HINDSIGHT:
+            failed = [q for q in recs if not q["success"]]
+            hs["failed"] = len(failed)
+            by_seed = {q["seed"]: q for q in failed}
+            res = pool.map(hindsight_chunk, split([(q["seed"], q["actions"]) for q in failed], WORKERS))
+            for rows_all, dv in res:
+                hs["diverged"] += dv
+                for seed, rows in rows_all:
+                    q = by_seed[seed]
+                    for t, surv in rows:
+                        hs["states_examined"] += 1
+                        surv = np.asarray(surv)
+                        if not surv.any():
+                            hs["doomed"] += 1
+                            continue
+                        if surv.all():
+                            hs["all_survive"] += 1
+                            continue
+                        hs["own_action_survives"] += int(surv[q["actions"][t]])
+                        hs["relabelled"] += 1
+                        xw = X[q["x0"] + t]
+                        yh = np.where(surv, 1000.0, np.minimum(Y[q["x0"] + t], 999.0)).astype(np.float32)
+                        for _ in range(HREP):
+                            X.append(xw); Y.append(yh)
+        th = time.time()
+        Xa, Ya = torch.from_numpy(np.stack(X)), np.stack(Y)
+        ok = torch.from_numpy(Ya >= Ya.max(-1, keepdims=True) - 0.02)
+        torch.set_num_threads(WORKERS)
+        for u in range(updates):
+            i = torch.from_numpy(rng.integers(len(Xa), size=128))
+            loss, agree = set_cross_entropy(net(Xa[i]), ok[i], 4.0)
+            opt.zero_grad(); loss.backward(); opt.step()
+        torch.set_num_threads(1)
+        tu = time.time()
+        if SAVE:
+            os.makedirs(SAVE, exist_ok=True)
+            torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "round": rd}, os.path.join(SAVE, f"round{rd}.pt"))
+        sd = {k: v.clone() for k, v in net.state_dict().items()}
+        vparts = pool.map(fly_chunk, [(c, sd, 0.0, 0.0, 0, False) for c in split(list(range(900_100, 900_100 + val_n)), WORKERS)])
+        vrec = sorted([q for _, _, r in vparts for q in r], key=lambda q: q["seed"])
+        if SAVE:
+            with open(os.path.join(SAVE, f"val_round{rd}.json"), "w") as f:
+                json.dump([{k: q[k] for k in ("seed", "family", "success", "fatal")} for q in vrec], f)
+        print(json.dumps({"round": rd, "states": len(Xa), "train_flight_sr": dp.sr(recs)[0], "agree": round(float(agree), 3),
+                          "val_sr": dp.sr(vrec), "val_failed": sum(not q["success"] for q in vrec),
+                          "val_failed_no_fatal_last5": sum((not q["success"]) and sum(q["fatal"][-5:]) == 0 for q in vrec),
+                          "val_fatal_choices": sum(sum(q["fatal"]) for q in vrec), "val_decisions": sum(len(q["actions"]) for q in vrec),
+                          "hindsight": hs, "fly_s": round(tf - t0, 1), "hind_s": round(th - tf, 1), "upd_s": round(tu - th, 1), "val_s": round(time.time() - tu, 1)}), flush=True)
+
+
+if __name__ == "__main__":
+    print(json.dumps({k: os.environ.get(k) for k in ("HINDSIGHT", "BACK", "HREP", "WORKERS", "MARGIN", "SHARE")}), flush=True)
+    main()
