@@ -14,7 +14,9 @@ survives), each of the five actions is tried and the privileged expert then flie
 outcome (the surviving actions correct, the others fatal) and added HREP times. This reaches the
 crashes whose cause the expert's 12-decision horizon does not see (session 26: about half of the
 student's failures had no expert-fatal choice in their last five decisions).
-Flights run in WORKERS processes, so the random stream differs from depth_policy.py's."""
+Flights run in WORKERS processes, so the random stream differs from depth_policy.py's.
+Session 27 (results/avoid/README.md): rounds 0-3 flew 0.843 / 0.923 / 0.913 / 0.930 on 300
+validation flights against 0.847 / 0.897 / 0.917 / 0.957 without outcome labels: no lift."""
 import json, os, sys, time
 import multiprocessing as mp
 import numpy as np, torch
