@@ -23,6 +23,24 @@ struct AvoidEnv {
     env: RsAvoidEnv,
 }
 
+impl AvoidEnv {
+    /// The expert's settings for this env: the defaults the shipped models were trained with,
+    /// with each given option overriding one (clamped to what the lookahead supports).
+    fn expert_config(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, clearance_cap_m: Option<f32>, openness_weight: Option<f32>, second_stage: Option<u32>) -> ExpertConfig {
+        let d = ExpertConfig::default();
+        ExpertConfig {
+            decision_interval_s: self.env.config().decision_interval_s,
+            horizon_decisions: horizon_decisions.unwrap_or(d.horizon_decisions).clamp(1, 100),
+            middle_decisions: middle_decisions.unwrap_or(d.middle_decisions).min(99),
+            margin_m: margin_m.unwrap_or(d.margin_m).max(0.0),
+            clearance_cap_m: clearance_cap_m.unwrap_or(d.clearance_cap_m).max(0.0),
+            openness_weight: openness_weight.unwrap_or(d.openness_weight).clamp(0.0, 1.0),
+            second_stage: second_stage.unwrap_or(d.second_stage).min(sim_harness::avoid_expert::MAX_SECOND_STAGE as u32),
+            ..d
+        }
+    }
+}
+
 #[pymethods]
 impl AvoidEnv {
     #[new]
@@ -78,13 +96,7 @@ impl AvoidEnv {
     /// still be saved from the current state: outcome labels for the probes.
     #[pyo3(signature = (margin_m=None, horizon_decisions=None))]
     fn expert_rollout(&mut self, margin_m: Option<f32>, horizon_decisions: Option<u32>) -> PyResult<(bool, u32)> {
-        let d = ExpertConfig::default();
-        let cfg = ExpertConfig {
-            decision_interval_s: self.env.config().decision_interval_s,
-            horizon_decisions: horizon_decisions.unwrap_or(d.horizon_decisions).clamp(1, 100),
-            margin_m: margin_m.unwrap_or(d.margin_m).max(0.0),
-            ..d
-        };
+        let cfg = self.expert_config(horizon_decisions, None, margin_m, None, None, None);
         let s = self.env.expert_rollout(&cfg).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
         Ok((s.truncated, s.decisions))
     }
@@ -151,18 +163,7 @@ impl AvoidEnv {
             state.velocity_ned_mps[1] = speed * sy;
             state.body_rates_rps[2] = 0.0;
         }
-        let c = self.env.config();
-        let d = ExpertConfig::default();
-        let cfg = ExpertConfig {
-            decision_interval_s: c.decision_interval_s,
-            horizon_decisions: horizon_decisions.unwrap_or(d.horizon_decisions).clamp(1, 100),
-            middle_decisions: middle_decisions.unwrap_or(d.middle_decisions).min(99),
-            margin_m: margin_m.unwrap_or(d.margin_m).max(0.0),
-            clearance_cap_m: clearance_cap_m.unwrap_or(d.clearance_cap_m).max(0.0),
-            openness_weight: openness_weight.unwrap_or(d.openness_weight).clamp(0.0, 1.0),
-            second_stage: second_stage.unwrap_or(d.second_stage).min(sim_harness::avoid_expert::MAX_SECOND_STAGE as u32),
-            ..d
-        };
+        let cfg = self.expert_config(horizon_decisions, middle_decisions, margin_m, clearance_cap_m, openness_weight, second_stage);
         Ok(match seen_frames {
             None => cfg.action_values(sim.scenario(), &state).to_vec(),
             Some(k) => {
