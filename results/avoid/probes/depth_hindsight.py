@@ -1,7 +1,8 @@
 # usage: python results/avoid/probes/depth_hindsight.py ROUNDS FLIGHTS_PER_ROUND UPDATES VAL_FLIGHTS
 #   env HINDSIGHT=1|0 (default 1), BACK=decisions examined before each crash (default 8),
 #   HREP=times each outcome-labelled state is added (default 10), WORKERS (default 2), SAVE=dir,
-#   MARGIN (expert margin, default 0.5), SHARE (DAgger expert share, default 0.2)
+#   MARGIN (expert margin, default 0.5), SHARE (DAgger expert share, default 0.2),
+#   CRIT=rows of each batch drawn from critical states (default 0: off), TIERW (default 1), NET=mlp|conv
 """Outcome labels for the perfect-perception student (depth_policy.py): does learning from how
 flights end lift it past the ~0.94 where imitation of the lookahead expert stops?
 
@@ -30,6 +31,8 @@ BACK = int(os.environ.get("BACK", "8"))
 HREP = int(os.environ.get("HREP", "10"))
 WORKERS = int(os.environ.get("WORKERS", "2"))
 SAVE = os.environ.get("SAVE")
+CRIT = int(os.environ.get("CRIT", "0"))  # rows of each batch of 128 drawn from the critical states
+TIERW = float(os.environ.get("TIERW", "1"))  # weight of the critical rows' survival-set loss plus expected regret
 FAM = dp.FAM
 
 
@@ -161,23 +164,37 @@ def main():
         th = time.time()
         Xa, Ya = torch.from_numpy(np.stack(X)), np.stack(Y)
         ok = torch.from_numpy(Ya >= Ya.max(-1, keepdims=True) - 0.02)
+        fl = np.floor(Ya)
+        gap = torch.from_numpy(fl.max(-1, keepdims=True) - fl)  # model steps each action survives less than the best
+        crit = np.flatnonzero(gap.numpy().max(-1) > 0)  # critical states: the expert's survival tiers differ
+        alive = gap == 0
         torch.set_num_threads(WORKERS)
         for u in range(updates):
-            i = torch.from_numpy(rng.integers(len(Xa), size=128))
-            loss, agree = set_cross_entropy(net(Xa[i]), ok[i], 4.0)
+            if CRIT > 0 and len(crit):
+                i = torch.from_numpy(np.concatenate([rng.integers(len(Xa), size=128 - CRIT), crit[rng.integers(len(crit), size=CRIT)]]))
+            else:
+                i = torch.from_numpy(rng.integers(len(Xa), size=128))
+            q = net(Xa[i])
+            loss, agree = set_cross_entropy(q, ok[i], 4.0)
+            if CRIT > 0 and len(crit):
+                qc, gc = q[-CRIT:], gap[i[-CRIT:]]
+                l_alive, _ = set_cross_entropy(qc, alive[i[-CRIT:]], 1.0)
+                regret = (torch.softmax(qc, -1) * gc / gc.max(-1, keepdim=True).values).sum(-1).mean()
+                loss = loss + TIERW * (l_alive + regret)
             opt.zero_grad(); loss.backward(); opt.step()
         torch.set_num_threads(1)
         tu = time.time()
         if SAVE:
             os.makedirs(SAVE, exist_ok=True)
             torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "round": rd}, os.path.join(SAVE, f"round{rd}.pt"))
+            np.savez(os.path.join(SAVE, "states.npz"), X=Xa.numpy(), Y=Ya)
         sd = {k: v.clone() for k, v in net.state_dict().items()}
         vparts = pool.map(fly_chunk, [(c, sd, 0.0, 0.0, 0, False) for c in split(list(range(900_100, 900_100 + val_n)), WORKERS)])
         vrec = sorted([q for _, _, r in vparts for q in r], key=lambda q: q["seed"])
         if SAVE:
             with open(os.path.join(SAVE, f"val_round{rd}.json"), "w") as f:
                 json.dump([{k: q[k] for k in ("seed", "family", "success", "fatal")} for q in vrec], f)
-        print(json.dumps({"round": rd, "states": len(Xa), "train_flight_sr": dp.sr(recs)[0], "agree": round(float(agree), 3),
+        print(json.dumps({"round": rd, "states": len(Xa), "critical_states": int(len(crit)), "train_flight_sr": dp.sr(recs)[0], "agree": round(float(agree), 3),
                           "val_sr": dp.sr(vrec), "val_failed": sum(not q["success"] for q in vrec),
                           "val_failed_no_fatal_last5": sum((not q["success"]) and sum(q["fatal"][-5:]) == 0 for q in vrec),
                           "val_fatal_choices": sum(sum(q["fatal"]) for q in vrec), "val_decisions": sum(len(q["actions"]) for q in vrec),
@@ -185,5 +202,5 @@ def main():
 
 
 if __name__ == "__main__":
-    print(json.dumps({k: os.environ.get(k) for k in ("HINDSIGHT", "BACK", "HREP", "WORKERS", "MARGIN", "SHARE")}), flush=True)
+    print(json.dumps({k: os.environ.get(k) for k in ("HINDSIGHT", "BACK", "HREP", "WORKERS", "MARGIN", "SHARE", "CRIT", "TIERW", "NET")}), flush=True)
     main()

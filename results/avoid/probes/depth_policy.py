@@ -1,4 +1,4 @@
-# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k, ACTS=1, LOSS=set|soft|tier, TEMP, TIERW, HID, SHARE, SAVE=dir)
+# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k, ACTS=1, LOSS=set|soft|tier, TEMP, TIERW, HID, SHARE, SAVE=dir, NET=mlp|conv)
 """Feasibility probe (not shipped): how well can a camera-FOV policy with PERFECT perception do on
 QuadAvoid-v0? Input: per-frame depth scan (min depth over the horizon band rows 96..124, min-pooled
 into 32 column bins of the 90 deg camera), window of the last 5 scans; labels: the privileged
@@ -27,12 +27,26 @@ def scan(env):
     d = d.min(axis=0).reshape(BINS, -1).min(axis=1)
     return np.minimum(d, CAP) / CAP
 
-class Net(torch.nn.Module):
+class MlpNet(torch.nn.Module):
     def __init__(s):
         super().__init__()
         s.f = torch.nn.Sequential(torch.nn.Linear(FEAT * WIN, HID), torch.nn.ReLU(), torch.nn.Linear(HID, HID), torch.nn.ReLU(), torch.nn.Linear(HID, 5))
     def forward(s, x):
         return s.f(x.reshape(x.shape[0], -1))
+
+class ConvNet(torch.nn.Module):
+    """NET=conv: 1-D convolutions over the scan's bearing bins (the five frames as channels), so a
+    gap or a wall is recognised wherever it is in the field of view; then the MLP head."""
+    def __init__(s, ch=32):
+        super().__init__()
+        s.c = torch.nn.Sequential(torch.nn.Conv1d(WIN, ch, 5, padding=2), torch.nn.ReLU(), torch.nn.Conv1d(ch, ch, 5, padding=2), torch.nn.ReLU(),
+                                  torch.nn.Conv1d(ch, ch, 5, stride=2, padding=2), torch.nn.ReLU())
+        s.f = torch.nn.Sequential(torch.nn.Linear(ch * (BINS // 2) + FEAT * WIN, HID), torch.nn.ReLU(), torch.nn.Linear(HID, 5))
+    def forward(s, x):
+        h = s.c(x[..., :BINS])
+        return s.f(torch.cat([h.reshape(x.shape[0], -1), x.reshape(x.shape[0], -1)], -1))
+
+Net = ConvNet if os.environ.get("NET") == "conv" else MlpNet
 
 def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
     X, Y, recs = [], [], []
