@@ -1,0 +1,23 @@
+# usage: PYTHONPATH=train python results/avoid/probes/depth_eval.py NET.pt START N [OUT.json]  (env NET=mlp|conv as trained, WORKERS)
+"""Flies a saved depth student (depth_hindsight.py's round<k>.pt) greedily on flights START..START+N
+(family s % 3) and prints its success rate; OUT.json gets {"flights": [...]} (seed, family, success,
+fatal choices by the privileged expert's tiers per flight), as `python -m train.report A B` reads."""
+import json, os, sys
+import multiprocessing as mp
+import numpy as np, torch
+sys.path.insert(0, os.path.dirname(__file__))
+import depth_hindsight as dh
+import depth_policy as dp
+
+if __name__ == "__main__":
+    path, start, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    sd = torch.load(path)["net"]
+    w = int(os.environ.get("WORKERS", "1"))
+    with mp.get_context("fork").Pool(w) as pool:
+        parts = pool.map(dh.fly_chunk, [(c, sd, 0.0, 0.0, 0, False) for c in dh.split(list(range(start, start + n)), w)])
+    recs = sorted([q for _, _, r in parts for q in r], key=lambda q: q["seed"])
+    if len(sys.argv) > 4:
+        with open(sys.argv[4], "w") as f:
+            json.dump({"flights": [{"seed": q["seed"], "family": q["family"], "success": q["success"], "fatal_choices": int(sum(q["fatal"]))} for q in recs]}, f)
+    print(json.dumps({"net": path, "seeds": [start, start + n], "success_rate": dp.sr(recs)[0], "per_family": dp.sr(recs)[1],
+                      "failed": sum(not q["success"] for q in recs), "episodes": len(recs)}))
