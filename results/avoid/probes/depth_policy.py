@@ -1,4 +1,4 @@
-# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k, ACTS=1, LOSS=set|soft|tier, TEMP, TIERW, HID, SHARE, SAVE=dir, NET=mlp|conv)
+# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k, ACTS=1, LOSS=set|soft|tier, TEMP, TIERW, HID, SHARE, SAVE=dir, NET=mlp|conv|frameconv)
 """Feasibility probe (not shipped): how well can a camera-FOV policy with PERFECT perception do on
 QuadAvoid-v0? Input: per-frame depth scan (min depth over the horizon band rows 96..124, min-pooled
 into 32 column bins of the 90 deg camera), window of the last 5 scans; labels: the privileged
@@ -46,7 +46,22 @@ class ConvNet(torch.nn.Module):
         h = s.c(x[..., :BINS])
         return s.f(torch.cat([h.reshape(x.shape[0], -1), x.reshape(x.shape[0], -1)], -1))
 
-Net = ConvNet if os.environ.get("NET") == "conv" else MlpNet
+class FrameConvNet(torch.nn.Module):
+    """NET=frameconv: the shipped pipeline's shape on perfect perception. Each frame alone through
+    1-D convolutions to 256 sigmoid features (as the encoder does per image), then an MLP over the
+    five frames' features (as the decision head does): is the per-frame bottleneck a limit?"""
+    def __init__(s, ch=16):
+        super().__init__()
+        s.c = torch.nn.Sequential(torch.nn.Conv1d(1, ch, 5, padding=2), torch.nn.ReLU(), torch.nn.Conv1d(ch, ch, 5, padding=2), torch.nn.ReLU(),
+                                  torch.nn.Conv1d(ch, ch, 5, stride=2, padding=2), torch.nn.ReLU(), torch.nn.Flatten(),
+                                  torch.nn.Linear(ch * (BINS // 2), 256), torch.nn.Sigmoid())
+        s.f = torch.nn.Sequential(torch.nn.Linear(256 * WIN, HID), torch.nn.ReLU(), torch.nn.Linear(HID, HID), torch.nn.ReLU(), torch.nn.Linear(HID, 5))
+    def forward(s, x):
+        n = x.shape[0]
+        z = s.c(x[..., :BINS].reshape(n * WIN, 1, BINS))
+        return s.f(z.reshape(n, -1))
+
+Net = {"conv": ConvNet, "frameconv": FrameConvNet}.get(os.environ.get("NET", "mlp"), MlpNet)
 
 def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
     X, Y, recs = [], [], []
