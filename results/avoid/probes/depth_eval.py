@@ -1,4 +1,4 @@
-# usage: PYTHONPATH=train python results/avoid/probes/depth_eval.py NET.pt START N [OUT.json]  (env NET=mlp|conv as trained, WORKERS)
+# usage: PYTHONPATH=train python results/avoid/probes/depth_eval.py NET.pt START N [OUT.json]  (env NET=mlp|conv|frameconv as trained, WORKERS)
 """Flies a saved depth student (depth_hindsight.py's round<k>.pt) greedily on flights START..START+N
 (family s % 3) and prints its success rate; OUT.json gets {"flights": [...]} (seed, family, success,
 fatal choices by the privileged expert's tiers per flight), as `python -m train.report A B` reads."""

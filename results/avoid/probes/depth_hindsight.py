@@ -2,7 +2,7 @@
 #   env HINDSIGHT=1|0 (default 1), BACK=decisions examined before each crash (default 8),
 #   HREP=times each outcome-labelled state is added (default 10), WORKERS (default 2), SAVE=dir,
 #   MARGIN (expert margin, default 0.5), SHARE (DAgger expert share, default 0.2),
-#   CRIT=rows of each batch drawn from critical states (default 0: off), TIERW (default 1), NET=mlp|conv
+#   CRIT=rows of each batch drawn from critical states (default 0: off), TIERW (default 1), NET=mlp|conv|frameconv
 """Outcome labels for the perfect-perception student (depth_policy.py): does learning from how
 flights end lift it past the ~0.94 where imitation of the lookahead expert stops?
 

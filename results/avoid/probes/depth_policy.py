@@ -34,13 +34,17 @@ class MlpNet(torch.nn.Module):
     def forward(s, x):
         return s.f(x.reshape(x.shape[0], -1))
 
+def bearing_convs(cin, ch):
+    """Three 1-D convolutions (kernel 5, the last with stride 2) over the scan's bearing bins."""
+    return [torch.nn.Conv1d(cin, ch, 5, padding=2), torch.nn.ReLU(), torch.nn.Conv1d(ch, ch, 5, padding=2), torch.nn.ReLU(),
+            torch.nn.Conv1d(ch, ch, 5, stride=2, padding=2), torch.nn.ReLU()]
+
 class ConvNet(torch.nn.Module):
     """NET=conv: 1-D convolutions over the scan's bearing bins (the five frames as channels), so a
     gap or a wall is recognised wherever it is in the field of view; then the MLP head."""
     def __init__(s, ch=32):
         super().__init__()
-        s.c = torch.nn.Sequential(torch.nn.Conv1d(WIN, ch, 5, padding=2), torch.nn.ReLU(), torch.nn.Conv1d(ch, ch, 5, padding=2), torch.nn.ReLU(),
-                                  torch.nn.Conv1d(ch, ch, 5, stride=2, padding=2), torch.nn.ReLU())
+        s.c = torch.nn.Sequential(*bearing_convs(WIN, ch))
         s.f = torch.nn.Sequential(torch.nn.Linear(ch * (BINS // 2) + FEAT * WIN, HID), torch.nn.ReLU(), torch.nn.Linear(HID, 5))
     def forward(s, x):
         h = s.c(x[..., :BINS])
@@ -52,9 +56,7 @@ class FrameConvNet(torch.nn.Module):
     five frames' features (as the decision head does): is the per-frame bottleneck a limit?"""
     def __init__(s, ch=16):
         super().__init__()
-        s.c = torch.nn.Sequential(torch.nn.Conv1d(1, ch, 5, padding=2), torch.nn.ReLU(), torch.nn.Conv1d(ch, ch, 5, padding=2), torch.nn.ReLU(),
-                                  torch.nn.Conv1d(ch, ch, 5, stride=2, padding=2), torch.nn.ReLU(), torch.nn.Flatten(),
-                                  torch.nn.Linear(ch * (BINS // 2), 256), torch.nn.Sigmoid())
+        s.c = torch.nn.Sequential(*bearing_convs(1, ch), torch.nn.Flatten(), torch.nn.Linear(ch * (BINS // 2), 256), torch.nn.Sigmoid())
         s.f = torch.nn.Sequential(torch.nn.Linear(256 * WIN, HID), torch.nn.ReLU(), torch.nn.Linear(HID, HID), torch.nn.ReLU(), torch.nn.Linear(HID, 5))
     def forward(s, x):
         n = x.shape[0]
