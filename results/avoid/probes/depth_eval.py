@@ -1,7 +1,8 @@
-# usage: PYTHONPATH=train python results/avoid/probes/depth_eval.py NET.pt START N [OUT.json]  (env NET=mlp|conv|frameconv as trained, WORKERS)
+# usage: PYTHONPATH=train python results/avoid/probes/depth_eval.py NET.pt[,NET2.pt...] START N [OUT.json]  (env NET=mlp|conv|frameconv as trained, WORKERS)
 """Flies a saved depth student (depth_hindsight.py's round<k>.pt) greedily on flights START..START+N
 (family s % 3) and prints its success rate; OUT.json gets {"flights": [...]} (seed, family, success,
-fatal choices by the privileged expert's tiers per flight), as `python -m train.report A B` reads."""
+fatal choices by the privileged expert's tiers per flight), as `python -m train.report A B` reads.
+Several comma-separated nets fly as one ensemble (the mean of their action log-probabilities)."""
 import json, os, sys
 import multiprocessing as mp
 import numpy as np, torch
@@ -11,7 +12,8 @@ import depth_policy as dp
 
 if __name__ == "__main__":
     path, start, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-    sd = torch.load(path)["net"]
+    sds = [torch.load(p)["net"] for p in path.split(",")]
+    sd = sds[0] if len(sds) == 1 else sds
     w = int(os.environ.get("WORKERS", "1"))
     with mp.get_context("fork").Pool(w) as pool:
         parts = pool.map(dh.fly_chunk, [(c, sd, 0.0, 0.0, 0, False) for c in dh.split(list(range(start, start + n)), w)])

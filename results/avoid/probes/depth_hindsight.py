@@ -2,7 +2,11 @@
 #   env HINDSIGHT=1|0 (default 1), BACK=decisions examined before each crash (default 8),
 #   HREP=times each outcome-labelled state is added (default 10), WORKERS (default 2), SAVE=dir,
 #   MARGIN (expert margin, default 0.5), SHARE (DAgger expert share, default 0.2),
-#   CRIT=rows of each batch drawn from critical states (default 0: off), TIERW (default 1), NET=mlp|conv|frameconv
+#   CRIT=rows of each batch drawn from critical states (default 0: off), TIERW (default 1), NET=mlp|conv|frameconv,
+#   SEEN=k: label with the expert that knows only the obstacles shown at eye level in the last k frames (default: privileged),
+#   RESUME=SAVE/roundK.pt: continue after round K from its net, Adam state and SAVE/states.npz (saved by round K, the
+#   last round written there), flying round K+1 onwards on the same seeds an unbroken run would; the batch sampler is
+#   re-seeded from K, so the updates are not the unbroken run's draw for draw
 """Outcome labels for the perfect-perception student (depth_policy.py): does learning from how
 flights end lift it past the ~0.94 where imitation of the lookahead expert stops?
 
@@ -44,7 +48,7 @@ def fly_chunk(args):
     rng = np.random.default_rng(rseed)
     net = None
     if sd is not None:
-        net = dp.Net(); net.load_state_dict(sd); net.eval()
+        net = dp.load_net(sd)
     X, Y, recs = [], [], []
     for s in seeds:
         env = quadsim.AvoidEnv(FAM[s % 3])
@@ -53,7 +57,7 @@ def fly_chunk(args):
         for t in range(50):
             z = dp.scan(env)
             win = np.repeat(z[None], dp.WIN, 0) if win is None else np.concatenate([win[1:], z[None]])
-            v = np.asarray(env.expert_values(margin_m=dp.MARGIN), np.float32)
+            v = np.asarray(env.expert_values(margin_m=dp.MARGIN, seen_frames=dp.SEEN), np.float32)
             if label:
                 X.append(win.astype(np.float32)); Y.append(v)
             if net is None or rng.random() < share:
@@ -123,8 +127,16 @@ def main():
     rng = np.random.default_rng(1); torch.manual_seed(1)
     net = dp.Net(); opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     X, Y = [], []
+    first = 0
+    if os.environ.get("RESUME"):
+        ck = torch.load(os.environ["RESUME"])
+        net.load_state_dict(ck["net"]); opt.load_state_dict(ck["opt"]); first = ck["round"] + 1
+        st = np.load(os.path.join(os.path.dirname(os.environ["RESUME"]), "states.npz"))
+        X, Y = list(st["X"]), list(st["Y"])
+        rng = np.random.default_rng(1000 + first)
+        print(json.dumps({"resumed": os.environ["RESUME"], "next_round": first, "states": len(X)}), flush=True)
     pool = mp.get_context("fork").Pool(WORKERS)
-    for rd in range(rounds):
+    for rd in range(first, rounds):
         t0 = time.time()
         s0 = rd * per_round
         sd = None if rd == 0 else {k: v.clone() for k, v in net.state_dict().items()}
@@ -202,5 +214,5 @@ def main():
 
 
 if __name__ == "__main__":
-    print(json.dumps({k: os.environ.get(k) for k in ("HINDSIGHT", "BACK", "HREP", "WORKERS", "MARGIN", "SHARE", "CRIT", "TIERW", "NET")}), flush=True)
+    print(json.dumps({k: os.environ.get(k) for k in ("HINDSIGHT", "BACK", "HREP", "WORKERS", "MARGIN", "SHARE", "CRIT", "TIERW", "NET", "RESUME", "SEEN")}), flush=True)
     main()

@@ -1,4 +1,4 @@
-# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k, ACTS=1, LOSS=set|soft|tier, TEMP, TIERW, HID, SHARE, SAVE=dir, NET=mlp|conv|frameconv)
+# usage: python results/avoid/probes/depth_policy.py ROUNDS FLIGHTS_PER_ROUND UPDATES LABEL_TOL VAL_FLIGHTS  (env MARGIN=m, SEEN=k, ACTS=1, LOSS=set|soft|tier, TEMP, TIERW, HID, SHARE, SAVE=dir, NET=mlp|conv|frameconv, CH=conv channels)
 """Feasibility probe (not shipped): how well can a camera-FOV policy with PERFECT perception do on
 QuadAvoid-v0? Input: per-frame depth scan (min depth over the horizon band rows 96..124, min-pooled
 into 32 column bins of the 90 deg camera), window of the last 5 scans; labels: the privileged
@@ -42,7 +42,7 @@ def bearing_convs(cin, ch):
 class ConvNet(torch.nn.Module):
     """NET=conv: 1-D convolutions over the scan's bearing bins (the five frames as channels), so a
     gap or a wall is recognised wherever it is in the field of view; then the MLP head."""
-    def __init__(s, ch=32):
+    def __init__(s, ch=int(os.environ.get("CH", "32"))):  # env CH: conv channels
         super().__init__()
         s.c = torch.nn.Sequential(*bearing_convs(WIN, ch))
         s.f = torch.nn.Sequential(torch.nn.Linear(ch * (BINS // 2) + FEAT * WIN, HID), torch.nn.ReLU(), torch.nn.Linear(HID, 5))
@@ -64,6 +64,21 @@ class FrameConvNet(torch.nn.Module):
         return s.f(z.reshape(n, -1))
 
 Net = {"conv": ConvNet, "frameconv": FrameConvNet}.get(os.environ.get("NET", "mlp"), MlpNet)
+
+class Ensemble(torch.nn.Module):
+    """Several students voting: the mean of their action log-probabilities (softmax of the scores)."""
+    def __init__(s, members):
+        super().__init__()
+        s.m = torch.nn.ModuleList(members)
+    def forward(s, x):
+        return torch.stack([torch.log_softmax(m(x), -1) for m in s.m]).mean(0)
+
+def load_net(sd):
+    """A Net from one state dict, or an Ensemble from a list of them."""
+    if isinstance(sd, list):
+        return Ensemble([load_net(d) for d in sd]).eval()
+    net = Net(); net.load_state_dict(sd)
+    return net.eval()
 
 def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
     X, Y, recs = [], [], []
