@@ -51,7 +51,7 @@ def fly_chunk(args):
         net = dp.load_net(sd)
     X, Y, recs = [], [], []
     for s in seeds:
-        env = quadsim.AvoidEnv(FAM[s % 3])
+        env = quadsim.AvoidEnv(dp.family(s))
         env.reset(int(s))
         win, succ, acts, x0, fatal = None, False, [], len(X), []
         for t in range(50):
@@ -73,7 +73,7 @@ def fly_chunk(args):
             if trunc:
                 succ = True
                 break
-        recs.append({"seed": int(s), "family": FAM[s % 3], "success": succ, "actions": acts, "x0": x0, "fatal": fatal})
+        recs.append({"seed": int(s), "family": dp.family(s), "success": succ, "actions": acts, "x0": x0, "fatal": fatal})
     return X, Y, recs
 
 
@@ -97,7 +97,7 @@ def hindsight_chunk(flights):
     going back from the crash and stopping at the first decision where every action survives."""
     out, diverged = [], 0
     for seed, acts in flights:
-        env = quadsim.AvoidEnv(FAM[seed % 3])
+        env = quadsim.AvoidEnv(dp.family(seed))
         T = len(acts) - 1
         rows = []
         for t in range(T, max(-1, T - BACK), -1):

@@ -8,6 +8,13 @@ import numpy as np, torch, quadsim
 from train.plan_imitate import set_cross_entropy
 
 FAM = ("forest", "dense", "urban")
+
+def family(s):
+    """Scenario family of seed s: eval-avoid's rule on the held-out seeds (flight k = s - 1,000,000
+    has family k % 3), s % 3 below them (the training and validation flights, as before). Before
+    session 29 the held-out flights of these probes used s % 3, a different world per seed from
+    eval-avoid's and the expert's held-out files."""
+    return FAM[(s - 1_000_000) % 3] if s >= 1_000_000 else FAM[s % 3]
 BINS, WIN, CAP = 32, 5, 15.0
 import os
 MARGIN = float(os.environ.get("MARGIN", "0.5"))
@@ -83,7 +90,7 @@ def load_net(sd):
 def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
     X, Y, recs = [], [], []
     for s in seeds:
-        env = quadsim.AvoidEnv(FAM[s % 3])
+        env = quadsim.AvoidEnv(family(s))
         env.reset(int(s))
         win = None
         succ = False
@@ -114,7 +121,7 @@ def fly(seeds, net, rng, noise=0.0, share=0.0, label=True, tol=0.02):
             if trunc:
                 succ = True
                 break
-        recs.append({"seed": int(s), "family": FAM[s % 3], "success": succ, "trace": trace})
+        recs.append({"seed": int(s), "family": family(s), "success": succ, "trace": trace})
     return X, Y, recs
 
 def fatal(net, Xa, Ya):
