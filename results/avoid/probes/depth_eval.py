@@ -1,7 +1,8 @@
 # usage: PYTHONPATH=train python results/avoid/probes/depth_eval.py NET.pt[,NET2.pt...] START N [OUT.json]  (env NET=mlp|conv|frameconv as trained, WORKERS)
 """Flies a saved depth student (depth_hindsight.py's round<k>.pt) greedily on flights START..START+N
-(family s % 3) and prints its success rate; OUT.json gets {"flights": [...]} (seed, family, success,
-fatal choices by the privileged expert's tiers per flight), as `python -m train.report A B` reads.
+(family `depth_policy.family(s)`: eval-avoid's rule on held-out seeds) and prints its success rate;
+OUT.json gets {"flights": [...]} (seed, family, success, fatal choices by the expert's tiers per
+flight: privileged, or visible-only with env SEEN), as `python -m train.report A B` reads.
 Several comma-separated nets fly as one ensemble (the mean of their action log-probabilities)."""
 import json, os, sys
 import multiprocessing as mp
