@@ -4,6 +4,8 @@
 #   MARGIN (expert margin, default 0.5), SHARE (DAgger expert share, default 0.2),
 #   CRIT=rows of each batch drawn from critical states (default 0: off), TIERW (default 1), NET=mlp|conv|frameconv,
 #   SEEN=k: label with the expert that knows only the obstacles shown at eye level in the last k frames (default: privileged),
+#   SPAWN=n: also fly n more flights a round (seeds SPAWN_START + round * n ..; default start 100,000) for their first
+#   SPAWN_T decisions only (default 4), labelled and added like the others (student with expert share SHARE; round 0 the noisy expert),
 #   RESUME=SAVE/roundK.pt: continue after round K from its net, Adam state and SAVE/states.npz (saved by round K, the
 #   last round written there), flying round K+1 onwards on the same seeds an unbroken run would; the batch sampler is
 #   re-seeded from K, so the updates are not the unbroken run's draw for draw
@@ -35,6 +37,9 @@ BACK = int(os.environ.get("BACK", "8"))
 HREP = int(os.environ.get("HREP", "10"))
 WORKERS = int(os.environ.get("WORKERS", "2"))
 SAVE = os.environ.get("SAVE")
+SPAWN = int(os.environ.get("SPAWN", "0"))  # extra flights a round that fly (and label) only their first SPAWN_T decisions
+SPAWN_T = int(os.environ.get("SPAWN_T", "4"))
+SPAWN_START = int(os.environ.get("SPAWN_START", "100000"))  # their seeds: SPAWN_START + round * SPAWN ..
 CRIT = int(os.environ.get("CRIT", "0"))  # rows of each batch of 128 drawn from the critical states
 TIERW = float(os.environ.get("TIERW", "1"))  # weight of the critical rows' survival-set loss plus expected regret
 FAM = dp.FAM
@@ -43,7 +48,8 @@ FAM = dp.FAM
 def fly_chunk(args):
     """Flies `seeds` (student `sd`, or the noisy expert when `sd` is None); returns the windows,
     expert values, and per flight its seed, actions and outcome."""
-    seeds, sd, noise, share, rseed, label = args
+    seeds, sd, noise, share, rseed, label = args[:6]
+    tmax = args[6] if len(args) > 6 else 50  # decisions flown per flight (SPAWN flies only the first few)
     torch.set_num_threads(1)
     rng = np.random.default_rng(rseed)
     net = None
@@ -54,7 +60,7 @@ def fly_chunk(args):
         env = quadsim.AvoidEnv(dp.family(s))
         env.reset(int(s))
         win, succ, acts, x0, fatal = None, False, [], len(X), []
-        for t in range(50):
+        for t in range(tmax):
             z = dp.scan(env)
             win = np.repeat(z[None], dp.WIN, 0) if win is None else np.concatenate([win[1:], z[None]])
             v = np.asarray(env.expert_values(margin_m=dp.MARGIN, seen_frames=dp.SEEN), np.float32)
@@ -147,6 +153,11 @@ def main():
             for q in r:
                 q["x0"] += base
             X += x; Y += y; recs += r
+        n_spawn = 0
+        if SPAWN > 0:  # the first decisions of more flights: the vehicle starts at rest, a state each flight visits once
+            ss = list(range(SPAWN_START + rd * SPAWN, SPAWN_START + (rd + 1) * SPAWN))
+            for x, y, _ in pool.map(fly_chunk, [(c, sd, 0.2, dp.SHARE, 7919 + 1000 * rd + i, True, SPAWN_T) for i, c in enumerate(split(ss, WORKERS))]):
+                X += x; Y += y; n_spawn += len(x)
         tf = time.time()
         hs = {"failed": 0, "states_examined": 0, "relabelled": 0, "doomed": 0, "all_survive": 0, "own_action_survives": 0, "diverged": 0}
         if HINDSIGHT:
@@ -206,13 +217,14 @@ def main():
         if SAVE:
             with open(os.path.join(SAVE, f"val_round{rd}.json"), "w") as f:
                 json.dump([{k: q[k] for k in ("seed", "family", "success", "fatal")} for q in vrec], f)
-        print(json.dumps({"round": rd, "states": len(Xa), "critical_states": int(len(crit)), "train_flight_sr": dp.sr(recs)[0], "agree": round(float(agree), 3),
+        print(json.dumps({"round": rd, "states": len(Xa), "spawn_states": n_spawn, "critical_states": int(len(crit)), "train_flight_sr": dp.sr(recs)[0], "agree": round(float(agree), 3),
                           "val_sr": dp.sr(vrec), "val_failed": sum(not q["success"] for q in vrec),
+                          "val_failed_early": sum((not q["success"]) and any(q["fatal"][:4]) for q in vrec),
                           "val_failed_no_fatal_last5": sum((not q["success"]) and sum(q["fatal"][-5:]) == 0 for q in vrec),
                           "val_fatal_choices": sum(sum(q["fatal"]) for q in vrec), "val_decisions": sum(len(q["actions"]) for q in vrec),
                           "hindsight": hs, "fly_s": round(tf - t0, 1), "hind_s": round(th - tf, 1), "upd_s": round(tu - th, 1), "val_s": round(time.time() - tu, 1)}), flush=True)
 
 
 if __name__ == "__main__":
-    print(json.dumps({k: os.environ.get(k) for k in ("HINDSIGHT", "BACK", "HREP", "WORKERS", "MARGIN", "SHARE", "CRIT", "TIERW", "NET", "RESUME", "SEEN")}), flush=True)
+    print(json.dumps({k: os.environ.get(k) for k in ("HINDSIGHT", "BACK", "HREP", "WORKERS", "MARGIN", "SHARE", "CRIT", "TIERW", "NET", "RESUME", "SEEN", "SPAWN", "SPAWN_T")}), flush=True)
     main()
