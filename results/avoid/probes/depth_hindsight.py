@@ -46,15 +46,13 @@ FAM = dp.FAM
 
 
 def fly_chunk(args):
-    """Flies `seeds` (student `sd`, or the noisy expert when `sd` is None); returns the windows,
+    """Flies `seeds` (student `sd`: state dict, list of them, or a module; the noisy expert when `sd` is None); returns the windows,
     expert values, and per flight its seed, actions and outcome."""
     seeds, sd, noise, share, rseed, label = args[:6]
     tmax = args[6] if len(args) > 6 else 50  # decisions flown per flight (SPAWN flies only the first few)
     torch.set_num_threads(1)
     rng = np.random.default_rng(rseed)
-    net = None
-    if sd is not None:
-        net = dp.load_net(sd)
+    net = sd if isinstance(sd, torch.nn.Module) else (None if sd is None else dp.load_net(sd))  # a module (depth_safety.py) or state dict(s)
     X, Y, recs = [], [], []
     for s in seeds:
         env = quadsim.AvoidEnv(dp.family(s))

@@ -1,0 +1,78 @@
+# usage: PYTHONPATH=train NET=conv python results/avoid/probes/depth_safety.py fit INIT.pt STATES_NPZ UPDATES OUT.pt   (env LR, SEED, SURVW)
+#        PYTHONPATH=train NET=conv python results/avoid/probes/depth_safety.py fly OUT.pt LAMBDA START N [OUT.json]  (env WORKERS, SEEN)
+"""A separate survival head for the perfect-perception student (depth_policy.py's ConvNet): does
+an explicit per-action "is this fatal?" judgement, used at decision time, cut the fatal choices the
+policy head makes at near-ties? `fit` starts from a saved round (INIT: depth_hindsight.py's
+round<k>.pt), adds a head on the penultimate layer that predicts, per action, whether the
+expert's survival tier equals the best (sigmoid, binary cross-entropy, weight SURVW, default 1),
+and trains both heads and the body on STATES_NPZ (the policy head keeps the 0.02 set
+cross-entropy, critical weight 4). `fly` flies the argmax of log softmax(policy) + LAMBDA x log
+sigmoid(survival): LAMBDA 0 is the policy head alone, so one fitted net compares decision rules
+flight for flight on validation seeds (900,100..)."""
+import json, os, sys, time
+import multiprocessing as mp
+import numpy as np, torch
+sys.path.insert(0, os.path.dirname(__file__))
+import depth_hindsight as dh
+import depth_policy as dp
+from train.plan_imitate import set_cross_entropy
+
+
+class SafeNet(torch.nn.Module):
+    """The ConvNet body and policy head, plus a survival head on its hidden layer."""
+    def __init__(s):
+        super().__init__()
+        s.net = dp.ConvNet(); s.surv = torch.nn.Linear(dp.HID, 5); s.lam = 0.0
+    def heads(s, x):
+        h = s.net.c(x[..., :dp.BINS])
+        z = torch.relu(s.net.f[0](torch.cat([h.reshape(x.shape[0], -1), x.reshape(x.shape[0], -1)], -1)))
+        return s.net.f[2](z), s.surv(z)
+    def forward(s, x):
+        p, q = s.heads(x)
+        return torch.log_softmax(p, -1) + s.lam * torch.nn.functional.logsigmoid(q)
+
+
+def fit(init, states, updates, out):
+    seed, lr, w = int(os.environ.get("SEED", "1")), float(os.environ.get("LR", "3e-4")), float(os.environ.get("SURVW", "1"))
+    rng = np.random.default_rng(seed); torch.manual_seed(seed)
+    m = SafeNet(); m.net.load_state_dict(torch.load(init)["net"])
+    d = np.load(states); X = torch.from_numpy(d["X"]); Y = d["Y"]
+    ok = torch.from_numpy(Y >= Y.max(-1, keepdims=True) - 0.02)
+    fl = np.floor(Y); alive = torch.from_numpy((fl >= fl.max(-1, keepdims=True)).astype(np.float32))
+    opt = torch.optim.Adam(m.parameters(), lr=lr); t0 = time.time()
+    for u in range(updates):
+        i = torch.from_numpy(rng.integers(len(X), size=128))
+        p, q = m.heads(X[i])
+        lp, agree = set_cross_entropy(p, ok[i], 4.0)
+        ls = torch.nn.functional.binary_cross_entropy_with_logits(q, alive[i])
+        loss = lp + w * ls
+        opt.zero_grad(); loss.backward(); opt.step()
+    with torch.no_grad():
+        j = torch.from_numpy(rng.integers(len(X), size=20000)); p, q = m.heads(X[j])
+        crit = (alive[j].min(-1).values == 0)
+        acc = ((q > 0).float() == alive[j]).float()[crit].mean()
+    torch.save({"safe": m.state_dict(), "init": init, "updates": updates}, out)
+    print(json.dumps({"states": len(X), "updates": updates, "lr": lr, "survw": w, "policy_loss": round(float(lp.detach()), 4), "surv_loss": round(float(ls.detach()), 4),
+                      "agree_last_batch": round(float(agree), 3), "surv_acc_on_critical_states_sample": round(float(acc), 4), "s": round(time.time() - t0, 1)}), flush=True)
+
+
+def load(path, lam):
+    m = SafeNet(); m.load_state_dict(torch.load(path)["safe"]); m.lam = lam
+    return m.eval()
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(int(os.environ.get("THREADS", "1")))
+    if sys.argv[1] == "fit":
+        fit(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
+    else:
+        path, lam, start, n = sys.argv[2], float(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
+        w = int(os.environ.get("WORKERS", "1"))
+        with mp.get_context("fork").Pool(w) as pool:
+            parts = pool.map(dh.fly_chunk, [(c, load(path, lam), 0.0, 0.0, 0, False) for c in dh.split(list(range(start, start + n)), w)])
+        recs = sorted([{k: q[k] for k in ("seed", "family", "success", "fatal")} for _, _, r in parts for q in r], key=lambda q: q["seed"])
+        if len(sys.argv) > 6:
+            json.dump({"flights": recs}, open(sys.argv[6], "w"))
+        print(json.dumps({"net": path, "lambda": lam, "seeds": [start, start + n], "success_rate": dp.sr(recs)[0], "per_family": dp.sr(recs)[1],
+                          "failed": sum(not q["success"] for q in recs), "failed_early": sum((not q["success"]) and any(q["fatal"][:4]) for q in recs),
+                          "fatal_choices": sum(sum(q["fatal"]) for q in recs), "decisions": sum(len(q["fatal"]) for q in recs)}), flush=True)
