@@ -5,20 +5,13 @@ OUT.json gets {"flights": [...]} (seed, family, success, fatal choices by the ex
 flight: privileged, or visible-only with env SEEN), as `python -m train.report A B` reads.
 Several comma-separated nets fly as one ensemble (the mean of their action log-probabilities)."""
 import json, os, sys
-import multiprocessing as mp
-import numpy as np, torch
 sys.path.insert(0, os.path.dirname(__file__))
 import depth_hindsight as dh
 import depth_policy as dp
 
 if __name__ == "__main__":
     path, start, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-    sds = [torch.load(p)["net"] for p in path.split(",")]
-    sd = sds[0] if len(sds) == 1 else sds
-    w = int(os.environ.get("WORKERS", "1"))
-    with mp.get_context("fork").Pool(w) as pool:
-        parts = pool.map(dh.fly_chunk, [(c, sd, 0.0, 0.0, 0, False) for c in dh.split(list(range(start, start + n)), w)])
-    recs = sorted([q for _, _, r in parts for q in r], key=lambda q: q["seed"])
+    recs = dh.fly_greedy(dh.load_student(path), start, n, int(os.environ.get("WORKERS", "1")))
     if len(sys.argv) > 4:
         with open(sys.argv[4], "w") as f:
             json.dump({"flights": [{"seed": q["seed"], "family": q["family"], "success": q["success"], "fatal_choices": int(sum(q["fatal"]))} for q in recs]}, f)

@@ -126,6 +126,21 @@ def split(xs, n):
     return [xs[i::n] for i in range(n)]
 
 
+def load_student(paths):
+    """The `sd` fly_chunk takes from comma-separated round<k>.pt paths: one state dict, or a list
+    of them (an ensemble)."""
+    sds = [torch.load(p)["net"] for p in paths.split(",")]
+    return sds[0] if len(sds) == 1 else sds
+
+
+def fly_greedy(sd, start, n, workers, tmax=50):
+    """Flights start..start+n flown greedily by `sd` (fly_chunk's: state dict(s) or a module) in
+    `workers` processes, at most `tmax` decisions each; their records, by seed."""
+    with mp.get_context("fork").Pool(workers) as pool:
+        parts = pool.map(fly_chunk, [(c, sd, 0.0, 0.0, 0, False, tmax) for c in split(list(range(start, start + n)), workers)])
+    return sorted([q for _, _, r in parts for q in r], key=lambda q: q["seed"])
+
+
 def main():
     rounds, per_round, updates, val_n = (int(a) for a in sys.argv[1:5])
     rng = np.random.default_rng(1); torch.manual_seed(1)

@@ -53,9 +53,12 @@ class ConvNet(torch.nn.Module):
         super().__init__()
         s.c = torch.nn.Sequential(*bearing_convs(WIN, ch))
         s.f = torch.nn.Sequential(torch.nn.Linear(ch * (BINS // 2) + FEAT * WIN, HID), torch.nn.ReLU(), torch.nn.Linear(HID, 5))
-    def forward(s, x):
+    def hidden(s, x):
+        """The head's hidden layer (depth_safety.py puts a second head on it)."""
         h = s.c(x[..., :BINS])
-        return s.f(torch.cat([h.reshape(x.shape[0], -1), x.reshape(x.shape[0], -1)], -1))
+        return s.f[1](s.f[0](torch.cat([h.reshape(x.shape[0], -1), x.reshape(x.shape[0], -1)], -1)))
+    def forward(s, x):
+        return s.f[2](s.hidden(x))
 
 class FrameConvNet(torch.nn.Module):
     """NET=frameconv: the shipped pipeline's shape on perfect perception. Each frame alone through

@@ -10,7 +10,6 @@ cross-entropy, critical weight 4). `fly` flies the argmax of log softmax(policy)
 sigmoid(survival): LAMBDA 0 is the policy head alone, so one fitted net compares decision rules
 flight for flight on validation seeds (900,100..)."""
 import json, os, sys, time
-import multiprocessing as mp
 import numpy as np, torch
 sys.path.insert(0, os.path.dirname(__file__))
 import depth_hindsight as dh
@@ -24,8 +23,7 @@ class SafeNet(torch.nn.Module):
         super().__init__()
         s.net = dp.ConvNet(); s.surv = torch.nn.Linear(dp.HID, 5); s.lam = 0.0
     def heads(s, x):
-        h = s.net.c(x[..., :dp.BINS])
-        z = torch.relu(s.net.f[0](torch.cat([h.reshape(x.shape[0], -1), x.reshape(x.shape[0], -1)], -1)))
+        z = s.net.hidden(x)
         return s.net.f[2](z), s.surv(z)
     def forward(s, x):
         p, q = s.heads(x)
@@ -67,10 +65,7 @@ if __name__ == "__main__":
         fit(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
     else:
         path, lam, start, n = sys.argv[2], float(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
-        w = int(os.environ.get("WORKERS", "1"))
-        with mp.get_context("fork").Pool(w) as pool:
-            parts = pool.map(dh.fly_chunk, [(c, load(path, lam), 0.0, 0.0, 0, False) for c in dh.split(list(range(start, start + n)), w)])
-        recs = sorted([{k: q[k] for k in ("seed", "family", "success", "fatal")} for _, _, r in parts for q in r], key=lambda q: q["seed"])
+        recs = [{k: q[k] for k in ("seed", "family", "success", "fatal")} for q in dh.fly_greedy(load(path, lam), start, n, int(os.environ.get("WORKERS", "1")))]
         if len(sys.argv) > 6:
             json.dump({"flights": recs}, open(sys.argv[6], "w"))
         print(json.dumps({"net": path, "lambda": lam, "seeds": [start, start + n], "success_rate": dp.sr(recs)[0], "per_family": dp.sr(recs)[1],
