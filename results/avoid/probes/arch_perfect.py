@@ -1,0 +1,102 @@
+# usage: PYTHONPATH=train NET=conv python results/avoid/probes/arch_perfect.py fit ARCH STATES_NPZ UPDATES OUT.pt   (env LR, SEED, SURVW, THREADS)
+#        PYTHONPATH=train NET=conv python results/avoid/probes/arch_perfect.py fly OUT.pt START N [OUT.json]          (env WORKERS)
+"""Is Table 3's decision network, not perception, what holds the camera policy at ~0.93? The
+shipped D3RQN (`make_avoid_net("d3rqn")`: 3 FC of 1024, LSTM 1024, dueling head) is given PERFECT
+features: each frame's 32-bin eye-level depth scan (depth_policy.scan, in [0, 1] like the encoder's
+sigmoid features), every bin repeated 8 times to fill the 256 inputs. ARCH=d3rqn fits it from a fresh
+net on a fixed set of labelled windows (STATES_NPZ: depth_hindsight.py's states.npz), with the same
+0.02 set cross-entropy (critical weight 4) the depth students use, plus SURVW x avoid-imitate's
+survival loss; the LSTM runs the 5-frame window from a zero state and only the last step is scored
+(ALLSTEPS=1: every frame against its own state's labels, as avoid-imitate fits the camera D3RQN). ARCH=conv fits depth_policy's ConvNet (NET=conv) on the same windows, the same way, so
+the two differ only in the network. `fly` flies the fitted net greedily on flights START.. (the
+validation seeds are 900,100..)."""
+import json, os, sys, time
+import numpy as np, torch
+sys.path.insert(0, os.path.dirname(__file__))
+import depth_hindsight as dh
+import depth_policy as dp
+from train.avoid_imitate import survival_loss
+from train.networks import make_avoid_net
+from train.plan_imitate import set_cross_entropy
+
+REP = 256 // dp.BINS  # each scan bin fills this many of the D3RQN's 256 feature inputs
+
+
+class ScanD3rqn(torch.nn.Module):
+    """Table 3's D3RQN on perfect features: windows [B, 5, 32] of scans -> Q [B, 5] at the last frame."""
+    def __init__(s):
+        super().__init__()
+        s.q = make_avoid_net("d3rqn")
+    def forward(s, x):
+        return s.q(x[..., :dp.BINS].repeat_interleave(REP, dim=-1))
+
+
+def step_index(X):
+    """[N, 5] indices of the state whose labels belong to each frame of each window: the state
+    itself for the last frame, its predecessors in the same flight before it, and the flight's
+    first state for the frames a window pads with its first scan (a state follows its
+    predecessor when its window is the predecessor's shifted by one frame)."""
+    linked = np.zeros(len(X), bool)
+    linked[1:] = (X[1:, :-1] == X[:-1, 1:]).all(axis=(1, 2))
+    pos = np.zeros(len(X), np.int64)  # decisions since the flight's first state, capped at WIN - 1
+    for i in range(1, len(X)):
+        pos[i] = min(pos[i - 1] + 1, dp.WIN - 1) if linked[i] else 0
+    back = np.arange(dp.WIN - 1, -1, -1)[None, :]  # frames before the last
+    return np.arange(len(X))[:, None] - np.minimum(back, pos[:, None])
+
+
+def build(arch):
+    return ScanD3rqn() if arch == "d3rqn" else dp.ConvNet()
+
+
+def fit(arch, states, updates, out):
+    seed, lr, w = int(os.environ.get("SEED", "1")), float(os.environ.get("LR", "3e-4")), float(os.environ.get("SURVW", "0"))
+    rng = np.random.default_rng(seed); torch.manual_seed(seed)
+    m = build(arch)
+    d = np.load(states); X = torch.from_numpy(d["X"]); Y = d["Y"]
+    ok = torch.from_numpy(Y >= Y.max(-1, keepdims=True) - 0.02)
+    fl = np.floor(Y); alive = torch.from_numpy(fl >= fl.max(-1, keepdims=True))
+    steps = os.environ.get("ALLSTEPS") == "1" and arch == "d3rqn"  # score every frame of the window, as avoid-imitate does
+    J = torch.from_numpy(step_index(d["X"])) if steps else None
+    opt = torch.optim.Adam(m.parameters(), lr=lr); t0 = time.time(); ema = None
+    for u in range(updates):
+        i = torch.from_numpy(rng.integers(len(X), size=128))
+        if steps:
+            q, _ = m.q.q_steps(X[i][..., :dp.BINS].repeat_interleave(REP, dim=-1))
+            i = J[i]
+        else:
+            q = m(X[i])
+        loss, agree = set_cross_entropy(q, ok[i], 4.0)
+        if w:
+            loss = loss + w * survival_loss(q, alive[i])
+        opt.zero_grad(); loss.backward()
+        torch.nn.utils.clip_grad_norm_(m.parameters(), 10.0)
+        opt.step()
+        ema = float(agree) if ema is None else 0.99 * ema + 0.01 * float(agree)
+        if (u + 1) % 500 == 0:
+            print(json.dumps({"update": u + 1, "agree_ema": round(ema, 4), "loss": round(float(loss.detach()), 4), "s": round(time.time() - t0, 1)}), flush=True)
+            torch.save({"net": m.state_dict(), "arch": arch, "updates": u + 1, "states": states}, out)
+    torch.save({"net": m.state_dict(), "arch": arch, "updates": updates, "states": states}, out)
+    print(json.dumps({"arch": arch, "states": len(X), "updates": updates, "lr": lr, "survw": w, "all_steps": steps, "params": sum(p.numel() for p in m.parameters()),
+                      "agree_ema": round(ema, 4), "s": round(time.time() - t0, 1)}), flush=True)
+
+
+def load(path):
+    ck = torch.load(path)
+    m = build(ck["arch"]); m.load_state_dict(ck["net"])
+    return m.eval()
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(int(os.environ.get("THREADS", "1")))
+    if sys.argv[1] == "fit":
+        fit(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
+    else:
+        path, start, n = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+        t0 = time.time()
+        recs = [{k: q[k] for k in ("seed", "family", "success", "fatal")} for q in dh.fly_greedy(load(path), start, n, int(os.environ.get("WORKERS", "1")))]
+        if len(sys.argv) > 5:
+            json.dump({"flights": recs}, open(sys.argv[5], "w"))
+        print(json.dumps({"net": path, "seeds": [start, start + n], "success_rate": dp.sr(recs)[0], "per_family": dp.sr(recs)[1],
+                          "failed": sum(not q["success"] for q in recs), "failed_early": sum((not q["success"]) and any(q["fatal"][:4]) for q in recs),
+                          "fatal_choices": sum(sum(q["fatal"]) for q in recs), "decisions": sum(len(q["fatal"]) for q in recs), "s": round(time.time() - t0, 1)}), flush=True)
