@@ -93,10 +93,4 @@ if __name__ == "__main__":
         fit(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
     else:
         path, start, n = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
-        t0 = time.time()
-        recs = [{k: q[k] for k in ("seed", "family", "success", "fatal")} for q in dh.fly_greedy(load(path), start, n, int(os.environ.get("WORKERS", "1")))]
-        if len(sys.argv) > 5:
-            json.dump({"flights": recs}, open(sys.argv[5], "w"))
-        print(json.dumps({"net": path, "seeds": [start, start + n], "success_rate": dp.sr(recs)[0], "per_family": dp.sr(recs)[1],
-                          "failed": sum(not q["success"] for q in recs), "failed_early": sum((not q["success"]) and any(q["fatal"][:4]) for q in recs),
-                          "fatal_choices": sum(sum(q["fatal"]) for q in recs), "decisions": sum(len(q["fatal"]) for q in recs), "s": round(time.time() - t0, 1)}), flush=True)
+        print(json.dumps(dh.fly_summary(load(path), start, n, int(os.environ.get("WORKERS", "1")), sys.argv[5] if len(sys.argv) > 5 else None, net=path)), flush=True)

@@ -141,6 +141,19 @@ def fly_greedy(sd, start, n, workers, tmax=50):
     return sorted([q for _, _, r in parts for q in r], key=lambda q: q["seed"])
 
 
+def fly_summary(sd, start, n, workers, out=None, **tags):
+    """fly_greedy's flights as one JSON-able summary (`tags` first: which net, which rule), their
+    per-flight records written to `out` (`{"flights": [...]}`) when given."""
+    t0 = time.time()
+    recs = [{k: q[k] for k in ("seed", "family", "success", "fatal")} for q in fly_greedy(sd, start, n, workers)]
+    if out:
+        with open(out, "w") as f:
+            json.dump({"flights": recs}, f)
+    return {**tags, "seeds": [start, start + n], "success_rate": dp.sr(recs)[0], "per_family": dp.sr(recs)[1],
+            "failed": sum(not q["success"] for q in recs), "failed_early": sum((not q["success"]) and any(q["fatal"][:4]) for q in recs),
+            "fatal_choices": sum(sum(q["fatal"]) for q in recs), "decisions": sum(len(q["fatal"]) for q in recs), "s": round(time.time() - t0, 1)}
+
+
 def main():
     rounds, per_round, updates, val_n = (int(a) for a in sys.argv[1:5])
     rng = np.random.default_rng(1); torch.manual_seed(1)

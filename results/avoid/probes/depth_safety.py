@@ -65,9 +65,5 @@ if __name__ == "__main__":
         fit(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
     else:
         path, lam, start, n = sys.argv[2], float(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
-        recs = [{k: q[k] for k in ("seed", "family", "success", "fatal")} for q in dh.fly_greedy(load(path, lam), start, n, int(os.environ.get("WORKERS", "1")))]
-        if len(sys.argv) > 6:
-            json.dump({"flights": recs}, open(sys.argv[6], "w"))
-        print(json.dumps({"net": path, "lambda": lam, "seeds": [start, start + n], "success_rate": dp.sr(recs)[0], "per_family": dp.sr(recs)[1],
-                          "failed": sum(not q["success"] for q in recs), "failed_early": sum((not q["success"]) and any(q["fatal"][:4]) for q in recs),
-                          "fatal_choices": sum(sum(q["fatal"]) for q in recs), "decisions": sum(len(q["fatal"]) for q in recs)}), flush=True)
+        print(json.dumps(dh.fly_summary(load(path, lam), start, n, int(os.environ.get("WORKERS", "1")), sys.argv[6] if len(sys.argv) > 6 else None,
+                                        net=path, **{"lambda": lam})), flush=True)
