@@ -87,10 +87,10 @@ def load(path):
     return m.eval()
 
 
+def fly(argv):
+    path, start, n = argv[0], int(argv[1]), int(argv[2])
+    print(json.dumps(dh.fly_summary(load(path), start, n, int(os.environ.get("WORKERS", "1")), argv[3] if len(argv) > 3 else None, net=path)), flush=True)
+
+
 if __name__ == "__main__":
-    torch.set_num_threads(int(os.environ.get("THREADS", "1")))
-    if sys.argv[1] == "fit":
-        fit(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
-    else:
-        path, start, n = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
-        print(json.dumps(dh.fly_summary(load(path), start, n, int(os.environ.get("WORKERS", "1")), sys.argv[5] if len(sys.argv) > 5 else None, net=path)), flush=True)
+    dh.fit_or_fly(lambda a: fit(a[0], a[1], int(a[2]), a[3]), fly)

@@ -154,6 +154,13 @@ def fly_summary(sd, start, n, workers, out=None, **tags):
             "fatal_choices": sum(sum(q["fatal"]) for q in recs), "decisions": sum(len(q["fatal"]) for q in recs), "s": round(time.time() - t0, 1)}
 
 
+def fit_or_fly(fit, fly):
+    """The `fit ...` / `fly ...` command line of the two-mode probes (depth_safety, arch_perfect):
+    torch threads from env THREADS (default 1), then `fit(argv)` or `fly(argv)` on the rest."""
+    torch.set_num_threads(int(os.environ.get("THREADS", "1")))
+    (fit if sys.argv[1] == "fit" else fly)(sys.argv[2:])
+
+
 def main():
     rounds, per_round, updates, val_n = (int(a) for a in sys.argv[1:5])
     rng = np.random.default_rng(1); torch.manual_seed(1)

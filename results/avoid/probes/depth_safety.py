@@ -59,11 +59,11 @@ def load(path, lam):
     return m.eval()
 
 
+def fly(argv):
+    path, lam, start, n = argv[0], float(argv[1]), int(argv[2]), int(argv[3])
+    print(json.dumps(dh.fly_summary(load(path, lam), start, n, int(os.environ.get("WORKERS", "1")), argv[4] if len(argv) > 4 else None,
+                                    net=path, **{"lambda": lam})), flush=True)
+
+
 if __name__ == "__main__":
-    torch.set_num_threads(int(os.environ.get("THREADS", "1")))
-    if sys.argv[1] == "fit":
-        fit(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
-    else:
-        path, lam, start, n = sys.argv[2], float(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
-        print(json.dumps(dh.fly_summary(load(path, lam), start, n, int(os.environ.get("WORKERS", "1")), sys.argv[6] if len(sys.argv) > 6 else None,
-                                        net=path, **{"lambda": lam})), flush=True)
+    dh.fit_or_fly(lambda a: fit(a[0], a[1], int(a[2]), a[3]), fly)
