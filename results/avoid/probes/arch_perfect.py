@@ -27,8 +27,10 @@ class ScanD3rqn(torch.nn.Module):
     def __init__(s):
         super().__init__()
         s.q = make_avoid_net("d3rqn")
+    def features(s, x):
+        return x[..., :dp.BINS].repeat_interleave(REP, dim=-1)
     def forward(s, x):
-        return s.q(x[..., :dp.BINS].repeat_interleave(REP, dim=-1))
+        return s.q(s.features(x))
 
 
 def step_index(X):
@@ -62,7 +64,7 @@ def fit(arch, states, updates, out):
     for u in range(updates):
         i = torch.from_numpy(rng.integers(len(X), size=128))
         if steps:
-            q, _ = m.q.q_steps(X[i][..., :dp.BINS].repeat_interleave(REP, dim=-1))
+            q, _ = m.q.q_steps(m.features(X[i]))
             i = J[i]
         else:
             q = m(X[i])
