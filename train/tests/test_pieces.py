@@ -237,6 +237,19 @@ def test_paired_outcomes_count_discordant_flights_by_seed_and_give_mcnemars_exac
         paired_outcomes(a, [{"seed": 99, "success": True}])
 
 
+def test_paired_outcomes_refuse_a_seed_flown_in_two_families_because_it_is_two_worlds():
+    from train.report import paired_outcomes
+
+    fam = ("forest", "dense", "urban")
+    a = [{"seed": s, "family": fam[(s - 900_100) % 3], "success": True} for s in range(900_100, 900_106)]  # eval-avoid's rule
+    same = [{"seed": s, "family": fam[(s - 900_100) % 3], "success": s % 2 == 0} for s in range(900_100, 900_106)]
+    probe = [{"seed": s, "family": fam[s % 3], "success": True} for s in range(900_100, 900_106)]  # the depth probes' rule
+    assert paired_outcomes(a, same)["only_a"] == 3
+    assert paired_outcomes(a, [{"seed": s, "success": False} for s in range(900_100, 900_106)])["only_a"] == 6  # no family: by seed
+    with pytest.raises(ValueError, match=r"6 of the 6 shared seeds are different worlds \(seed 900100: family 'forest'"):
+        paired_outcomes(a, probe)
+
+
 def test_table_9_training_time_adds_the_data_runs_hours_only_where_a_fit_used_another_runs_flights():
     from train.report import table_9
 

@@ -130,7 +130,8 @@ def learning_curve_png(curves: dict[str, Path], out: Path, title: str, smooth: i
 
 def paired_outcomes(a: Sequence[dict], b: Sequence[dict]) -> dict:
     """Two evaluations of the same scenarios compared flight by flight (``flights`` of
-    eval-avoid's results.json, matched by seed): how many both, neither, only ``a`` and only
+    eval-avoid's results.json, matched by seed; refused where both name a different family for a
+    seed, i.e. a different world): how many both, neither, only ``a`` and only
     ``b`` succeed, and McNemar's exact two-sided p on the discordant pairs. At 150 flights two
     rates 0.05 apart are often noise; the discordant pairs say whether they are."""
     from math import comb
@@ -140,6 +141,16 @@ def paired_outcomes(a: Sequence[dict], b: Sequence[dict]) -> dict:
     seeds = sorted(set(sa) & set(sb))
     if not seeds:
         raise ValueError("the two evaluations share no scenario seed: evaluate both on the same --seed-start and --episodes")
+    # A world is (family, seed): eval-avoid gives flight k the family k % 3 counted from --seed-start, the
+    # depth probes s % 3, so one seed can be two worlds (sessions 28-31 paired such files by seed alone).
+    fa = {int(f["seed"]): f["family"] for f in a if "family" in f}
+    fb = {int(f["seed"]): f["family"] for f in b if "family" in f}
+    differ = [s for s in seeds if s in fa and s in fb and fa[s] != fb[s]]
+    if differ:
+        s0 = differ[0]
+        raise ValueError(f"{len(differ)} of the {len(seeds)} shared seeds are different worlds (seed {s0}: family {fa[s0]!r} "
+                         f"in one, {fb[s0]!r} in the other): fly both with the same family per seed (eval-avoid's "
+                         "--seed-start and --families order)")
     both = sum(sa[s] and sb[s] for s in seeds)
     only_a = sum(sa[s] and not sb[s] for s in seeds)
     only_b = sum(sb[s] and not sa[s] for s in seeds)
