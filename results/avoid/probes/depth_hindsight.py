@@ -69,16 +69,20 @@ def fly_chunk(args):
             else:
                 with torch.no_grad():
                     a = int(net(torch.from_numpy(win[None].astype(np.float32))).argmax())
-            fatal.append(int(np.floor(v[a]) < np.floor(v).max()))
-            acts.append(a)
-            _, _, term, trunc, _ = env.step(a)
-            if term:
-                break
-            if trunc:
-                succ = True
+            _, end, succ = record_step(env, v, a, fatal, acts)
+            if end:
                 break
         recs.append({"seed": int(s), "family": dp.family(s), "success": succ, "actions": acts, "x0": x0, "fatal": fatal})
     return X, Y, recs
+
+
+def record_step(env, v, a, fatal, acts):
+    """Decision `a` of a flight: marks it fatal or not under the expert's survival tiers `v` (fewer whole
+    model steps survived than the best action), records it, and steps `env`. Returns (frame, ended, succeeded)."""
+    fatal.append(int(np.floor(v[a]) < np.floor(v).max()))
+    acts.append(a)
+    frame, _, term, trunc, _ = env.step(a)
+    return frame, bool(term or trunc), bool(trunc and not term)
 
 
 def survives(env, seed, prefix, b):

@@ -168,12 +168,8 @@ def fly_chunk(args):
             with torch.no_grad():
                 a = int(head.q(win[None]).argmax())
             v = np.asarray(env.expert_values(margin_m=dp.MARGIN), np.float32)
-            fatal.append(int(np.floor(v[a]) < np.floor(v).max())); acts.append(a)
-            frame, _, term, trunc, _ = env.step(a)
-            if term:
-                break
-            if trunc:
-                succ = True
+            frame, end, succ = dh.record_step(env, v, a, fatal, acts)
+            if end:
                 break
         recs.append({"seed": int(s), "family": dp.family(s), "success": succ, "fatal": fatal, "actions": acts})
     return recs
