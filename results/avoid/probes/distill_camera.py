@@ -5,8 +5,8 @@
 """Perception distilled into the camera encoder: the policy is fitted on perfect features, and the
 encoder's FC is refitted to produce those features from the camera image.
 
-Session 32 found that Table 3's D3RQN, fitted on the per-frame features of a frozen depth-scan
-convolution trunk (arch_perfect.py ARCH=d3rqn_frame, HEAD.pt), flies as a perfect-perception policy.
+Session 32: Table 3's D3RQN, fitted on the per-frame features of a frozen depth-scan convolution trunk
+(arch_perfect.py ARCH=d3rqn_frame, HEAD.pt), flies 0.978 on the 600 validation flights with perfect perception.
 Those features are 256 sigmoid values per frame, the encoder's output shape. So the camera pipeline
 can be: image -> the shipped encoder's convolutions (Table 2, frozen) -> its FC 10,240 -> 256 + sigmoid,
 refitted so its output matches the trunk's features of the frame's true eye-level depth scan
