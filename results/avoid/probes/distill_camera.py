@@ -1,5 +1,5 @@
 # usage: PYTHONPATH=train python results/avoid/probes/distill_camera.py collect POLICY.pt START N OUT.npz   (env WORKERS, NOISE, CAMERA=ENC.pt, TAIL=K)
-#        PYTHONPATH=train python results/avoid/probes/distill_camera.py fit DATA.npz[,DATA2.npz] HEAD.pt STEPS OUT.pt   (env LR, HOLD, THREADS, INIT=ENC.pt, KL=w)
+#        PYTHONPATH=train python results/avoid/probes/distill_camera.py fit DATA.npz[,DATA2.npz] HEAD.pt STEPS OUT.pt   (env LR, HOLD, THREADS, BATCH, INIT=ENC.pt, KL=w; the collections' TAIL)
 #        PYTHONPATH=train python results/avoid/probes/distill_camera.py fly ENC.pt HEAD.pt START N [OUT.json] (env WORKERS)
 #        PYTHONPATH=train python results/avoid/probes/distill_camera.py checkpoints ENC.pt HEAD.pt OUT_DIR   (train checkpoints for `python -m train export`)
 """Perception distilled into the camera encoder: the policy is fitted on perfect features, and the
@@ -188,7 +188,7 @@ def fit(argv):
     best = {"step": 0, **score()}
     print(json.dumps(best), flush=True)
     torch.save({**state(), "data": data, "head": head_path, **best}, out)  # the start, kept unless a later step scores better
-    kl = float(os.environ.get("KL", "0"))  # weight of the decision term; then batches are 64 windows, not 256 rows
+    kl = float(os.environ.get("KL", "0"))  # weight of the decision term; then a batch is BATCH // 4 windows of 5 frames (64 with TAIL 0, as in session 32)
     for p in head.parameters():
         p.requires_grad_(False)
     for u in range(steps):
