@@ -303,3 +303,10 @@ def test_survival_loss_falls_only_on_states_with_an_action_that_dies_before_the_
     want = (0.0 - torch.log(p[1, [0, 2, 4]].sum())) / 2
     assert torch.allclose(survival_loss(q, torch.from_numpy(surv)), want)
     assert float(survival_loss(q[:1], torch.from_numpy(surv[:1]))) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_training_hours_is_none_for_a_card_without_wall_time_because_eval_avoid_must_not_crash_after_its_flights():
+    from train.eval_avoid import training_hours
+    assert training_hours({"wall_s": None}) is None
+    assert training_hours({}) is None and training_hours(None) is None
+    assert training_hours({"wall_s": 7200.0}) == 2.0

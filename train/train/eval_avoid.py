@@ -241,6 +241,15 @@ def score_flights(flights: list[dict], families: Sequence[str]) -> dict:
     return {"per_family": per, "success_rate": float(np.mean(rates)), "success_rate_pooled": pooled}
 
 
+def training_hours(ckpt: dict | None) -> float | None:
+    """Wall hours of the policy's training from its checkpoint or card; None where it names none.
+
+    Why: a card written from a checkpoint without a wall time holds ``"wall_s": null``; eval-avoid
+    used to divide it after flying every flight and lost the whole run (session 33, 2,000 flights)."""
+    wall = (ckpt or {}).get("wall_s")
+    return None if wall is None else float(wall) / 3600.0
+
+
 def evaluate(cfg: EvalAvoidConfig) -> dict:
     seed_everything(cfg.seed, cfg.threads)
     families = _families(cfg)
@@ -282,7 +291,7 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         "per_family": score["per_family"],
         "execution_hz": (decisions / decide_s) if encoder is not None and decide_s > 0 else None,
         "decision_ms": 1000.0 * decide_s / max(decisions, 1) if encoder is not None else None,
-        "training_h": (ckpt.get("wall_s", 0.0) / 3600.0) if ckpt else None,
+        "training_h": training_hours(ckpt),
         # fitted on another run's flights (--expert-data): that run's wall hours (its flying and its own updates)
         "data_h": ((ckpt.get("data_from") or {}).get("wall_s") or 0.0) / 3600.0 if ckpt and ckpt.get("data_from") else None,
         "checkpoint": str(cfg.checkpoint) if cfg.checkpoint else None,
