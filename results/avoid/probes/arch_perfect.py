@@ -1,4 +1,4 @@
-# usage: PYTHONPATH=train NET=conv python results/avoid/probes/arch_perfect.py fit ARCH STATES_NPZ UPDATES OUT.pt   (env LR, SEED, SURVW, THREADS, ALLSTEPS, TRUNK)
+# usage: PYTHONPATH=train NET=conv python results/avoid/probes/arch_perfect.py fit ARCH STATES_NPZ[,MORE.npz] UPDATES OUT.pt   (env LR, SEED, SURVW, THREADS, ALLSTEPS, TRUNK, INIT)
 #        PYTHONPATH=train NET=conv python results/avoid/probes/arch_perfect.py fly OUT.pt START N [OUT.json]          (env WORKERS)
 """Is Table 3's decision network, not perception, what holds the camera policy at ~0.93? The
 shipped D3RQN (`make_avoid_net("d3rqn")`: 3 FC of 1024, LSTM 1024, dueling head) is given PERFECT
@@ -100,18 +100,26 @@ def fit(arch, states, updates, out):
     seed, lr, w = int(os.environ.get("SEED", "1")), float(os.environ.get("LR", "3e-4")), float(os.environ.get("SURVW", "0"))
     rng = np.random.default_rng(seed); torch.manual_seed(seed)
     m = build(arch)
-    if hasattr(m, "trunk"):  # start from the fitted frameconv's trunk (TRUNK=its checkpoint), kept frozen
+    if hasattr(m, "trunk") and not os.environ.get("INIT"):  # start from the fitted frameconv's trunk (TRUNK=its checkpoint), kept frozen
         if not os.environ.get("TRUNK"):
             raise SystemExit(f"ARCH {arch}: set TRUNK to a fitted `fit frameconv` checkpoint")
         ck = torch.load(os.environ["TRUNK"])
         if ck.get("arch") != "frameconv":
             raise SystemExit(f"TRUNK {os.environ['TRUNK']}: arch {ck.get('arch')!r}, need a frameconv checkpoint")
         m.trunk.c.load_state_dict({k[2:]: v for k, v in ck["net"].items() if k.startswith("c.")})
-    d = np.load(states); X = torch.from_numpy(d["X"]); Y = d["Y"]
+    if os.environ.get("INIT"):  # continue a fitted net of the same arch (head_dagger.py's rounds), trunk included
+        ck = torch.load(os.environ["INIT"])
+        if ck.get("arch") != arch:
+            raise SystemExit(f"INIT {os.environ['INIT']}: arch {ck.get('arch')!r}, need {arch!r}")
+        m.load_state_dict(ck["net"])
+        os.environ.setdefault("TRUNK", str(ck.get("trunk")))  # recorded in the new checkpoint, as fitted from
+    parts = [np.load(p) for p in states.split(",")]  # several files (arm B + head_dagger rounds) are one set
+    Xn = np.concatenate([p["X"] for p in parts]); Y = np.concatenate([p["Y"] for p in parts])
+    X = torch.from_numpy(Xn)
     ok = torch.from_numpy(Y >= Y.max(-1, keepdims=True) - 0.02)
     fl = np.floor(Y); alive = torch.from_numpy(fl >= fl.max(-1, keepdims=True))
     steps = os.environ.get("ALLSTEPS") == "1" and hasattr(m, "q")  # score every frame of the window, as avoid-imitate does
-    J = torch.from_numpy(step_index(d["X"])) if steps else None
+    J = torch.from_numpy(step_index(Xn)) if steps else None
     opt = torch.optim.Adam([p for p in m.parameters() if p.requires_grad], lr=lr); t0 = time.time(); ema = None
     for u in range(updates):
         i = torch.from_numpy(rng.integers(len(X), size=128))
