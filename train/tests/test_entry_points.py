@@ -270,6 +270,38 @@ def test_eval_avoid_onnx_flies_the_exported_files_like_the_torch_checkpoint(work
         eval_avoid.main([*base, "--onnx", str(out), "--checkpoint", str(avoid_ckpt)])
 
 
+def test_eval_avoid_cut_off_resumes_from_its_partial_file_and_matches_the_unbroken_run(work, monkeypatch):
+    """Session 33 lost 2,000 flights (72 min) to a crash after the last one: flights now land in
+    flights.partial.jsonl as they are flown, and the same command continues from it."""
+    base = ["--env-id", "FakeQuadAvoid-v0", "--policy", "random", "--episodes", "12", "--seed-start", "1000000"]
+    assert eval_avoid.main([*base, "--seed", "3", "--out", str(work / "resume-whole")]) == 0
+    whole = json.loads((work / "resume-whole" / "results.json").read_text())
+    assert not (work / "resume-whole" / eval_avoid.PARTIAL).exists()
+    out = work / "resume-cut"
+
+    def crash(*a, **k):
+        raise RuntimeError("cut off after the last flight")
+    with monkeypatch.context() as m:
+        m.setattr(eval_avoid, "score_flights", crash)
+        with pytest.raises(RuntimeError):
+            eval_avoid.main([*base, "--seed", "3", "--out", str(out)])
+    lines = (out / eval_avoid.PARTIAL).read_text().splitlines()
+    assert len(lines) == 1 + 12
+    (out / eval_avoid.PARTIAL).write_text("\n".join(lines[:6]) + '\n{"k": 7, "fli')  # 5 flights and a torn line
+    flown = []
+    real = eval_avoid.fly_one
+    monkeypatch.setattr(eval_avoid, "fly_one", lambda env, seed, *a: flown.append(seed) or real(env, seed, *a))
+    assert eval_avoid.main([*base, "--seed", "3", "--out", str(out)]) == 0
+    assert len(flown) == 12 - 5 and not (out / eval_avoid.PARTIAL).exists()
+    resumed = json.loads((out / "results.json").read_text())
+    assert resumed["flights"] == whole["flights"] and resumed["success_rate"] == whole["success_rate"]
+    # a partial file of another run (here the random baseline's seed) is not this run's flights
+    (out / eval_avoid.PARTIAL).write_text("\n".join(lines) + "\n")
+    flown.clear()
+    assert eval_avoid.main([*base, "--seed", "4", "--out", str(out)]) == 0
+    assert len(flown) == 12
+
+
 @pytest.mark.parametrize("policy", ["straight", "random"])
 def test_eval_avoid_baselines(policy, work):
     argv = ["--env-id", "FakeQuadAvoid-v0", "--policy", policy, "--episodes", "3", "--seed-start", "1000000", "--out", str(work / policy)]

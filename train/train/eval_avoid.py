@@ -7,6 +7,9 @@ a collision. The success rate is the mean of the per-family rates, as in the pap
 ``table.md`` (Table 9 with the paper's rows), ``results.json`` (with one line per flight, for
 paired comparisons such as eval-avoid vs the SITL on the same seeds) and ``learning_curve.png`` (Fig. 13)
 into ``--out``; ``--json`` prints ``{"success_rate": ..., "episodes": ...}`` as the last line.
+While flying, each flight is appended to ``--out/flights.partial.jsonl`` as it lands, so a run cut
+off (a crash, the session's end) continues where it stopped when started again with the same
+arguments (``--no-resume`` flies everything again).
 """
 
 from __future__ import annotations
@@ -67,6 +70,9 @@ class EvalAvoidConfig:
     their outcomes do not depend on it. The batch-1 encoder in onnxruntime is no faster at 2 threads than at 1
     on a 2-core machine, so --workers 2 --threads 1 flies ~2x the flights per hour there; the decision times
     are then measured with both workers busy"""
+    resume: bool = True
+    """continue a run that was cut off in the same --out: flights already in its flights.partial.jsonl (written as
+    they land, for the same policy, seeds and families) are not flown again; the result is the unbroken run's"""
 
 
 class OnnxAvoid:
@@ -250,6 +256,41 @@ def training_hours(ckpt: dict | None) -> float | None:
     return None if wall is None else float(wall) / 3600.0
 
 
+PARTIAL = "flights.partial.jsonl"
+"""In --out while eval-avoid flies: a header line (what is flown), then one line per flight as it lands."""
+
+
+def _partial_header(cfg: EvalAvoidConfig, seed_start: int, families: Sequence[str]) -> dict:
+    """What decides a flight's outcome: a partial file from another policy, seed range or family
+    cycle is not this run's and is started afresh."""
+    return {"policy": cfg.policy, "checkpoint": str(cfg.checkpoint) if cfg.checkpoint else None,
+            "onnx": str(Path(cfg.onnx).resolve()) if cfg.onnx else None, "seed_start": seed_start,
+            "families": list(families), "env_id": cfg.env_id, "seed": cfg.seed}
+
+
+def _resume_partial(path: Path, header: dict) -> dict[int, tuple[int, dict, float]]:
+    """The flights a cut-off run already flew (``{k: (k, line, seconds deciding)}``), or {} when
+    ``path`` is missing or was written for something else. A torn last line (the process died
+    mid-write) is dropped, so that flight is flown again."""
+    if not path.exists():
+        return {}
+    lines = path.read_text().splitlines()
+    try:
+        if not lines or json.loads(lines[0]) != header:
+            print(f"{path}: written for another policy, seed range or family cycle; flying every flight again")
+            return {}
+    except json.JSONDecodeError:
+        return {}
+    done = {}
+    for line in lines[1:]:
+        try:
+            d = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        done[int(d["k"])] = (int(d["k"]), d["flight"], float(d["decide_s"]))
+    return done
+
+
 def evaluate(cfg: EvalAvoidConfig) -> dict:
     seed_everything(cfg.seed, cfg.threads)
     families = _families(cfg)
@@ -262,20 +303,43 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         raise ValueError("--workers must be at least 1")
     # loaded here too (not only in the workers): bad --onnx/--checkpoint fails before a pool starts
     act, encoder, ckpt, label = _policy(cfg)
-    chunks = [list(range(k, min(k + _CHUNK, cfg.episodes))) for k in range(0, cfg.episodes, _CHUNK)]
-    done: list[tuple[int, dict, float]] = []
-    bar = tqdm(total=cfg.episodes, desc=f"eval-avoid {label}", unit="flight", mininterval=2.0)
-    if cfg.workers == 1:
-        _worker_init(cfg, (act, encoder))
-        for ks in chunks:
-            done += _fly_flights(ks, seed_start, families)
-            bar.update(len(ks))
-        _worker_close()
-    else:
-        with mp.get_context("spawn").Pool(cfg.workers, initializer=_worker_init, initargs=(cfg, None)) as pool:
-            for part in pool.imap_unordered(partial(_fly_flights, seed_start=seed_start, families=families), chunks):
-                done += part
-                bar.update(len(part))
+    run = Path(ckpt["run_dir"]) if ckpt and ckpt.get("run_dir") else None
+    # never into the --onnx folder itself: onnx-models/ holds only what ships
+    default = Path("runs") / (f"eval-avoid__onnx__{Path(cfg.onnx).resolve().name}" if cfg.onnx else f"eval-avoid__{cfg.policy}")
+    out = Path(cfg.out) if cfg.out else (run / "eval" if run else default)
+    out.mkdir(parents=True, exist_ok=True)
+    header, partial_path = _partial_header(cfg, seed_start, families), out / PARTIAL
+    before = _resume_partial(partial_path, header) if cfg.resume else {}
+    done = [v for k, v in sorted(before.items()) if k < cfg.episodes]
+    beyond = [v for k, v in sorted(before.items()) if k >= cfg.episodes]  # a longer run's: kept in the file
+    if done:
+        print(f"{partial_path}: resuming, {len(done)} of {cfg.episodes} flights already flown")
+    flown = {k for k, _, _ in done}
+    todo = [k for k in range(cfg.episodes) if k not in flown]
+    chunks = [todo[i:i + _CHUNK] for i in range(0, len(todo), _CHUNK)]
+    bar = tqdm(total=cfg.episodes, initial=len(done), desc=f"eval-avoid {label}", unit="flight", mininterval=2.0)
+    with partial_path.open("w") as log:
+        log.write(json.dumps(header) + "\n")
+        for k, line, seconds in done + beyond:
+            log.write(json.dumps({"k": k, "flight": line, "decide_s": seconds}) + "\n")
+
+        def landed(part: list[tuple[int, dict, float]]) -> None:
+            for k, line, seconds in part:
+                log.write(json.dumps({"k": k, "flight": line, "decide_s": seconds}) + "\n")
+            log.flush()
+            done.extend(part)
+            bar.update(len(part))
+
+        if cfg.workers == 1 or not chunks:
+            if chunks:
+                _worker_init(cfg, (act, encoder))
+                for ks in chunks:
+                    landed(_fly_flights(ks, seed_start, families))
+                _worker_close()
+        else:
+            with mp.get_context("spawn").Pool(cfg.workers, initializer=_worker_init, initargs=(cfg, None)) as pool:
+                for part in pool.imap_unordered(partial(_fly_flights, seed_start=seed_start, families=families), chunks):
+                    landed(part)
     bar.close()
     done.sort(key=lambda d: d[0])
     flights = [rec for _, rec, _ in done]
@@ -302,11 +366,6 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         "threads": cfg.threads,
         "flights": flights,
     }
-    run = Path(ckpt["run_dir"]) if ckpt and ckpt.get("run_dir") else None
-    # never into the --onnx folder itself: onnx-models/ holds only what ships
-    default = Path("runs") / (f"eval-avoid__onnx__{Path(cfg.onnx).resolve().name}" if cfg.onnx else f"eval-avoid__{cfg.policy}")
-    out = Path(cfg.out) if cfg.out else (run / "eval" if run else default)
-    out.mkdir(parents=True, exist_ok=True)
     others = [json.loads(Path(p.strip()).read_text()) for p in cfg.merge.split(",") if p.strip()]
     (out / "table.md").write_text(table_9(others + [result], families))
     if run is not None:
@@ -316,6 +375,8 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         if seed_start >= simenv.eval_seed_start():  # only held-out flights speak for the model (its card)
             write_json(run / "evaluation.json", {k: v for k, v in result.items() if k not in ("learning_curve_png", "flights")})
     write_json(out / "results.json", result)
+    if not beyond:
+        partial_path.unlink()  # results.json holds every flight now
     result["out"] = str(out)
     return result
 
