@@ -21,10 +21,10 @@ from find_family_seeds import FAMILIES, TEST_MODELS, fly, problems, shipped_mode
 
 # Chosen by `hil-tests/find_family_seeds.py --models onnx-models` (the first evaluation seed,
 # from 1,000,000 up, on which the shipped models survive 50 decisions in the SITL). The shipped
-# avoidance policy (session 23's, shipped in session 24, `results/avoid/`) scores 0.930 in
-# eval-avoid on 2,000 held-out flights (forest 0.98, dense 0.92, urban 0.89), so it does not
-# survive every seed; it survived 1,000,000 of every family at the first try, as sessions 16's
-# and 17's did (the session-10 models needed 1,000,001 for urban).
+# avoidance models (session 33's distilled pipeline, shipped in session 34, `results/avoid/`) score
+# 0.969 in eval-avoid on 2,000 held-out flights (forest 0.988, dense 0.961, urban 0.959), so they do
+# not survive every seed; they survived 1,000,000 of every family at the first try (session 34), as
+# sessions 16's, 17's and 24's did (the session-10 models needed 1,000,001 for urban).
 # These flights guard that the
 # trained stack (runtime, models, link, camera, SITL dynamics) still flies what it flew; the success
 # rate over 100 such flights is `hil-tests/sitl_success_rate.py`'s job. Shipping new models
