@@ -1,6 +1,6 @@
 # usage: PYTHONPATH=train python results/avoid/probes/expert_walls.py '{"horizon_decisions": 20}' START N OUT.json
 """The visible-only expert (arm B's teacher: margin 0.5 m, seen_frames 1) flown alone on START..START+N with
-extra expert_values keywords (JSON), recording per flight whether it ended at the arena's boundary wall
+expert_values keywords (JSON) added or overriding those (`{"seen_frames": null}`: the privileged expert), recording per flight whether it ended at the arena's boundary wall
 (|north| or |east| > 38.5 m at the collision; the walls stand at 40 m). Session 34: does a longer horizon or
 a second stage keep the teacher off the walls?"""
 import json, sys, time, numpy as np, quadsim
@@ -11,11 +11,11 @@ t0 = time.time(); recs = []
 for s in range(start, start + n):
     fam = dp.family(s); env = quadsim.AvoidEnv(fam); env.reset(int(s))
     for t in range(50):
-        v = np.asarray(env.expert_values(margin_m=0.5, seen_frames=1, **kw)); out = env.step(int(np.argmax(v)))
+        v = np.asarray(env.expert_values(**{"margin_m": 0.5, "seen_frames": 1, **kw})); out = env.step(int(np.argmax(v)))
         if out[2] or out[3]: break
     p = out[4]['position_ned']
     recs.append({"seed": s, "family": fam, "success": not out[2], "decisions": t + 1, "wall": bool(out[2] and max(abs(p[0]), abs(p[1])) > 38.5)})
 sr = dp.sr(recs)
-print(json.dumps({"expert": kw, "seen": 1, "margin": 0.5, "seeds": [start, start + n], "success_rate": sr[0], "per_family": sr[1],
+print(json.dumps({"expert": kw, "seen": kw.get("seen_frames", 1), "margin": kw.get("margin_m", 0.5), "seeds": [start, start + n], "success_rate": sr[0], "per_family": sr[1],
                   "failed": sum(not r["success"] for r in recs), "failed_at_wall": sum(r["wall"] for r in recs), "s": round(time.time() - t0, 1)}))
 json.dump(recs, open(sys.argv[4], "w"))
