@@ -319,23 +319,25 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
     chunks = [todo[i:i + _CHUNK] for i in range(0, len(todo), _CHUNK)]
     bar = tqdm(total=cfg.episodes, initial=len(done), desc=f"eval-avoid {label}", unit="flight", mininterval=2.0)
     with partial_path.open("w") as log:
-        log.write(json.dumps(header) + "\n")
-        for k, line, seconds in done + beyond:
-            log.write(json.dumps({"k": k, "flight": line, "decide_s": seconds}) + "\n")
-
-        def landed(part: list[tuple[int, dict, float]]) -> None:
+        def write(part: list[tuple[int, dict, float]]) -> None:
             for k, line, seconds in part:
                 log.write(json.dumps({"k": k, "flight": line, "decide_s": seconds}) + "\n")
             log.flush()
+
+        def landed(part: list[tuple[int, dict, float]]) -> None:
+            write(part)
             done.extend(part)
             bar.update(len(part))
 
-        if cfg.workers == 1 or not chunks:
-            if chunks:
-                _worker_init(cfg, (act, encoder))
-                for ks in chunks:
-                    landed(_fly_flights(ks, seed_start, families))
-                _worker_close()
+        log.write(json.dumps(header) + "\n")
+        write(done + beyond)
+        if not chunks:
+            pass  # every flight was in the partial file
+        elif cfg.workers == 1:
+            _worker_init(cfg, (act, encoder))
+            for ks in chunks:
+                landed(_fly_flights(ks, seed_start, families))
+            _worker_close()
         else:
             with mp.get_context("spawn").Pool(cfg.workers, initializer=_worker_init, initargs=(cfg, None)) as pool:
                 for part in pool.imap_unordered(partial(_fly_flights, seed_start=seed_start, families=families), chunks):
