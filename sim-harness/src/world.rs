@@ -269,7 +269,17 @@ fn jitter_colour(rng: &mut ChaCha8Rng, base: [u8; 3], amount: i32) -> [u8; 3] {
     base.map(|c| (c as i32 + rng.random_range(-amount..=amount)).clamp(0, 255) as u8)
 }
 
+/// Half the thickness of a generated boundary wall, m: its inner face stands this far inside
+/// `half_extent_m`.
+pub const WALL_HALF_THICKNESS_M: f32 = 0.5;
+
 impl Scenario {
+    /// The inclusion fence of a generated arena: the inner faces of its boundary walls (local
+    /// NED, m). Known geometry (the walls are on the map), for the runtime's fence guard.
+    pub fn boundary_fence(&self) -> nav_core::fence::Fence {
+        nav_core::fence::Fence::square(self.half_extent_m - WALL_HALF_THICKNESS_M)
+    }
+
     /// Generates the scenario of `family` for `seed` with the family's default parameters.
     pub fn generate(family: Family, seed: u64) -> Scenario {
         Self::generate_with(family, &family.params(), seed)
@@ -285,7 +295,8 @@ impl Scenario {
         let h = p.half_extent_m;
         let mut obstacles = Vec::new();
         // Boundary walls: known, tall, plain concrete.
-        for (x, y, hx, hy) in [(h, 0.0, 0.5, h + 0.5), (-h, 0.0, 0.5, h + 0.5), (0.0, h, h + 0.5, 0.5), (0.0, -h, h + 0.5, 0.5)] {
+        let t = WALL_HALF_THICKNESS_M;
+        for (x, y, hx, hy) in [(h, 0.0, t, h + t), (-h, 0.0, t, h + t), (0.0, h, h + t, t), (0.0, -h, h + t, t)] {
             obstacles.push(Obstacle {
                 kind: ObstacleKind::Wall,
                 known: true,

@@ -540,3 +540,48 @@ def test_encoder_refit_train_convs_caches_the_frozen_prefix_and_fits_the_last_co
         encoder_refit.main([*argv[:4], "--train-convs", "11", "--run-root", str(sim), "--run-name", "dec-tc-bad"])
     with pytest.raises(ValueError, match="--train-convs 1: only with --target decision"):
         encoder_refit.main(["--init", str(shipped), "--train-convs", "1", "--run-root", str(sim), "--run-name", "dec-tc-scan"])
+
+
+def test_eval_avoid_fence_guard_changes_only_the_flights_it_overrides(sim):
+    """--fence-margin-m flies the shipped models through nav_core's fence guard: a flight where
+    the guard never overrides the policy is the unguarded flight exactly, the overrides are
+    counted per flight, and bad guard settings or a policy without Q values are refused by name."""
+    from train import eval_avoid
+
+    models = Path(__file__).resolve().parents[2] / "onnx-models"
+    base = dict(onnx=models, episodes=3, seed_start=900_100, families="dense,urban,forest")
+    plain = eval_avoid.evaluate(eval_avoid.EvalAvoidConfig(**base, out=sim / "fence-off"))
+    fenced = eval_avoid.evaluate(eval_avoid.EvalAvoidConfig(**base, fence_margin_m=3.0, out=sim / "fence-on"))
+    assert plain["fence_guard"] is None and fenced["policy"].endswith("+ fence guard")
+    overrides = [f["fence_overrides"] for f in fenced["flights"]]
+    assert fenced["fence_guard"]["overridden_decisions"] == sum(overrides)
+    # 900,101 (urban) flies towards the boundary: the guard acts there
+    assert overrides[1] > 0, overrides
+    for p, f in zip(plain["flights"], fenced["flights"]):
+        if f["fence_overrides"] == 0:
+            assert {k: v for k, v in f.items() if k != "fence_overrides"} == p
+        else:
+            assert f["decisions"] != p["decisions"] or f.get("min_obstacle_m") != p.get("min_obstacle_m")
+    with pytest.raises(ValueError, match="margin_m"):
+        eval_avoid.evaluate(eval_avoid.EvalAvoidConfig(**base, fence_margin_m=-1.0, out=sim / "fence-bad"))
+    with pytest.raises(ValueError, match="--fence-margin-m needs a policy with Q values"):
+        eval_avoid.evaluate(eval_avoid.EvalAvoidConfig(policy="straight", episodes=1, fence_margin_m=3.0, out=sim / "fence-straight"))
+
+
+def test_fence_guard_binding_matches_the_boundary_and_refuses_bad_input(sim):
+    """The env's fence is the walls' inner faces; quadsim.FenceGuard gives a clearance per action and
+    names what is wrong with a bad fence or Q vector."""
+    import quadsim
+
+    env = quadsim.AvoidEnv("forest")
+    env.reset(900_103)
+    fence = env.fence()
+    assert fence == (-39.5, 39.5, -39.5, 39.5)
+    g = quadsim.FenceGuard(fence, 3.0)
+    clear = g.clearances_m(env.kinematics())
+    n, e = env.kinematics()[:2]
+    assert len(clear) == 5 and all(c <= min(n + 39.5, 39.5 - n, e + 39.5, 39.5 - e) + 1e-4 for c in clear)
+    with pytest.raises(ValueError, match="enclose nothing"):
+        quadsim.FenceGuard((1.0, 1.0, -1.0, 1.0))
+    with pytest.raises(ValueError, match="5 actions"):
+        g.choose([1.0, 2.0], env.kinematics())

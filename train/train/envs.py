@@ -89,6 +89,17 @@ class QuadAvoidEnv(gym.Env):
         encoder's auxiliary loss (``encoder --aux-weight``), never a policy input."""
         return self._env.range_scan(bins)
 
+    def fence(self) -> tuple[float, float, float, float]:
+        """The arena's known boundary as an inclusion fence: (north_min, north_max, east_min, east_max),
+        m, local NED (the walls' inner faces). For the runtime's fence guard (``quadsim.FenceGuard``)."""
+        return self._env.fence()
+
+    def kinematics(self) -> tuple[float, float, float, float, float, float]:
+        """(north m, east m, velocity north m/s, velocity east m/s, yaw rad, yaw rate rad/s), local NED:
+        what the autopilot reports (LOCAL_POSITION_NED, ATTITUDE), the fence guard's input. Not a
+        camera observation."""
+        return self._env.kinematics()
+
     def expert_values(self, seen_frames: int | None = None) -> list[float]:
         """The privileged expert's score of each action in the current state (true obstacles;
         for labelling in ``avoid-imitate``, never an observation). ``seen_frames=k`` looks ahead

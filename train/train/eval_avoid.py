@@ -70,6 +70,13 @@ class EvalAvoidConfig:
     their outcomes do not depend on it. The batch-1 encoder in onnxruntime is no faster at 2 threads than at 1
     on a 2-core machine, so --workers 2 --threads 1 flies ~2x the flights per hour there; the decision times
     are then measured with both workers busy"""
+    fence_margin_m: float | None = None
+    """fly the policy through the runtime's fence guard (nav_core::fence, the code flightd runs) over the arena's
+    known boundary walls, keeping its predicted path this many metres inside them; None (default): the policy
+    alone, as Table 9 flies it. Needs a policy with Q values (--onnx or --checkpoint)"""
+    fence_q_tolerance: float = 1.0
+    """the guard chooses a fence-safe action only among those whose Q is within this of the policy's best
+    (the policy's Q units; 1e9: a hard guard)"""
     resume: bool = True
     """continue a run that was cut off in the same --out: flights already in its flights.partial.jsonl (written as
     they land, for the same policy, seeds and families) are not flown again; the result is the unbroken run's"""
@@ -115,9 +122,12 @@ class OnnxAvoid:
         x = preprocess(image).numpy()
         return self.enc.run([self.enc_out], {self.enc_in: x})[0][0]
 
+    def q(self, window: np.ndarray) -> np.ndarray:
+        """Q values [5] of one window."""
+        return self.pol.run([self.pol_out], {self.pol_in: np.ascontiguousarray(window, np.float32)[None]})[0][0]
+
     def act(self, window: np.ndarray) -> int:
-        q = self.pol.run([self.pol_out], {self.pol_in: np.ascontiguousarray(window, np.float32)[None]})[0]
-        return int(np.argmax(q[0]))
+        return int(np.argmax(self.q(window)))
 
     def as_checkpoint(self) -> dict:
         """The checkpoint fields eval-avoid reports, from the policy card."""
@@ -128,17 +138,38 @@ class OnnxAvoid:
 
 
 def _policy(cfg: EvalAvoidConfig):
-    """(act(window, rng) -> action, encoder or None, checkpoint or None, label)."""
+    """(act(window, rng) -> action, encoder or None, checkpoint or None, label); with --fence-margin-m,
+    act(window, rng, env) flies the policy's Q values through the fence guard."""
+    act, encoder, ckpt, label, q = _policy_q(cfg)
+    if cfg.fence_margin_m is None:
+        return act, encoder, ckpt, label
+    if q is None:
+        raise ValueError(f"--fence-margin-m needs a policy with Q values (--onnx or --checkpoint), not --policy {cfg.policy}")
+    margin, tol = cfg.fence_margin_m, cfg.fence_q_tolerance
+    simenv.quadsim().FenceGuard((-1.0, 1.0, -1.0, 1.0), margin, None, tol)  # bad settings fail here, before any flight
+
+    def guarded(window, rng, env):
+        core = env.unwrapped
+        g = simenv.quadsim().FenceGuard(core.fence(), margin, None, tol)
+        a, policy_a, _ = g.choose([float(v) for v in q(window)], core.kinematics())
+        return a, a != policy_a
+
+    guarded.fenced = True
+    return guarded, encoder, ckpt, f"{label} + fence guard"
+
+
+def _policy_q(cfg: EvalAvoidConfig):
+    """(act, encoder, checkpoint, label, q(window) -> Q values or None)."""
     if cfg.policy == "straight":
-        return (lambda window, rng: 0), None, None, "Straight"
+        return (lambda window, rng: 0), None, None, "Straight", None
     if cfg.policy == "random":
-        return (lambda window, rng: int(rng.integers(spec.AVOID_N_ACTIONS))), None, None, "Random"
+        return (lambda window, rng: int(rng.integers(spec.AVOID_N_ACTIONS))), None, None, "Random", None
     if cfg.onnx is not None:
         if cfg.checkpoint is not None:
             raise ValueError("give --checkpoint (torch) or --onnx (exported files), not both")
         models = OnnxAvoid(cfg.onnx, cfg.threads)
         ckpt = models.as_checkpoint()
-        return (lambda window, rng: models.act(window)), models.encode, ckpt, ckpt["algo"].upper()
+        return (lambda window, rng: models.act(window)), models.encode, ckpt, ckpt["algo"].upper(), models.q
     if cfg.checkpoint is None:
         raise ValueError("--policy checkpoint needs --checkpoint runs/<run>/checkpoint.pt (from `python -m train avoid`) "
                          "or --onnx <folder with encoder.onnx and avoid_policy.onnx>")
@@ -150,7 +181,13 @@ def _policy(cfg: EvalAvoidConfig):
     net.eval()
     enc = networks.Encoder()
     enc.load_state_dict(ckpt["encoder"])
-    return (lambda window, rng: greedy_action(net, window)), FrozenEncoder(enc, ckpt.get("encoder_source", "")), ckpt, ckpt["algo"].upper()
+    def q(window):
+        import torch
+
+        with torch.no_grad():
+            return net(torch.as_tensor(window, dtype=torch.float32).unsqueeze(0))[0].numpy()
+
+    return (lambda window, rng: greedy_action(net, window)), FrozenEncoder(enc, ckpt.get("encoder_source", "")), ckpt, ckpt["algo"].upper(), q
 
 
 def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generator) -> tuple[dict, float]:
@@ -158,7 +195,8 @@ def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generat
     seconds spent deciding)``. ``min_obstacle_m``: the closest approach to an obstacle surface over
     every physics step of the flight, m, as the SITL flight log reports it."""
     obs, info = env.reset(seed=seed)
-    done, steps, decide_s = False, 0, 0.0
+    done, steps, decide_s, overrides = False, 0, 0.0, 0
+    fenced = getattr(act, "fenced", False)
     closest = float(info.get("nearest_obstacle_m", float("inf")))
     while not done:
         t0 = time.perf_counter()
@@ -168,7 +206,11 @@ def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generat
                 window.reset(f)
             else:
                 window.push(f)
-        a = act(window.array() if encoder is not None else None, rng)
+        if fenced:
+            a, overridden = act(window.array(), rng, env)
+            overrides += int(overridden)
+        else:
+            a = act(window.array() if encoder is not None else None, rng)
         decide_s += time.perf_counter() - t0
         obs, _, terminated, truncated, info = env.step(a)
         closest = min(closest, float(info.get("min_obstacle_m", info.get("nearest_obstacle_m", closest))))
@@ -178,6 +220,8 @@ def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generat
     rec = {"success": ok, "collision": bool(info.get("collision", terminated)), "decisions": steps}
     if closest != float("inf"):
         rec["min_obstacle_m"] = round(closest, 3)
+    if fenced:
+        rec["fence_overrides"] = overrides
     return rec, decide_s
 
 
@@ -265,7 +309,8 @@ def _partial_header(cfg: EvalAvoidConfig, seed_start: int, families: Sequence[st
     cycle is not this run's and is started afresh."""
     return {"policy": cfg.policy, "checkpoint": str(cfg.checkpoint) if cfg.checkpoint else None,
             "onnx": str(Path(cfg.onnx).resolve()) if cfg.onnx else None, "seed_start": seed_start,
-            "families": list(families), "env_id": cfg.env_id, "seed": cfg.seed}
+            "families": list(families), "env_id": cfg.env_id, "seed": cfg.seed,
+            **({"fence_margin_m": cfg.fence_margin_m, "fence_q_tolerance": cfg.fence_q_tolerance} if cfg.fence_margin_m is not None else {})}
 
 
 def _resume_partial(path: Path, header: dict) -> dict[int, tuple[int, dict, float]]:
@@ -366,6 +411,9 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
         "training_steps": ckpt.get("step") if ckpt else None,
         "workers": cfg.workers,
         "threads": cfg.threads,
+        "fence_guard": ({"margin_m": cfg.fence_margin_m, "q_tolerance": cfg.fence_q_tolerance,
+                         "overridden_decisions": sum(r.get("fence_overrides", 0) for r in flights)}
+                        if cfg.fence_margin_m is not None else None),
         "flights": flights,
     }
     others = [json.loads(Path(p.strip()).read_text()) for p in cfg.merge.split(",") if p.strip()]

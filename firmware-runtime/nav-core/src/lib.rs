@@ -8,6 +8,7 @@
 #![deny(missing_docs)]
 
 pub mod avoid;
+pub mod fence;
 pub mod geometry;
 pub mod plan;
 pub mod qcam;

@@ -10,6 +10,8 @@ use sim_harness::avoid_env::{AvoidConfig, AvoidEnv as RsAvoidEnv, EVAL_SEED_STAR
 use sim_harness::avoid_expert::ExpertConfig;
 use sim_harness::plan_env::{PlanConfig, PlanEnv as RsPlanEnv};
 use sim_harness::{Family, Scenario, Sim, SimConfig};
+use nav_core::avoid::AVOID_ACTIONS_N;
+use nav_core::fence::{Fence, GuardConfig, Kinematics};
 use nav_core::plan::RrtConfig;
 use nav_core::raster::{GridMap, MAP_C, MAP_H, MAP_W};
 
@@ -173,10 +175,69 @@ impl AvoidEnv {
         })
     }
 
+    /// The arena's inclusion fence, the inner faces of its boundary walls (known geometry):
+    /// (north_min, north_max, east_min, east_max), m, local NED.
+    fn fence(&self) -> PyResult<(f32, f32, f32, f32)> {
+        let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
+        let f = sim.scenario().boundary_fence();
+        Ok((f.north_min_m, f.north_max_m, f.east_min_m, f.east_max_m))
+    }
+
+    /// What the autopilot reports of the motion (LOCAL_POSITION_NED, ATTITUDE): (north m,
+    /// east m, velocity north m/s, velocity east m/s, yaw rad, yaw rate rad/s), local NED. The
+    /// fence guard's input; not an observation of the camera policy.
+    fn kinematics(&self) -> PyResult<(f32, f32, f32, f32, f32, f32)> {
+        let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
+        let st = sim.state();
+        Ok((st.position_ned_m[0], st.position_ned_m[1], st.velocity_ned_mps[0], st.velocity_ned_mps[1], st.euler_rad[2], st.body_rates_rps[2]))
+    }
+
     /// Family the seed selects.
     fn family_for_seed(&self, seed: u64) -> &'static str {
         self.env.family_for_seed(seed).name()
     }
+}
+
+/// The runtime's fence guard (`nav_core::fence`), the same code `flightd` flies: keeps the
+/// avoidance policy's choice inside a known rectangular boundary.
+#[pyclass]
+struct FenceGuard {
+    fence: Fence,
+    cfg: GuardConfig,
+}
+
+#[pymethods]
+impl FenceGuard {
+    /// `fence`: (north_min, north_max, east_min, east_max), m, local NED; `margin_m`: distance
+    /// the predicted path keeps from each edge; `horizon_decisions`: prediction length;
+    /// `q_tolerance`: how far below the policy's best Q a fence-safe action may be chosen.
+    #[new]
+    #[pyo3(signature = (fence, margin_m=None, horizon_decisions=None, q_tolerance=None))]
+    fn new(fence: (f32, f32, f32, f32), margin_m: Option<f32>, horizon_decisions: Option<u32>, q_tolerance: Option<f32>) -> PyResult<Self> {
+        let d = GuardConfig::default();
+        let cfg = GuardConfig { margin_m: margin_m.unwrap_or(d.margin_m), horizon_decisions: horizon_decisions.unwrap_or(d.horizon_decisions), q_tolerance: q_tolerance.unwrap_or(d.q_tolerance), ..d };
+        let fence = Fence { north_min_m: fence.0, north_max_m: fence.1, east_min_m: fence.2, east_max_m: fence.3 };
+        fence.validate().map_err(|e| PyValueError::new_err(e.to_string()))?;
+        cfg.validate().map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(FenceGuard { fence, cfg })
+    }
+
+    /// Per action, the clearance from the fence its best continuation keeps, m (see
+    /// `clearances_m` in `nav_core::fence`). `kin` as `AvoidEnv.kinematics()`.
+    fn clearances_m(&self, kin: (f32, f32, f32, f32, f32, f32)) -> Vec<f32> {
+        self.cfg.clearances_m(&self.fence, &kinematics(kin)).to_vec()
+    }
+
+    /// The guarded choice for Q values `q` (5 floats): (action, policy's action, any_safe).
+    fn choose(&self, q: Vec<f32>, kin: (f32, f32, f32, f32, f32, f32)) -> PyResult<(usize, usize, bool)> {
+        let q: [f32; AVOID_ACTIONS_N] = q.try_into().map_err(|v: Vec<f32>| PyValueError::new_err(format!("choose: q has {} values; the avoidance policy has {AVOID_ACTIONS_N} actions", v.len())))?;
+        let c = self.cfg.choose(&self.fence, &kinematics(kin), &q);
+        Ok((c.action, c.policy_action, c.any_safe))
+    }
+}
+
+fn kinematics(k: (f32, f32, f32, f32, f32, f32)) -> Kinematics {
+    Kinematics { north_m: k.0, east_m: k.1, velocity_north_mps: k.2, velocity_east_mps: k.3, yaw_rad: k.4, yaw_rate_rps: k.5 }
 }
 
 /// Rust core of QuadPlan-v0.
@@ -312,6 +373,7 @@ fn render_spawn_view<'py>(py: Python<'py>, family: &str, seed: u64, altitude_m: 
 fn quadsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<AvoidEnv>()?;
     m.add_class::<PlanEnv>()?;
+    m.add_class::<FenceGuard>()?;
     m.add_function(wrap_pyfunction!(astar, m)?)?;
     m.add_function(wrap_pyfunction!(rrt, m)?)?;
     m.add_function(wrap_pyfunction!(heading_costs, m)?)?;
