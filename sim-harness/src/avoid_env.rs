@@ -135,12 +135,22 @@ impl AvoidEnv {
     /// the last `frames` frames (the current one included): what a policy with a window of
     /// `frames` images could know. None before `reset`.
     pub fn visible_scenario(&self, frames: u32) -> Option<Scenario> {
+        self.seen_scenario(frames, false)
+    }
+
+    /// [`Self::visible_scenario`] plus every *known* obstacle (the boundary walls and what else
+    /// is on the map), seen or not: what a vehicle with the map and this camera could know.
+    pub fn visible_or_known_scenario(&self, frames: u32) -> Option<Scenario> {
+        self.seen_scenario(frames, true)
+    }
+
+    fn seen_scenario(&self, frames: u32, with_known: bool) -> Option<Scenario> {
         let sim = self.sim.as_ref()?;
         let mut sc = sim.scenario().clone();
         let ages = &self.seen_age;
         let mut k = 0;
-        sc.obstacles.retain(|_| {
-            let keep = ages[k] < frames;
+        sc.obstacles.retain(|o| {
+            let keep = ages[k] < frames || (with_known && o.known);
             k += 1;
             keep
         });

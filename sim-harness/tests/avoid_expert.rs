@@ -60,6 +60,20 @@ fn the_visible_scenario_holds_only_obstacles_the_camera_showed_within_the_window
 }
 
 #[test]
+fn the_visible_or_known_scenario_adds_every_known_obstacle_and_nothing_unseen_and_unknown() {
+    let mut env = AvoidEnv::new(AvoidConfig { family: Some(Family::Urban), ..AvoidConfig::default() });
+    env.reset(600_011).unwrap();
+    let all = env.sim().unwrap().scenario().obstacles.clone();
+    let seen = env.visible_scenario(1).unwrap().obstacles;
+    let both = env.visible_or_known_scenario(1).unwrap().obstacles;
+    let known: Vec<_> = all.iter().filter(|o| o.known).collect();
+    assert!(known.len() >= 4, "the four boundary walls at least are known");
+    assert!(known.iter().all(|o| both.contains(o)) && seen.iter().all(|o| both.contains(o)));
+    assert!(both.iter().all(|o| o.known || seen.contains(o)), "an unseen unknown obstacle was added");
+    assert!(both.len() < all.len(), "urban has unknown obstacles out of view at the spawn");
+}
+
+#[test]
 fn min_obstacle_m_is_the_closest_approach_within_the_step_and_reaches_contact_on_a_collision() {
     // Flying straight through a dense scenario ends in a collision; every step's closest approach
     // is at most its end-of-step distance, and the colliding step's reaches the vehicle's ball.

@@ -191,9 +191,10 @@ def _policy_q(cfg: EvalAvoidConfig):
 
 
 def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generator) -> tuple[dict, float]:
-    """One flight of scenario ``seed``: ``({"success", "collision", "decisions", "min_obstacle_m"},
+    """One flight of scenario ``seed``: ``({"success", "collision", "decisions", "end_ned_m", "min_obstacle_m"},
     seconds spent deciding)``. ``min_obstacle_m``: the closest approach to an obstacle surface over
-    every physics step of the flight, m, as the SITL flight log reports it."""
+    every physics step of the flight, m, as the SITL flight log reports it; ``end_ned_m``: (north, east)
+    where the flight ended, m (so a failure at the boundary wall can be told from one in the trees)."""
     obs, info = env.reset(seed=seed)
     done, steps, decide_s, overrides = False, 0, 0.0, 0
     fenced = getattr(act, "fenced", False)
@@ -218,6 +219,8 @@ def fly_one(env, seed: int, act, encoder, window: Window, rng: np.random.Generat
         done = bool(terminated or truncated)
     ok = bool(info.get("success", truncated and not terminated))
     rec = {"success": ok, "collision": bool(info.get("collision", terminated)), "decisions": steps}
+    if "position_ned" in info:  # where a flight ended, m (local NED): e.g. at the boundary wall or not
+        rec["end_ned_m"] = [round(float(v), 2) for v in info["position_ned"][:2]]
     if closest != float("inf"):
         rec["min_obstacle_m"] = round(closest, 3)
     if fenced:

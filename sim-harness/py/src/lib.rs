@@ -153,9 +153,10 @@ impl AvoidEnv {
     /// `steady_motion`: plan as if the vehicle flew straight along its heading at its current
     /// horizontal speed (no yaw rate, no sideslip): an expert that does not know the lagging
     /// motion state a camera policy can only infer from its frames (a diagnostic).
-    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None, seen_frames=None, steady_motion=false, clearance_cap_m=None, openness_weight=None, second_stage=None))]
+    /// `known_always` (with `seen_frames`): also every known obstacle (the walls, the map's), seen or not.
+    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None, seen_frames=None, steady_motion=false, clearance_cap_m=None, openness_weight=None, second_stage=None, known_always=false))]
     #[allow(clippy::too_many_arguments)]
-    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, seen_frames: Option<u32>, steady_motion: bool, clearance_cap_m: Option<f32>, openness_weight: Option<f32>, second_stage: Option<u32>) -> PyResult<Vec<f32>> {
+    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, seen_frames: Option<u32>, steady_motion: bool, clearance_cap_m: Option<f32>, openness_weight: Option<f32>, second_stage: Option<u32>, known_always: bool) -> PyResult<Vec<f32>> {
         let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
         let mut state = sim.state();
         if steady_motion {
@@ -169,7 +170,8 @@ impl AvoidEnv {
         Ok(match seen_frames {
             None => cfg.action_values(sim.scenario(), &state).to_vec(),
             Some(k) => {
-                let sc = self.env.visible_scenario(k.max(1)).ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
+                let seen = if known_always { self.env.visible_or_known_scenario(k.max(1)) } else { self.env.visible_scenario(k.max(1)) };
+                let sc = seen.ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
                 cfg.action_values(&sc, &state).to_vec()
             }
         })
