@@ -5,8 +5,8 @@
 //!
 //! Lookahead: a point-mass model of the flown vehicle (velocity tracks the commanded body-frame
 //! velocity with a first-order lag, yaw turns at the commanded rate) flies motion primitives of
-//! three segments: the first action for one decision, a second one for `middle_decisions`, a
-//! third to the end of the horizon. A primitive's score is the time it stays clear of every
+//! three segments: the first action for one decision, a second one for `middle_decisions` (or,
+//! with `shift_closed`, for each length 1..=`middle_decisions`), a third to the end of the horizon. A primitive's score is the time it stays clear of every
 //! obstacle by `margin_m` (collision sphere included), then its mean clearance (capped), so the
 //! expert prefers surviving first and open space second. An action's value is the best score
 //! over the primitives that start with it.
@@ -55,6 +55,14 @@ pub struct ExpertConfig {
     /// the cost of a deeper primitive tree. A diagnostic: on 600 validation flights 1 and 2 flew
     /// level with 0 (session 26), so the failures are not only dead ends beyond the horizon.
     pub second_stage: u32,
+    /// Try every second-segment length from 1 to `middle_decisions` (the third segment filling
+    /// the rest), not `middle_decisions` alone (false, the default every shipped label used).
+    /// Why: with one length the primitives are not closed under a shift by one decision: the tail
+    /// of the best primitive is not a primitive one decision later, so a way out found now can be
+    /// missing from the next search (session 35: the teacher's values fall from the full horizon
+    /// to 10 decisions in one step beside the boundary wall). With every length, each primitive's
+    /// tail, extended by its last action, is again a primitive. Costs ~`middle_decisions` x.
+    pub shift_closed: bool,
 }
 
 /// Most primitives per action that the second stage follows.
@@ -62,7 +70,7 @@ pub const MAX_SECOND_STAGE: usize = 4;
 
 impl Default for ExpertConfig {
     fn default() -> Self {
-        ExpertConfig { decision_interval_s: 0.4, horizon_decisions: 12, middle_decisions: 3, substeps: 4, velocity_lag_s: 0.45, yaw_rate_lag_s: 0.15, margin_m: 0.5, clearance_cap_m: 3.0, openness_weight: 0.0, second_stage: 0 }
+        ExpertConfig { decision_interval_s: 0.4, horizon_decisions: 12, middle_decisions: 3, substeps: 4, velocity_lag_s: 0.45, yaw_rate_lag_s: 0.15, margin_m: 0.5, clearance_cap_m: 3.0, openness_weight: 0.0, second_stage: 0, shift_closed: false }
     }
 }
 
@@ -215,22 +223,34 @@ impl ExpertConfig {
             let mut s0 = Score { alive: true, survived: 0, clearance_sum: 0.0 };
             let p0 = self.fly(scenario, start, a0, 1, &mut s0);
             for a1 in 0..AVOID_ACTIONS_N {
+                // The second segment's lengths: `mid` alone, or 1..=mid when shift-closed (flown
+                // one decision at a time, branching into the third segment after each length).
+                let first_len = if self.shift_closed { 1.min(mid) } else { mid };
                 let mut s1 = s0;
-                let p1 = if s1.alive { self.fly(scenario, p0, a1, mid, &mut s1) } else { p0 };
-                for a2 in 0..AVOID_ACTIONS_N {
-                    let mut s2 = s1;
-                    let p2 = if s2.alive { self.fly(scenario, p1, a2, last, &mut s2) } else { p1 };
-                    let mean = if s2.survived > 0 { s2.clearance_sum / s2.survived as f32 } else { 0.0 };
-                    let score = s2.survived as f32 + (1.0 - w) * mean / (self.clearance_cap_m + 1.0);
-                    *v = v.max(score);
-                    *best = (*best).max(s2.survived);
-                    if *best >= stop {
-                        return values;
+                let mut p1 = if s1.alive && first_len > 0 { self.fly(scenario, p0, a1, first_len, &mut s1) } else { p0 };
+                for len in first_len..=mid {
+                    if len > first_len && s1.alive {
+                        p1 = self.fly(scenario, p1, a1, 1, &mut s1);
                     }
-                    let survives = s2.alive && s2.survived >= full;
-                    open += u32::from(survives);
-                    if survives {
-                        on_full(a0, score, p2);
+                    let rest = last + (mid - len);
+                    for a2 in 0..AVOID_ACTIONS_N {
+                        let mut s2 = s1;
+                        let p2 = if s2.alive { self.fly(scenario, p1, a2, rest, &mut s2) } else { p1 };
+                        let mean = if s2.survived > 0 { s2.clearance_sum / s2.survived as f32 } else { 0.0 };
+                        let score = s2.survived as f32 + (1.0 - w) * mean / (self.clearance_cap_m + 1.0);
+                        *v = v.max(score);
+                        *best = (*best).max(s2.survived);
+                        if *best >= stop {
+                            return values;
+                        }
+                        let survives = s2.alive && s2.survived >= full;
+                        open += u32::from(survives && len == mid);
+                        if survives {
+                            on_full(a0, score, p2);
+                        }
+                        if !s1.alive {
+                            break;
+                        }
                     }
                     if !s1.alive {
                         break;
@@ -376,6 +396,38 @@ mod tests {
             }
         }
         assert!(differ > 0, "the openness bonus changed no value: it is not wired in");
+    }
+
+    #[test]
+    fn the_shift_closed_search_contains_the_default_one_and_is_off_by_default() {
+        // Every default primitive is among the shift-closed ones, so no action can score lower;
+        // in generated worlds some action must score higher, or the extra lengths are not flown.
+        let base = ExpertConfig::default();
+        assert!(!base.shift_closed);
+        let closed = ExpertConfig { shift_closed: true, ..base };
+        let mut higher = 0;
+        for family in [crate::world::Family::Forest, crate::world::Family::Dense, crate::world::Family::Urban] {
+            for seed in 0..3u64 {
+                let s = Scenario::generate(family, seed);
+                for k in 0..8 {
+                    let (n, e, yaw) = (-14.0 + 4.0 * k as f32, 1.5 * (k as f32 - 3.5), 0.4 * (k as f32 - 3.0));
+                    let state = VehicleState {
+                        position_ned_m: [n, e, -1.5],
+                        velocity_ned_mps: [2.0 * yaw.cos(), 2.0 * yaw.sin(), 0.0],
+                        attitude_wxyz: [1.0, 0.0, 0.0, 0.0],
+                        euler_rad: [0.0, 0.0, yaw],
+                        body_rates_rps: [0.0; 3],
+                        landed: false,
+                    };
+                    let (v0, v1) = (base.action_values(&s, &state), closed.action_values(&s, &state));
+                    for a in 0..AVOID_ACTIONS_N {
+                        assert!(v1[a] >= v0[a], "{family:?} seed {seed} state {k} action {a}: {v0:?} vs {v1:?}");
+                    }
+                    higher += usize::from(v0 != v1);
+                }
+            }
+        }
+        assert!(higher > 0, "shift_closed changed no value: the extra segment lengths are not flown");
     }
 
     #[test]

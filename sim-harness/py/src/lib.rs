@@ -28,7 +28,8 @@ struct AvoidEnv {
 impl AvoidEnv {
     /// The expert's settings for this env: the defaults the shipped models were trained with,
     /// with each given option overriding one (clamped to what the lookahead supports).
-    fn expert_config(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, clearance_cap_m: Option<f32>, openness_weight: Option<f32>, second_stage: Option<u32>) -> ExpertConfig {
+    #[allow(clippy::too_many_arguments)]
+    fn expert_config(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, clearance_cap_m: Option<f32>, openness_weight: Option<f32>, second_stage: Option<u32>, shift_closed: bool) -> ExpertConfig {
         let d = ExpertConfig::default();
         ExpertConfig {
             decision_interval_s: self.env.config().decision_interval_s,
@@ -38,6 +39,7 @@ impl AvoidEnv {
             clearance_cap_m: clearance_cap_m.unwrap_or(d.clearance_cap_m).max(0.0),
             openness_weight: openness_weight.unwrap_or(d.openness_weight).clamp(0.0, 1.0),
             second_stage: second_stage.unwrap_or(d.second_stage).min(sim_harness::avoid_expert::MAX_SECOND_STAGE as u32),
+            shift_closed,
             ..d
         }
     }
@@ -98,7 +100,7 @@ impl AvoidEnv {
     /// still be saved from the current state: outcome labels for the probes.
     #[pyo3(signature = (margin_m=None, horizon_decisions=None))]
     fn expert_rollout(&mut self, margin_m: Option<f32>, horizon_decisions: Option<u32>) -> PyResult<(bool, u32)> {
-        let cfg = self.expert_config(horizon_decisions, None, margin_m, None, None, None);
+        let cfg = self.expert_config(horizon_decisions, None, margin_m, None, None, None, false);
         let s = self.env.expert_rollout(&cfg).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
         Ok((s.truncated, s.decisions))
     }
@@ -154,9 +156,10 @@ impl AvoidEnv {
     /// horizontal speed (no yaw rate, no sideslip): an expert that does not know the lagging
     /// motion state a camera policy can only infer from its frames (a diagnostic).
     /// `known_always` (with `seen_frames`): also every known obstacle (the walls, the map's), seen or not.
-    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None, seen_frames=None, steady_motion=false, clearance_cap_m=None, openness_weight=None, second_stage=None, known_always=false))]
+    /// `shift_closed`: every second-segment length (`ExpertConfig::shift_closed`).
+    #[pyo3(signature = (horizon_decisions=None, middle_decisions=None, margin_m=None, seen_frames=None, steady_motion=false, clearance_cap_m=None, openness_weight=None, second_stage=None, known_always=false, shift_closed=false))]
     #[allow(clippy::too_many_arguments)]
-    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, seen_frames: Option<u32>, steady_motion: bool, clearance_cap_m: Option<f32>, openness_weight: Option<f32>, second_stage: Option<u32>, known_always: bool) -> PyResult<Vec<f32>> {
+    fn expert_values(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, seen_frames: Option<u32>, steady_motion: bool, clearance_cap_m: Option<f32>, openness_weight: Option<f32>, second_stage: Option<u32>, known_always: bool, shift_closed: bool) -> PyResult<Vec<f32>> {
         let sim = self.env.sim().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
         let mut state = sim.state();
         if steady_motion {
@@ -166,7 +169,7 @@ impl AvoidEnv {
             state.velocity_ned_mps[1] = speed * sy;
             state.body_rates_rps[2] = 0.0;
         }
-        let cfg = self.expert_config(horizon_decisions, middle_decisions, margin_m, clearance_cap_m, openness_weight, second_stage);
+        let cfg = self.expert_config(horizon_decisions, middle_decisions, margin_m, clearance_cap_m, openness_weight, second_stage, shift_closed);
         Ok(match seen_frames {
             None => cfg.action_values(sim.scenario(), &state).to_vec(),
             Some(k) => {
