@@ -14,6 +14,7 @@
 use crate::sim::{nearest_obstacle_distance, VehicleState};
 use crate::world::Scenario;
 use nav_core::avoid::{AVOID_ACTIONS, AVOID_ACTIONS_N};
+use nav_core::fence::Kinematics;
 
 /// Lookahead settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -74,16 +75,11 @@ impl Default for ExpertConfig {
     }
 }
 
-/// Point-mass state of the lookahead, local NED, m and m/s; yaw rad.
+/// Point-mass state of the lookahead: the shared lag model's state (local NED, m, m/s, rad,
+/// rad/s) and the altitude, m (held: the env flies level; clearance is measured at that height).
 #[derive(Debug, Clone, Copy)]
 struct Point {
-    n: f32,
-    e: f32,
-    vn: f32,
-    ve: f32,
-    yaw: f32,
-    r: f32,
-    /// Altitude, m (held: the env flies level; clearance is measured at the current height).
+    k: Kinematics,
     alt: f32,
 }
 
@@ -104,15 +100,9 @@ impl ExpertConfig {
         let kr = (dt / self.yaw_rate_lag_s.max(1e-3)).min(1.0);
         for _ in 0..decisions {
             for _ in 0..self.substeps {
-                p.r += (act.yaw_rate_rps - p.r) * kr;
-                p.yaw += p.r * dt;
-                let (sy, cy) = p.yaw.sin_cos();
-                p.vn += (act.forward_mps * cy - p.vn) * k;
-                p.ve += (act.forward_mps * sy - p.ve) * k;
-                p.n += p.vn * dt;
-                p.e += p.ve * dt;
+                p.k.lag_step(act, dt, k, kr);
                 if s.alive {
-                    let d = nearest_obstacle_distance(scenario, p.n, p.e, p.alt);
+                    let d = nearest_obstacle_distance(scenario, p.k.north_m, p.k.east_m, p.alt);
                     if d < self.margin_m {
                         s.alive = false;
                     } else {
@@ -129,7 +119,15 @@ impl ExpertConfig {
     }
 
     fn point(state: &VehicleState) -> Point {
-        Point { n: state.position_ned_m[0], e: state.position_ned_m[1], vn: state.velocity_ned_mps[0], ve: state.velocity_ned_mps[1], yaw: state.euler_rad[2], r: state.body_rates_rps[2], alt: -state.position_ned_m[2] }
+        let k = Kinematics {
+            north_m: state.position_ned_m[0],
+            east_m: state.position_ned_m[1],
+            velocity_north_mps: state.velocity_ned_mps[0],
+            velocity_east_mps: state.velocity_ned_mps[1],
+            yaw_rad: state.euler_rad[2],
+            yaw_rate_rps: state.body_rates_rps[2],
+        };
+        Point { k, alt: -state.position_ned_m[2] }
     }
 
     /// Model steps a primitive survives when it clears every obstacle for the whole horizon.
@@ -158,7 +156,7 @@ impl ExpertConfig {
         let empty = Scenario { family: None, seed: None, half_extent_m: 1e6, spawn: crate::world::Spawn { north_m: 0.0, east_m: 0.0, yaw_rad: 0.0 }, goal_ned_m: None, obstacles: Vec::new() };
         let mut s = Score { alive: false, survived: 0, clearance_sum: 0.0 };
         let p = self.fly(&empty, Self::point(state), action, decisions, &mut s);
-        (p.n, p.e, p.yaw)
+        (p.k.north_m, p.k.east_m, p.k.yaw_rad)
     }
 
     /// Value of each Table 4 action from `state` in `scenario`: the best primitive's score,
@@ -364,6 +362,30 @@ mod tests {
         assert!(v[a] > v[0], "straight must score lower: {v:?}");
     }
 
+    /// `n` states a row in each of the first three worlds of each family, flying level at 2 m/s:
+    /// state k at north `n0 + 4k` m, east `1.5 (k - e0)` m, heading `y (k - y0)` rad, from
+    /// `[n0, e0, y, y0]`. Returns (label, world, state).
+    fn flying_states(n: usize, [n0, e0, y, y0]: [f32; 4]) -> Vec<(String, Scenario, VehicleState)> {
+        let mut out = Vec::new();
+        for family in [crate::world::Family::Forest, crate::world::Family::Dense, crate::world::Family::Urban] {
+            for seed in 0..3u64 {
+                for k in 0..n {
+                    let (north, east, yaw) = (n0 + 4.0 * k as f32, 1.5 * (k as f32 - e0), y * (k as f32 - y0));
+                    let state = VehicleState {
+                        position_ned_m: [north, east, -1.5],
+                        velocity_ned_mps: [2.0 * yaw.cos(), 2.0 * yaw.sin(), 0.0],
+                        attitude_wxyz: [1.0, 0.0, 0.0, 0.0],
+                        euler_rad: [0.0, 0.0, yaw],
+                        body_rates_rps: [0.0; 3],
+                        landed: false,
+                    };
+                    out.push((format!("{family:?} seed {seed} state {k}"), Scenario::generate(family, seed), state));
+                }
+            }
+        }
+        out
+    }
+
     #[test]
     fn the_openness_bonus_keeps_every_survival_tier_and_stays_below_one_step() {
         // `openness_weight` only re-weights the sub-step bonus, so floor(value), the steps
@@ -373,27 +395,13 @@ mod tests {
         assert_eq!(base.openness_weight, 0.0);
         let open = ExpertConfig { openness_weight: 0.5, ..base };
         let mut differ = 0;
-        for family in [crate::world::Family::Forest, crate::world::Family::Dense, crate::world::Family::Urban] {
-            for seed in 0..3u64 {
-                let s = Scenario::generate(family, seed);
-                for k in 0..6 {
-                    let (n, e, yaw) = (-12.0 + 4.0 * k as f32, 1.5 * (k as f32 - 2.5), 0.3 * (k as f32 - 2.0));
-                    let state = VehicleState {
-                        position_ned_m: [n, e, -1.5],
-                        velocity_ned_mps: [2.0 * yaw.cos(), 2.0 * yaw.sin(), 0.0],
-                        attitude_wxyz: [1.0, 0.0, 0.0, 0.0],
-                        euler_rad: [0.0, 0.0, yaw],
-                        body_rates_rps: [0.0; 3],
-                        landed: false,
-                    };
-                    let (v0, v1) = (base.action_values(&s, &state), open.action_values(&s, &state));
-                    for a in 0..AVOID_ACTIONS_N {
-                        assert_eq!(v0[a].floor(), v1[a].floor(), "{family:?} seed {seed} state {k} action {a}: {v0:?} vs {v1:?}");
-                        assert!(v1[a] - v1[a].floor() < 1.0);
-                    }
-                    differ += usize::from(v0 != v1);
-                }
+        for (what, s, state) in flying_states(6, [-12.0, 2.5, 0.3, 2.0]) {
+            let (v0, v1) = (base.action_values(&s, &state), open.action_values(&s, &state));
+            for a in 0..AVOID_ACTIONS_N {
+                assert_eq!(v0[a].floor(), v1[a].floor(), "{what} action {a}: {v0:?} vs {v1:?}");
+                assert!(v1[a] - v1[a].floor() < 1.0);
             }
+            differ += usize::from(v0 != v1);
         }
         assert!(differ > 0, "the openness bonus changed no value: it is not wired in");
     }
@@ -406,26 +414,12 @@ mod tests {
         assert!(!base.shift_closed);
         let closed = ExpertConfig { shift_closed: true, ..base };
         let mut higher = 0;
-        for family in [crate::world::Family::Forest, crate::world::Family::Dense, crate::world::Family::Urban] {
-            for seed in 0..3u64 {
-                let s = Scenario::generate(family, seed);
-                for k in 0..8 {
-                    let (n, e, yaw) = (-14.0 + 4.0 * k as f32, 1.5 * (k as f32 - 3.5), 0.4 * (k as f32 - 3.0));
-                    let state = VehicleState {
-                        position_ned_m: [n, e, -1.5],
-                        velocity_ned_mps: [2.0 * yaw.cos(), 2.0 * yaw.sin(), 0.0],
-                        attitude_wxyz: [1.0, 0.0, 0.0, 0.0],
-                        euler_rad: [0.0, 0.0, yaw],
-                        body_rates_rps: [0.0; 3],
-                        landed: false,
-                    };
-                    let (v0, v1) = (base.action_values(&s, &state), closed.action_values(&s, &state));
-                    for a in 0..AVOID_ACTIONS_N {
-                        assert!(v1[a] >= v0[a], "{family:?} seed {seed} state {k} action {a}: {v0:?} vs {v1:?}");
-                    }
-                    higher += usize::from(v0 != v1);
-                }
+        for (what, s, state) in flying_states(8, [-14.0, 3.5, 0.4, 3.0]) {
+            let (v0, v1) = (base.action_values(&s, &state), closed.action_values(&s, &state));
+            for a in 0..AVOID_ACTIONS_N {
+                assert!(v1[a] >= v0[a], "{what} action {a}: {v0:?} vs {v1:?}");
             }
+            higher += usize::from(v0 != v1);
         }
         assert!(higher > 0, "shift_closed changed no value: the extra segment lengths are not flown");
     }

@@ -14,7 +14,7 @@
 //! tracks the commanded body-frame velocity with a first-order lag, yaw rate likewise. Plain
 //! arithmetic on the stack, no allocation: it runs on the control thread every decision.
 
-use crate::avoid::{AVOID_ACTIONS, AVOID_ACTIONS_N, DECISION_INTERVAL_S};
+use crate::avoid::{AvoidAction, AVOID_ACTIONS, AVOID_ACTIONS_N, DECISION_INTERVAL_S};
 
 /// An inclusion fence: the rectangle (local NED, m) the vehicle's centre must stay inside.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -87,6 +87,24 @@ pub struct Kinematics {
     pub yaw_rad: f32,
     /// Yaw rate, rad/s (positive clockwise seen from above).
     pub yaw_rate_rps: f32,
+}
+
+impl Kinematics {
+    /// One integration step of `dt` s of the lag model shared with the training expert
+    /// (`sim_harness::avoid_expert`): the yaw rate moves `kr` of the way to `action`'s, the
+    /// velocity `kv` of the way to `action`'s forward speed along the new heading (`kv`, `kr`:
+    /// `dt` over the lag time constants, at most 1). One definition, so the guard predicts the
+    /// motion exactly as the expert that labelled the policy's training states did.
+    #[inline]
+    pub fn lag_step(&mut self, action: AvoidAction, dt: f32, kv: f32, kr: f32) {
+        self.yaw_rate_rps += (action.yaw_rate_rps - self.yaw_rate_rps) * kr;
+        self.yaw_rad += self.yaw_rate_rps * dt;
+        let (sy, cy) = self.yaw_rad.sin_cos();
+        self.velocity_north_mps += (action.forward_mps * cy - self.velocity_north_mps) * kv;
+        self.velocity_east_mps += (action.forward_mps * sy - self.velocity_east_mps) * kv;
+        self.north_m += self.velocity_north_mps * dt;
+        self.east_m += self.velocity_east_mps * dt;
+    }
 }
 
 /// The guard's settings.
@@ -170,13 +188,7 @@ impl GuardConfig {
         let kv = (dt / self.velocity_lag_s).min(1.0);
         let kr = (dt / self.yaw_rate_lag_s).min(1.0);
         for _ in 0..decisions * self.substeps {
-            k.yaw_rate_rps += (act.yaw_rate_rps - k.yaw_rate_rps) * kr;
-            k.yaw_rad += k.yaw_rate_rps * dt;
-            let (sy, cy) = k.yaw_rad.sin_cos();
-            k.velocity_north_mps += (act.forward_mps * cy - k.velocity_north_mps) * kv;
-            k.velocity_east_mps += (act.forward_mps * sy - k.velocity_east_mps) * kv;
-            k.north_m += k.velocity_north_mps * dt;
-            k.east_m += k.velocity_east_mps * dt;
+            k.lag_step(act, dt, kv, kr);
             *clear_m = clear_m.min(fence.inside_distance_m(k.north_m, k.east_m));
         }
     }
