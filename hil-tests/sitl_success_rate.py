@@ -8,7 +8,8 @@ rate is the mean of the per-family rates, as in eval-avoid.
 
     .venv/bin/python hil-tests/sitl_success_rate.py --flights 100 --out results/avoid/sitl.json
 
-Prints one JSON object (and writes it to --out): success_rate, per_family, flights (one line each).
+Prints one JSON object (and writes it to --out): success_rate, per_family, flights (one line each; a
+flight that failed without a collision carries both processes' log tails in "logs").
 """
 from __future__ import annotations
 
@@ -42,6 +43,10 @@ def main() -> int:
         f = fly(family, a.seed_start + k, a.models.resolve(), a.work / family)
         bad = problems(f)
         line = {**f.line(), "problems": bad}
+        if bad and not (f.summary or {}).get("collisions"):
+            # Not a collision (a hang, a short run, no report): keep both processes' logs in the line,
+            # since the scratch dir keeps only each family's last flight (session 34 lost a hang's cause).
+            line["logs"] = f.logs(tail=4000)
         lines.append(line)
         print(json.dumps(line), file=sys.stderr, flush=True)
         per[family]["flights"] += 1
