@@ -13,6 +13,11 @@
 //! The motion model is the one the training expert uses (`sim_harness::avoid_expert`): velocity
 //! tracks the commanded body-frame velocity with a first-order lag, yaw rate likewise. Plain
 //! arithmetic on the stack, no allocation: it runs on the control thread every decision.
+//!
+//! Measured (session 35, `results/avoid/README.md`): it does not raise the success rate, neither
+//! of the camera policy (0.972 with it and without on 600 validation flights) nor of the expert
+//! (worse with every setting): the guard moves failures from the wall into the trees. So `flightd`
+//! does not fly it; `eval-avoid --fence-margin-m` keeps it measurable.
 
 use crate::avoid::{AvoidAction, AVOID_ACTIONS, AVOID_ACTIONS_N, DECISION_INTERVAL_S};
 
