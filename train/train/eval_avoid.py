@@ -71,7 +71,7 @@ class EvalAvoidConfig:
     on a 2-core machine, so --workers 2 --threads 1 flies ~2x the flights per hour there; the decision times
     are then measured with both workers busy"""
     fence_margin_m: float | None = None
-    """fly the policy through the runtime's fence guard (nav_core::fence, the code flightd runs) over the arena's
+    """fly the policy through the fence guard (nav_core::fence; measured, not flown by flightd) over the arena's
     known boundary walls, keeping its predicted path this many metres inside them; None (default): the policy
     alone, as Table 9 flies it. Needs a policy with Q values (--onnx or --checkpoint)"""
     fence_q_tolerance: float = 1.0
@@ -147,11 +147,14 @@ def _policy(cfg: EvalAvoidConfig):
         raise ValueError(f"--fence-margin-m needs a policy with Q values (--onnx or --checkpoint), not --policy {cfg.policy}")
     margin, tol = cfg.fence_margin_m, cfg.fence_q_tolerance
     simenv.quadsim().FenceGuard((-1.0, 1.0, -1.0, 1.0), margin, None, tol)  # bad settings fail here, before any flight
+    guards: dict = {}  # one guard per fence (every generated arena has the same one), not one per decision
 
     def guarded(window, rng, env):
         core = env.unwrapped
-        g = simenv.quadsim().FenceGuard(core.fence(), margin, None, tol)
-        a, policy_a, _ = g.choose([float(v) for v in q(window)], core.kinematics())
+        fence = tuple(core.fence())
+        if fence not in guards:
+            guards[fence] = simenv.quadsim().FenceGuard(fence, margin, None, tol)
+        a, policy_a, _ = guards[fence].choose([float(v) for v in q(window)], core.kinematics())
         return a, a != policy_a
 
     guarded.fenced = True
