@@ -109,7 +109,8 @@ def fly(family: str, seed: int, models: Path, work: Path, timeout_s: float = 300
     """One lockstep flight of `flightd fly` against `sitl run --family F --seed S`.
 
     flightd stops itself 1 s of tick time after the SITL's end (`--duration-s`), or at once when
-    the autopilot disarms it (collision), and writes its report; a SITL still running then (it
+    the autopilot disarms it (collision), and writes its report; 15 s before `timeout_s` of wall
+    time it stops whatever happened (`--max-wall-s`, exit 1 if no autopilot ever answered); a SITL still running then (it
     would crawl at one frame per lockstep timeout) is stopped with SIGTERM, which writes its
     outputs. Both processes are always gone on return.
     """
@@ -129,7 +130,11 @@ def fly(family: str, seed: int, models: Path, work: Path, timeout_s: float = 300
             # it was taken, and the SITL never steps without flightd's setpoint (determinism).
             cfg = write_config(work / "flightd.toml", sitl, models, avoid_duration_s=AVOID_S, end_action="hold",
                                takeoff_altitude_m=1.5, clock="frame", inference_wait_s=1.0)
-            fd = subprocess.Popen([str(flightd_bin()), "fly", "--config", str(cfg), "--duration-s", str(SITL_S + 1.0)],
+            # --max-wall-s: flightd ends itself, with a message naming what never answered, before
+            # the harness's timeout would kill it (the frame clock's tick time cannot end a run
+            # whose SITL never starts).
+            fd = subprocess.Popen([str(flightd_bin()), "fly", "--config", str(cfg), "--duration-s", str(SITL_S + 1.0),
+                                   "--max-wall-s", str(max(timeout_s - 15.0, 1.0))],
                                   stdout=fl, stderr=subprocess.STDOUT)
             try:
                 fd.wait(timeout=timeout_s)

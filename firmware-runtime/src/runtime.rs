@@ -35,6 +35,18 @@ pub enum RuntimeError {
     /// The camera source could not be opened.
     #[error(transparent)]
     Camera(#[from] CameraError),
+    /// The wall-clock limit ended the run before any autopilot heartbeat arrived: nothing was
+    /// flown. Why an error and not a summary: a caller that bounded the wait (a test harness, a
+    /// launch script) must be able to tell "no autopilot" from "flew and ended".
+    #[error("no autopilot heartbeat on {endpoint} in {waited_s:.1} s of wall time{camera}: is the autopilot running, and does it send to this endpoint (link.endpoint)?")]
+    NoAutopilot {
+        /// The configured MAVLink endpoint.
+        endpoint: String,
+        /// Wall time waited, s.
+        waited_s: f64,
+        /// What the camera did meanwhile (empty when frames arrived).
+        camera: String,
+    },
     /// A thread could not be started.
     #[error("cannot start the {what} thread: {source}")]
     Thread {
@@ -89,9 +101,25 @@ pub fn open_camera(config: &Config) -> Result<Box<dyn FrameSource>, CameraError>
     }
 }
 
+/// When a run stops by itself (besides the end of the flight and the signals).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Limits {
+    /// Stop after this much tick time, s (sim time with the frame clock, which stands still
+    /// until the SITL's first frame).
+    pub tick_s: Option<f64>,
+    /// Stop after this much wall time, s, whatever the clock: the bound that also ends a run
+    /// whose autopilot or camera never appears (the frame clock's tick time cannot).
+    pub wall_s: Option<f64>,
+}
+
+/// Wall time between two "still waiting" warnings, s.
+const WAITING_WARN_EVERY_S: f64 = 5.0;
+
 /// Fly: `backend` must already be loaded and checked. Returns when the flight is over
-/// (phase Done), on `signals.exit`, or after `max_duration_s` of tick time.
-pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, max_duration_s: Option<f64>) -> Result<FlightSummary, RuntimeError> {
+/// (phase Done), on `signals.exit`, or at one of `limits`. While no autopilot heartbeat (or,
+/// with the frame clock, no camera frame) has arrived it warns every 5 s, naming the endpoint;
+/// [`RuntimeError::NoAutopilot`] if the wall-clock limit comes first.
+pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, limits: Limits) -> Result<FlightSummary, RuntimeError> {
     config.validate()?;
     let signing = match &config.link.signing_key_file {
         Some(path) => Some(link::signing(link::read_signing_key(path)?)),
@@ -118,6 +146,10 @@ pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, max_du
         "flightd running"
     );
     let mut land_sent = false;
+    let started = std::time::Instant::now();
+    let (mut linked, mut framed, mut warned_s) = (false, false, 0.0_f64);
+    let frame_clock = config.control.clock == crate::control::tick::ClockMode::Frame;
+    let mut outcome = Ok(());
     loop {
         if signals.exit.load(Ordering::Relaxed) {
             tracing::warn!("exit requested");
@@ -137,8 +169,29 @@ pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, max_du
             tracing::info!("flight over");
             break;
         }
-        if max_duration_s.is_some_and(|d| report.now_s >= d) {
+        linked |= report.phase != Phase::WaitHeartbeat;
+        framed |= report.new_frame;
+        let wall_s = started.elapsed().as_secs_f64();
+        if (!linked || (frame_clock && !framed)) && wall_s - warned_s >= WAITING_WARN_EVERY_S {
+            warned_s = wall_s;
+            if !linked {
+                tracing::warn!(endpoint = %config.link.endpoint, waited_s = wall_s.round(), "no autopilot heartbeat yet");
+            }
+            if frame_clock && !framed {
+                tracing::warn!(camera = %config.camera.address, waited_s = wall_s.round(), "no camera frame yet (frame clock: tick time stands at 0 until one arrives)");
+            }
+        }
+        if limits.tick_s.is_some_and(|d| report.now_s >= d) {
             tracing::info!("duration reached");
+            break;
+        }
+        if limits.wall_s.is_some_and(|d| wall_s >= d) {
+            if linked {
+                tracing::warn!(wall_s, "wall-clock limit reached");
+            } else {
+                let camera = if !frame_clock || framed { String::new() } else { format!(" (and no camera frame from {})", config.camera.address) };
+                outcome = Err(RuntimeError::NoAutopilot { endpoint: config.link.endpoint.clone(), waited_s: wall_s, camera });
+            }
             break;
         }
     }
@@ -147,6 +200,7 @@ pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, max_du
     drop(inference);
     // The camera thread may be blocked in a read; it ends on its next frame or error.
     drop(camera);
+    outcome?;
     Ok(FlightSummary {
         latency: ticker.latencies.report(ticker.ticks, ticker.overruns),
         counters: controller.counters(),

@@ -61,6 +61,11 @@ enum Command {
         /// Stop after this many seconds of tick time (sim time with the frame clock).
         #[arg(long)]
         duration_s: Option<f64>,
+        /// Stop after this many seconds of wall time, whatever the clock; exit 1 with a message
+        /// naming the endpoint if no autopilot heartbeat came by then (a bound for harnesses: the
+        /// frame clock's tick time stands still until the SITL's first frame).
+        #[arg(long)]
+        max_wall_s: Option<f64>,
     },
     /// Run PATH's reference inputs (PATH.ref/input_*.npy) through tract and compare with
     /// PATH.ref/output_*.npy; also checks PATH's card. Exit 1 on mismatch.
@@ -162,7 +167,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             println!("{config:#?}\nencoder: {}\navoid_policy: {}", encoder.display(), policy.display());
             Ok(())
         }
-        Command::Fly { config, duration_s } => {
+        Command::Fly { config, duration_s, max_wall_s } => {
+            for (flag, v) in [("--duration-s", duration_s), ("--max-wall-s", max_wall_s)] {
+                if let Some(v) = v {
+                    anyhow::ensure!(v.is_finite() && v > 0.0, "{flag} {v}: give a positive number of seconds");
+                }
+            }
             let config = load_config(config.as_ref())?;
             let (encoder, policy) = config.model_paths();
             let backend = runtime::load_backend(&config).with_context(|| {
@@ -177,7 +187,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             })
             .context("installing the Ctrl-C handler")?;
-            let summary = runtime::fly(&config, Box::new(backend), &signals, duration_s)?;
+            let summary = runtime::fly(&config, Box::new(backend), &signals, runtime::Limits { tick_s: duration_s, wall_s: max_wall_s })?;
             let json = serde_json::to_string_pretty(&summary)?;
             eprintln!("{}\ncounters: {:?}\nfinal phase: {:?}", summary.latency, summary.counters, summary.final_phase);
             let out = &config.telemetry.latency_json;
