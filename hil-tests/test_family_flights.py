@@ -24,12 +24,13 @@ from find_family_seeds import FAMILIES, TEST_MODELS, fly, problems, shipped_mode
 # avoidance models (session 33's distilled pipeline, shipped in session 34, `results/avoid/`) score
 # 0.969 in eval-avoid on 2,000 held-out flights (forest 0.988, dense 0.961, urban 0.959), so they do
 # not survive every seed; they survived 1,000,000 of every family at the first try (session 34), as
-# sessions 16's, 17's and 24's did (the session-10 models needed 1,000,001 for urban).
-# These flights guard that the
+# sessions 16's, 17's and 24's did (the session-10 models needed 1,000,001 for urban). Session 36's
+# tighter take-off (the avoid phase starts at 1.495 m, not 1.47 m) changed the flights: urban
+# 1,000,000 now collides after 43 decisions, 1,000,001 survives (the search again). These flights guard that the
 # trained stack (runtime, models, link, camera, SITL dynamics) still flies what it flew; the success
 # rate over 100 such flights is `hil-tests/sitl_success_rate.py`'s job. Shipping new models
 # changes the flights: rerun the search then and update the seeds.
-SHIPPED_MODEL_SEEDS = {"forest": 1_000_000, "dense": 1_000_000, "urban": 1_000_000}
+SHIPPED_MODEL_SEEDS = {"forest": 1_000_000, "dense": 1_000_000, "urban": 1_000_001}
 
 # The untrained test models hold one action, +0.25 rad/s at 2 m/s (a circle of radius 8 m) and
 # crash on most seeds; forest 1,000,013 is the first they survive (same search, --models

@@ -16,8 +16,12 @@ use super::window::{FeatureWindow, Features, WindowTensor};
 /// overshot, and in the SITL the policy started between 1.22 and 1.74 m instead of its trained 1.5 m.
 pub const TAKEOFF_APPROACH_GAIN_PER_S: f32 = 1.0;
 
-/// The take-off is over once less than this is left to climb, m.
-pub const TAKEOFF_TOLERANCE_M: f32 = 0.03;
+/// The take-off is over once less than this is left to climb, m. Why so tight: the avoid phase
+/// locks the altitude it starts at, and with 0.03 m the policy flew the SITL at 1.47 m; the
+/// same policy in QuadAvoid-v0 at 1.47 m instead of its trained 1.5 m flew 0.955 against 0.965 on
+/// the same 400 held-out worlds (session 36). The proportional approach makes the last 2.5 cm
+/// cost ~2 s of climbing.
+pub const TAKEOFF_TOLERANCE_M: f32 = 0.005;
 
 /// What to do when the avoidance flight's duration is over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
