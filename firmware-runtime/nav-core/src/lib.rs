@@ -19,6 +19,7 @@ pub mod avoid;
 pub mod fence;
 pub mod geometry;
 pub mod lookahead;
+pub mod mission;
 pub mod plan;
 pub mod qcam;
 pub mod raster;
