@@ -36,6 +36,8 @@
 //!   the frame-slot pool.
 //! - [`plan`]: `flightd plan`, the global planner on a known map (configured backend, nav-core
 //!   A* check).
+//! - [`mission`]: `flightd fly --mission FILE`: the mission file checked on its known map, the
+//!   initial plan and the re-plans; the navigator itself flies in [`control::mission`].
 //! - [`config`], [`paths`], [`runtime`], [`telemetry`], [`check`], [`watchdog`]: configuration
 //!   and its installed paths, assembly, latency histograms, `flightd check`, systemd's watchdog.
 //!
@@ -59,6 +61,7 @@ pub mod config;
 pub mod control;
 pub mod inference;
 pub mod link;
+pub mod mission;
 pub mod paths;
 pub mod plan;
 pub mod runtime;

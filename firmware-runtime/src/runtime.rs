@@ -85,7 +85,11 @@ pub struct FlightSummary {
     pub link: ParseStats,
     /// Heap allocations of the whole process (every thread) over the avoid phase's steady
     /// state, when `fly` was given an allocation counter (`flightd`'s counting allocator).
+    /// With a mission, the ticks are counted and the re-plans between them are not.
     pub steady_state: Option<SteadyAllocations>,
+    /// What the mission did (`flightd fly --mission`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mission: Option<crate::mission::MissionSummary>,
 }
 
 /// Allocations counted over the avoid phase's steady state: every whole tick of the avoid phase
@@ -202,6 +206,20 @@ const WAITING_WARN_EVERY_S: f64 = 5.0;
 /// with the frame clock, no camera frame) has arrived it warns every 5 s, naming the endpoint;
 /// [`RuntimeError::NoAutopilot`] if the wall-clock limit comes first.
 pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, limits: Limits) -> Result<FlightSummary, RuntimeError> {
+    fly_mission(config, backend, signals, limits, None)
+}
+
+/// [`fly`], flying `mission` in the avoid phase when given (`flightd fly --mission`).
+///
+/// Re-plans run here, on the control thread, right after the tick whose decision asked for one
+/// and before the next tick: the new path is flown from the next decision on. With the frame
+/// clock in lockstep this is deterministic (the SITL waits for the next setpoint, and the
+/// re-plan is a pure function of the map position at the asking decision); in real time the
+/// loop stalls for the plan's wall time (~0.1-0.5 s: 100 planner decisions at most), hovering
+/// on the last setpoint, which PX4 holds (COM_OF_LOSS_T is 1 s). With lockstep the SITL's
+/// `--lockstep-timeout-ms` must exceed a plan's wall time. The re-plan allocates; it is outside
+/// the steady-state allocation count, the ticks around it are inside.
+pub fn fly_mission(config: &Config, backend: Box<dyn Backend>, signals: &Signals, limits: Limits, mut mission: Option<crate::mission::MissionRun>) -> Result<FlightSummary, RuntimeError> {
     config.validate()?;
     let signing = match &config.link.signing_key_file {
         Some(path) => Some(link::signing(link::read_signing_key(path)?)),
@@ -228,7 +246,10 @@ pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, limits
         let _ = n.ready();
     }
 
-    let mut controller = Controller::new(config.flight());
+    let mut controller = match &mission {
+        Some(run) => Controller::with_mission(config.flight(), run.flight.clone()),
+        None => Controller::new(config.flight()),
+    };
     let mut ticker = Ticker::new(config.control.clock, config.control.loop_rate_hz)
         .with_inference_wait(std::time::Duration::from_secs_f64(config.control.inference_wait_s));
     tracing::info!(
@@ -268,10 +289,24 @@ pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, limits
                 }
             }
         } else if avoid_ticks > 0 {
+            if let Some(stats) = controller.mission_stats() {
+                tracing::info!(
+                    goal_reached = stats.goal_reached,
+                    timed_out = stats.timed_out,
+                    replans = stats.replans,
+                    takeovers = stats.takeovers,
+                    decisions = stats.decisions,
+                    goal_distance_m = stats.goal_distance_m,
+                    "mission phase over"
+                );
+            }
             if let Some(s) = steady {
                 tracing::info!(ticks = s.ticks, allocations = s.allocations, "avoid phase steady state: allocations of the whole process");
             }
             avoid_ticks = 0;
+        }
+        if let (Some(run), Some(pos)) = (mission.as_mut(), controller.take_replan()) {
+            replan(run, &mut controller, pos);
         }
         if report.phase == Phase::Done {
             if config.control.after_flight == crate::config::AfterFlight::Restart && !signals.exit.load(Ordering::Relaxed) {
@@ -324,5 +359,28 @@ pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, limits
         send_errors: ticker.send_errors,
         link: mavlink.parse_stats(),
         steady_state: steady,
+        mission: match (&mission, controller.mission_stats()) {
+            (Some(run), Some(stats)) => Some(run.summary(stats)),
+            _ => None,
+        },
     })
+}
+
+/// One re-plan from the map position `pos`, between two ticks (see [`fly_mission`]).
+fn replan(run: &mut crate::mission::MissionRun, controller: &mut Controller, pos: (f32, f32)) {
+    match run.planner.plan_from(pos) {
+        Ok(planned) => {
+            if planned.fallback {
+                tracing::warn!(outcome = %planned.outcome, "re-plan: the learned planner did not reach the goal: flying the A* path");
+            }
+            if controller.set_mission_path(&planned.waypoints_m, planned.fallback) {
+                tracing::info!(north_m = pos.0, east_m = pos.1, waypoints = planned.waypoints_m.len(), fallback = planned.fallback, planning_ms = planned.planning_ms, "re-planned");
+                run.planned.push(planned);
+            }
+        }
+        Err(error) => {
+            tracing::warn!(%error, "re-plan refused: keeping the old path");
+            controller.mission_replan_refused();
+        }
+    }
 }

@@ -29,7 +29,7 @@ fn fly(seconds: f64, altitude_known: bool) -> (Vec<(f32, f32)>, Option<usize>) {
         let out = if altitude_known {
             step(&mut ctl, &mut ap, t, true)
         } else {
-            let events: Vec<_> = ap.events().into_iter().filter(|e| !matches!(e, firmware_runtime::control::ports::AutopilotEvent::LocalPositionZ { .. })).collect();
+            let events: Vec<_> = ap.events().into_iter().filter(|e| !matches!(e, firmware_runtime::control::ports::AutopilotEvent::LocalPosition { .. })).collect();
             ctl.observe(t, &events);
             ctl.note_frame(t);
             let out = ctl.outputs(t);

@@ -68,7 +68,7 @@ impl AutopilotPort for FakeLink {
     fn poll(&mut self, events: &mut EventBuf) {
         let hb = AutopilotHeartbeat { system_id: 1, component_id: 1, base_mode: self.base_mode, custom_mode: self.custom_mode };
         let _ = events.push(AutopilotEvent::Heartbeat(hb));
-        let _ = events.push(AutopilotEvent::LocalPositionZ { down_m: self.down_m });
+        let _ = events.push(AutopilotEvent::LocalPosition { north_m: 0.0, east_m: 0.0, down_m: self.down_m });
     }
     fn send_setpoint(&mut self, target: (u8, u8), sp: &FramedSetpoint, t: u32) -> Result<(), LinkError> {
         self.setpoints += 1;
@@ -101,7 +101,8 @@ impl Backend for FakeBackend {
     }
     fn policy(&mut self, window: &WindowTensor, q: &mut QValues) -> Result<(), ModelError> {
         q.fill(0.0);
-        q[(window[4][0] * 255.0) as usize % 5] = 1.0;
+        // Far above any Q tolerance of the mission navigator: the others are unacceptable.
+        q[(window[4][0] * 255.0) as usize % 5] = 1000.0;
         Ok(())
     }
 }
@@ -120,13 +121,14 @@ fn spawn_camera(pool: Arc<FramePool>, stop: Arc<AtomicBool>) -> std::thread::Joi
     })
 }
 
-/// Run warm-up then `ticks` counted ticks; returns (allocations, decisions in the counted part).
-fn count_steady_state<A: AutopilotPort>(link: &mut A, pool: &Arc<FramePool>, ticks: u64) -> (u64, u64, Phase) {
+/// Run warm-up then `ticks` counted ticks of `ctl`; returns (allocations, decisions in the
+/// counted part, phase) and the controller. A mission's re-plan requests are answered with a
+/// fixed path between ticks (as `runtime::fly_mission` does; here inside the count, because
+/// this path needs no planner: setting it must not allocate either).
+fn count_steady_state_of<A: AutopilotPort>(mut ctl: Controller, link: &mut A, pool: &Arc<FramePool>, ticks: u64) -> ((u64, u64, Phase), Controller) {
     let mut inference = InferenceWorker::spawn(Box::new(FakeBackend), pool.clone()).unwrap();
     let mut frames = PoolReader::new(pool.clone());
-    let mut config = Config::default();
-    config.control.avoid_duration_s = 0.0;
-    let mut ctl = Controller::new(config.flight());
+    let replanned = [(0.0f32, 0.0f32), (5.0, 20.0), (0.0, 200.0)];
     let mut ticker = Ticker::new(ClockMode::Frame, 15.0);
     for _ in 0..3000 {
         ticker.tick(&mut ctl, &mut TickIo { link: &mut *link, frames: &mut frames, inference: &mut inference });
@@ -140,15 +142,40 @@ fn count_steady_state<A: AutopilotPort>(link: &mut A, pool: &Arc<FramePool>, tic
     COUNTING.with(|on| on.set(true));
     for _ in 0..ticks {
         ticker.tick(&mut ctl, &mut TickIo { link: &mut *link, frames: &mut frames, inference: &mut inference });
+        if ctl.take_replan().is_some() {
+            ctl.set_mission_path(&replanned, false);
+        }
     }
     COUNTING.with(|on| on.set(false));
-    (ALLOCATIONS.with(Cell::get), ctl.counters().decisions - before, ctl.phase())
+    ((ALLOCATIONS.with(Cell::get), ctl.counters().decisions - before, ctl.phase()), ctl)
 }
 
 /// The same with the real MAVLink link over loopback UDP (stack framing, fixed parser buffer)
 /// against a PX4-like responder thread.
 #[test]
 fn zero_alloc_control_tick_real_udp_link() {
+    let mut config = Config::default();
+    config.control.avoid_duration_s = 0.0;
+    udp_link_steady_state(Controller::new(config.flight()));
+}
+
+/// A mission flown over the real UDP link: every decision goes through the navigator (the
+/// fake policy's changing Q-values make it take over and clear, so re-plans, waypoint
+/// STATUSTEXTs and MISSION_CURRENT are in the count); still nothing allocates per tick.
+#[test]
+fn zero_alloc_control_tick_mission() {
+    use firmware_runtime::control::mission::MissionFlight;
+    use nav_core::mission::NavConfig;
+    let mut config = Config::default();
+    config.control.avoid_duration_s = 0.0;
+    let path: Vec<(f32, f32)> = (0..40).map(|i| (0.0, 5.0 * i as f32)).collect();
+    let mission = MissionFlight::new(NavConfig::default(), (0.0, 0.0), (0.0, 195.0), &path, 1e6, 0).unwrap();
+    let ctl = udp_link_steady_state(Controller::with_mission(config.flight(), mission));
+    let stats = ctl.mission_stats().unwrap();
+    assert!(stats.decisions > 100 && stats.replans > 0 && stats.takeovers > 0, "{stats:?}");
+}
+
+fn udp_link_steady_state(ctl: Controller) -> Controller {
     let autopilot = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let endpoint = Endpoint::UdpOut(autopilot.local_addr().unwrap());
     let mut link = MavLink::new(UdpTransport::open(&endpoint).unwrap(), 1, 191, None);
@@ -187,7 +214,9 @@ fn zero_alloc_control_tick_real_udp_link() {
                     system_status: MavState::MAV_STATE_ACTIVE,
                     mavlink_version: 3,
                 });
-                let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { z, ..Default::default() });
+                // Moving east at 2 m/s once airborne, so a mission passes its waypoints.
+                let y = if setpoints > 200 { (setpoints - 200) as f32 * 2.0 / 15.0 } else { 0.0 };
+                let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA { y, z, ..Default::default() });
                 let att = MavMessage::ATTITUDE(ATTITUDE_DATA { yaw: 0.3, ..Default::default() });
                 for msg in [hb, pos, att] {
                     let mut raw = MAVLinkV2MessageRaw::new();
@@ -197,7 +226,7 @@ fn zero_alloc_control_tick_real_udp_link() {
         })
     };
     const TICKS: u64 = 1000;
-    let (allocations, decisions, phase) = count_steady_state(&mut link, &pool, TICKS);
+    let ((allocations, decisions, phase), ctl) = count_steady_state_of(ctl, &mut link, &pool, TICKS);
     stop.store(true, Ordering::Relaxed);
     camera.join().unwrap();
     responder.join().unwrap();
@@ -205,6 +234,7 @@ fn zero_alloc_control_tick_real_udp_link() {
     assert!(decisions >= TICKS / 6 - 5, "only {decisions} decisions");
     assert!(link.parse_stats().frames > 100, "received {:?}", link.parse_stats());
     assert_eq!(allocations, 0, "{allocations} allocations on the control thread in {TICKS} ticks with the UDP link");
+    ctl
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! flightd fly [--config FILE] [--duration-s S]   # defaults fly the SITL
+//! flightd fly --mission FILE [--config FILE]     # fly a mission: planned path + avoidance
 //! flightd verify-model PATH.onnx                 # reference inputs through tract, |diff| <= 1e-4
 //! flightd check-config FILE                      # parse + validate, print the effective config
 //! flightd check [--config FILE] [--wait-s S]     # autopilot link + camera, never arms
@@ -66,6 +67,13 @@ enum Command {
         /// frame clock's tick time stands still until the SITL's first frame).
         #[arg(long)]
         max_wall_s: Option<f64>,
+        /// Fly a mission (TOML, firmware-runtime/README.md 'Missions'): checked on its known map
+        /// and planned before the link opens (refused: exit 1, nothing armed); the avoid phase
+        /// then follows the planned path, the avoidance policy taking over where its Q-values
+        /// reject the path, re-planning, and landing at the goal. The summary's `mission` object
+        /// is also printed as the last line of stdout.
+        #[arg(long, value_name = "FILE")]
+        mission: Option<PathBuf>,
     },
     /// Run PATH's reference inputs (PATH.ref/input_*.npy) through tract and compare with
     /// PATH.ref/output_*.npy; also checks PATH's card. Exit 1 on mismatch.
@@ -212,13 +220,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             println!("{config:#?}\nencoder: {}\navoid_policy: {}", encoder.display(), policy.display());
             Ok(())
         }
-        Command::Fly { config, duration_s, max_wall_s } => {
+        Command::Fly { config, duration_s, max_wall_s, mission } => {
             for (flag, v) in [("--duration-s", duration_s), ("--max-wall-s", max_wall_s)] {
                 if let Some(v) = v {
                     anyhow::ensure!(v.is_finite() && v > 0.0, "{flag} {v}: give a positive number of seconds");
                 }
             }
             let config = load_config(config.as_ref())?;
+            // A mission is checked and planned before anything else is opened: refused, nothing is armed.
+            let mission = match &mission {
+                Some(path) => {
+                    let model = config.models_dir().join("planner.onnx");
+                    let run = firmware_runtime::mission::MissionRun::prepare(path, &model).with_context(|| format!("mission {} refused (nothing was armed)", path.display()))?;
+                    Some(run)
+                }
+                None => None,
+            };
             let (encoder, policy) = config.model_paths();
             let backend = runtime::load_backend(&config).with_context(|| {
                 format!("loading models {} and {} (set models.dir or FLIGHTD_MODELS)", encoder.display(), policy.display())
@@ -232,13 +249,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             })
             .context("installing the Ctrl-C handler")?;
-            let summary = runtime::fly(&config, Box::new(backend), &signals, runtime::Limits { tick_s: duration_s, wall_s: max_wall_s, allocations: Some(allocations) })?;
+            let limits = runtime::Limits { tick_s: duration_s, wall_s: max_wall_s, allocations: Some(allocations) };
+            let summary = runtime::fly_mission(&config, Box::new(backend), &signals, limits, mission)?;
             let json = serde_json::to_string_pretty(&summary)?;
             eprintln!("{}\ncounters: {:?}\nfinal phase: {:?}\nsteady-state allocations: {:?}", summary.latency, summary.counters, summary.final_phase, summary.steady_state);
             let out = &config.telemetry.latency_json;
             if !out.as_os_str().is_empty() {
                 std::fs::write(out, &json).with_context(|| format!("writing {}", out.display()))?;
                 tracing::info!(path = %out.display(), "latency report written");
+            }
+            if let Some(m) = &summary.mission {
+                println!("{}", serde_json::json!({ "mission": m }));
             }
             Ok(())
         }

@@ -2,8 +2,9 @@
 //! failsafes (camera stall, bad model output, heartbeat loss). Pure: time comes in as seconds,
 //! events as data, and [`Controller::outputs`] says what to send. No I/O, no allocation.
 
-use nav_core::avoid::AVOID_ACTIONS_N;
+use nav_core::avoid::{AVOID_ACTIONS, AVOID_ACTIONS_N};
 
+use super::mission::{MissionFlight, MissionNotice, MissionStats};
 use super::ports::{
     AutopilotCommand, AutopilotEvent, AutopilotHeartbeat, FramedSetpoint, OperatorCommand, SetpointFrame,
 };
@@ -100,8 +101,10 @@ pub enum HoverReason {
     CameraStall,
     /// The model returned NaN/inf, or inference failed.
     BadModelOutput,
-    /// LOCAL_NED setpoints requested but no ATTITUDE yaw received yet.
+    /// LOCAL_NED setpoints requested (or a mission flown) but no ATTITUDE yaw received yet.
     NoYaw,
+    /// A mission is flown but no LOCAL_POSITION_NED has arrived since the take-off began.
+    NoPosition,
 }
 
 /// A state change the ground station should see (sent as STATUSTEXT by the link). Queued by
@@ -124,7 +127,12 @@ pub enum Notice {
     Hold,
     /// Flight over (landed and disarmed, or the autopilot took over): standing by.
     Done,
+    /// A mission event (`flightd fly --mission`).
+    Mission(MissionNotice),
 }
+
+/// A STATUSTEXT's text: at most 50 bytes, on the stack.
+pub type NoticeText = heapless::String<50>;
 
 /// How loud a [`Notice`] is (MAV_SEVERITY).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -138,9 +146,30 @@ pub enum NoticeSeverity {
 }
 
 impl Notice {
-    /// The STATUSTEXT (at most 50 bytes, as MAVLink allows).
-    pub fn text(self) -> &'static str {
+    /// The STATUSTEXT (at most 50 bytes, as MAVLink allows), formatted on the stack.
+    pub fn text(self) -> NoticeText {
+        use core::fmt::Write;
+        let mut out = NoticeText::new();
+        // Every text below is shorter than 50 bytes, so the write cannot run out of room.
+        let _ = match self {
+            Notice::Mission(MissionNotice::Replanned(n)) => write!(out, "flightd: re-planned: {n} waypoints"),
+            Notice::Mission(MissionNotice::Waypoint { index, total }) => write!(out, "flightd: waypoint {index}/{total} reached"),
+            other => out.write_str(other.static_text()),
+        };
+        out
+    }
+
+    fn static_text(self) -> &'static str {
         match self {
+            Notice::Mission(m) => match m {
+                MissionNotice::Takeover => "flightd: avoidance take-over",
+                MissionNotice::Clear => "flightd: avoidance clear, re-planning",
+                MissionNotice::OffPath => "flightd: off path, re-planning",
+                MissionNotice::PathKept => "flightd: re-plan refused, old path kept",
+                MissionNotice::GoalReached => "flightd: goal reached",
+                MissionNotice::Timeout => "flightd: mission timeout, landing",
+                MissionNotice::Replanned(_) | MissionNotice::Waypoint { .. } => "flightd: mission",
+            },
             Notice::Takeoff => "flightd: take-off",
             Notice::Avoid => "flightd: avoid phase, policy flying",
             Notice::CameraStall => "flightd: camera stall, hovering",
@@ -156,6 +185,7 @@ impl Notice {
     pub fn severity(self) -> NoticeSeverity {
         match self {
             Notice::CameraStall | Notice::HeartbeatLost => NoticeSeverity::Warning,
+            Notice::Mission(MissionNotice::PathKept | MissionNotice::Timeout) => NoticeSeverity::Warning,
             Notice::FailsafeHover => NoticeSeverity::Critical,
             _ => NoticeSeverity::Info,
         }
@@ -221,6 +251,9 @@ pub struct Controller {
     counters: Counters,
     notices: heapless::Deque<Notice, NOTICE_QUEUE>,
     acks: heapless::Deque<(OperatorCommand, bool), 4>,
+    mission: Option<MissionFlight>,
+    /// The mission asked to land (goal reached) in a decision; entered at the next `outputs`.
+    mission_land: bool,
 }
 
 impl Controller {
@@ -249,6 +282,57 @@ impl Controller {
             counters: Counters::default(),
             notices: heapless::Deque::new(),
             acks: heapless::Deque::new(),
+            mission: None,
+            mission_land: false,
+        }
+    }
+
+    /// A controller that flies `mission` in its avoid phase (`flightd fly --mission`): each
+    /// policy decision goes through the mission's navigator, the goal lands, and the mission's
+    /// `max_duration_s` replaces `avoid_duration_s` (then it lands).
+    pub fn with_mission(cfg: FlightConfig, mission: MissionFlight) -> Self {
+        let mut c = Self::new(cfg);
+        c.mission = Some(mission);
+        c
+    }
+
+    /// The mission, if one is flown.
+    pub fn mission(&self) -> Option<&MissionFlight> {
+        self.mission.as_ref()
+    }
+
+    /// What the mission did so far, if one is flown.
+    pub fn mission_stats(&self) -> Option<MissionStats> {
+        self.mission.as_ref().map(MissionFlight::stats)
+    }
+
+    /// The map position a re-plan was asked from (once per request), if one is pending.
+    pub fn take_replan(&mut self) -> Option<(f32, f32)> {
+        self.mission.as_mut()?.take_replan()
+    }
+
+    /// Fly a re-planned path (`fallback`: the A* path instead of the learned planner's); tells
+    /// the ground station. A path the navigator refuses keeps the old one (returns false).
+    pub fn set_mission_path(&mut self, path: &[(f32, f32)], fallback: bool) -> bool {
+        let Some(m) = self.mission.as_mut() else { return false };
+        match m.set_path(path, fallback) {
+            Ok(()) => {
+                self.notify(Notice::Mission(MissionNotice::Replanned(path.len() as u16)));
+                true
+            }
+            Err(_) => {
+                m.note_replan_refused();
+                self.notify(Notice::Mission(MissionNotice::PathKept));
+                false
+            }
+        }
+    }
+
+    /// A re-plan was refused (start inside an inflated obstacle, no path): the old path is kept.
+    pub fn mission_replan_refused(&mut self) {
+        if let Some(m) = self.mission.as_mut() {
+            m.note_replan_refused();
+            self.notify(Notice::Mission(MissionNotice::PathKept));
         }
     }
 
@@ -312,6 +396,9 @@ impl Controller {
             self.last_command_s = f64::NEG_INFINITY;
             if phase == Phase::Takeoff {
                 self.takeoff_start_down_m = self.down_m;
+                if let Some(m) = self.mission.as_mut() {
+                    m.begin_takeoff();
+                }
             }
             let notice = match phase {
                 Phase::Takeoff => Some(Notice::Takeoff),
@@ -374,7 +461,15 @@ impl Controller {
                         self.last_heartbeat_wall_s = wall_s;
                     }
                 }
-                AutopilotEvent::LocalPositionZ { down_m } if down_m.is_finite() => self.down_m = Some(down_m),
+                AutopilotEvent::LocalPosition { north_m, east_m, down_m } => {
+                    if down_m.is_finite() {
+                        self.down_m = Some(down_m);
+                    }
+                    let flying = self.phase == Phase::Avoid;
+                    if let Some(m) = self.mission.as_mut() {
+                        m.on_local_position(north_m, east_m, flying);
+                    }
+                }
                 AutopilotEvent::Yaw { yaw_rad } if yaw_rad.is_finite() => self.yaw_rad = Some(yaw_rad),
                 AutopilotEvent::Operator(command) => {
                     let accepted = self.command(now_s, command);
@@ -433,7 +528,14 @@ impl Controller {
                     self.enter(now_s, Phase::Avoid);
                 }
             }
-            Phase::Avoid if self.cfg.avoid_duration_s > 0.0 && in_phase_s >= self.cfg.avoid_duration_s => {
+            Phase::Avoid if self.mission.as_ref().is_some_and(|m| in_phase_s >= m.max_duration_s()) => {
+                if let Some(m) = self.mission.as_mut() {
+                    m.note_timeout();
+                }
+                self.notify(Notice::Mission(MissionNotice::Timeout));
+                self.enter(now_s, Phase::Land);
+            }
+            Phase::Avoid if self.mission.is_none() && self.cfg.avoid_duration_s > 0.0 && in_phase_s >= self.cfg.avoid_duration_s => {
                 let next = match self.cfg.end_action {
                     EndAction::Land => Phase::Land,
                     EndAction::Hold => Phase::Hold,
@@ -514,15 +616,45 @@ impl Controller {
             return;
         }
         match select(q, self.cfg.cruise_speed_mps) {
-            Ok((index, setpoint)) => {
+            Ok((index, setpoint)) if self.mission.is_none() => {
                 self.counters.decisions += 1;
                 self.held = setpoint;
                 self.held_action = Some(index);
                 self.hover = None;
             }
+            Ok(_) => self.mission_decision(q),
             Err(error) => {
                 tracing::error!(%error, "policy output rejected");
                 self.bad_output();
+            }
+        }
+    }
+
+    /// A policy decision of a mission: the navigator picks the Table 4 action from the path
+    /// and the (finite) Q-values; it is flown exactly as the policy's own choice would be.
+    fn mission_decision(&mut self, q: &QValues) {
+        let Some(yaw) = self.yaw_rad else {
+            self.held = VelocitySetpoint::HOVER;
+            self.held_action = None;
+            self.hover = Some(HoverReason::NoYaw);
+            return;
+        };
+        let Some(m) = self.mission.as_mut() else { return };
+        let Some(d) = m.decide(yaw, q) else {
+            self.held = VelocitySetpoint::HOVER;
+            self.held_action = None;
+            self.hover = Some(HoverReason::NoPosition);
+            return;
+        };
+        let notice = d.event.map(|e| m.notice_of(e));
+        self.counters.decisions += 1;
+        self.held = VelocitySetpoint::from_action(AVOID_ACTIONS[d.action], self.cfg.cruise_speed_mps);
+        self.held_action = Some(d.action);
+        self.hover = None;
+        if let Some(n) = notice {
+            self.notify(Notice::Mission(n));
+            if n == MissionNotice::GoalReached {
+                self.mission_land = true;
             }
         }
     }
@@ -595,6 +727,9 @@ impl Controller {
     /// What to send at tick time `now_s`. Call once per tick, after [`Self::observe`] and the
     /// inference results; advances the decision counter.
     pub fn outputs(&mut self, now_s: f64) -> Outputs {
+        if std::mem::take(&mut self.mission_land) && self.phase == Phase::Avoid {
+            self.enter(now_s, Phase::Land);
+        }
         let link_up = self.link_up(now_s);
         let target = self.autopilot.map(|hb| (hb.system_id, hb.component_id));
         let heartbeat = if now_s - self.last_own_heartbeat_s >= self.cfg.heartbeat_period_s {

@@ -3,6 +3,7 @@
 //! Nothing in here opens a socket or a file.
 
 pub mod flight;
+pub mod mission;
 pub mod ports;
 pub mod setpoint;
 pub mod tick;

@@ -60,9 +60,15 @@ pub enum AutopilotEvent {
         /// MAV_RESULT (0 accepted, 1 temporarily rejected, 2 denied, 4 failed, ...).
         result: u8,
     },
-    /// LOCAL_POSITION_NED: altitude as NED z (down positive, so -2.5 is 2.5 m up), m.
-    LocalPositionZ {
-        /// NED z of the vehicle relative to the EKF origin, m (down positive).
+    /// LOCAL_POSITION_NED: position relative to the autopilot's local origin (PX4: where its
+    /// EKF started; the SITL: the world origin), NED, m. The take-off uses `down_m`; a mission
+    /// uses `north_m`, `east_m` relative to where the take-off began ([`super::mission`]).
+    LocalPosition {
+        /// NED x, m (north positive).
+        north_m: f32,
+        /// NED y, m (east positive).
+        east_m: f32,
+        /// NED z, m (down positive, so -2.5 is 2.5 m up).
         down_m: f32,
     },
     /// ATTITUDE: heading, rad, NED (0 = north, positive clockwise seen from above).
@@ -145,6 +151,12 @@ pub trait AutopilotPort {
     /// `accepted` = MAV_RESULT_ACCEPTED, else MAV_RESULT_DENIED. The default sends nothing.
     fn send_operator_ack(&mut self, command: OperatorCommand, accepted: bool) -> Result<(), LinkError> {
         let _ = (command, accepted);
+        Ok(())
+    }
+    /// A mission passed waypoint `seq` of `total` (MISSION_CURRENT, broadcast). The default
+    /// sends nothing.
+    fn send_mission_current(&mut self, seq: u16, total: u16) -> Result<(), LinkError> {
+        let _ = (seq, total);
         Ok(())
     }
 }

@@ -16,8 +16,9 @@
 //! 5. **Link out.** [`Controller::outputs`]: our 1 Hz heartbeat, a retried command, then the
 //!    setpoint (re-sent every tick; last, because a lockstep SITL advances on it); serialised
 //!    on the stack and sent. Then, for the ground station, a STATUSTEXT per state change
-//!    ([`Controller::take_notice`]) and a COMMAND_ACK per operator command
-//!    ([`Controller::take_ack`]).
+//!    ([`Controller::take_notice`]; a mission's waypoint also as MISSION_CURRENT) and a
+//!    COMMAND_ACK per operator command ([`Controller::take_ack`]). A mission's re-plan is not
+//!    run here: the shell takes [`Controller::take_replan`] after the tick (`runtime::fly_mission`).
 //! 6. **Schedule.** Wall clock: an overrun is counted and the next deadline is the next slot
 //!    on the original grid (no catch-up burst).
 //!
@@ -217,6 +218,9 @@ impl Ticker {
         // What the ground station should see: state changes and answers to its commands.
         while let Some(notice) = ctl.take_notice() {
             self.count(io.link.send_notice(notice));
+            if let super::flight::Notice::Mission(super::mission::MissionNotice::Waypoint { index, total }) = notice {
+                self.count(io.link.send_mission_current(index, total));
+            }
         }
         while let Some((command, accepted)) = ctl.take_ack() {
             self.count(io.link.send_operator_ack(command, accepted));

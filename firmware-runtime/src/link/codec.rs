@@ -5,7 +5,7 @@
 
 use mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavFrame, MavMessage, MavModeFlag, MavResult, MavSeverity, MavState, MavType,
-    COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
+    COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MISSION_CURRENT_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
 };
 pub use mav_frame::wire::type_mask;
 pub use mav_frame::{FrameScanner, Received, ScanStats as ParseStats, Sender};
@@ -90,12 +90,20 @@ pub fn notice_message(notice: Notice) -> MavMessage {
         NoticeSeverity::Critical => MavSeverity::MAV_SEVERITY_CRITICAL,
     };
     let mut text = [0u8; 50];
-    let bytes = notice.text().as_bytes();
+    let notice_text = notice.text();
+    let bytes = notice_text.as_bytes();
     let n = bytes.len().min(text.len());
     text[..n].copy_from_slice(&bytes[..n]);
     #[allow(clippy::needless_update)]
     let data = STATUSTEXT_DATA { severity, text: text.into(), ..Default::default() };
     MavMessage::STATUSTEXT(data)
+}
+
+/// MISSION_CURRENT of a mission flown by `flightd` (`seq` = the waypoint index in the current
+/// path). This build's common dialect has no MAVLink 2 extensions, so `total` is not on the
+/// wire; the STATUSTEXT sent with it carries `index/total`.
+pub fn mission_current_message(seq: u16) -> MavMessage {
+    MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA { seq })
 }
 
 /// The MAV_CMD an operator command arrives as.
@@ -133,7 +141,7 @@ pub fn event_of(header_sysid: u8, header_compid: u8, msg: &MavMessage, me: (u8, 
             }))
         }
         MavMessage::COMMAND_ACK(ack) => Some(AutopilotEvent::CommandAck { command: ack.command as u16, result: ack.result as u8 }),
-        MavMessage::LOCAL_POSITION_NED(p) => Some(AutopilotEvent::LocalPositionZ { down_m: p.z }),
+        MavMessage::LOCAL_POSITION_NED(p) => Some(AutopilotEvent::LocalPosition { north_m: p.x, east_m: p.y, down_m: p.z }),
         MavMessage::ATTITUDE(a) => Some(AutopilotEvent::Yaw { yaw_rad: a.yaw }),
         MavMessage::COMMAND_LONG(c) if c.target_system == me.0 && (c.target_component == me.1 || c.target_component == 0) => {
             match c.command {

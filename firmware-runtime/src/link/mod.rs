@@ -312,4 +312,9 @@ impl<T: Transport> AutopilotPort for MavLink<T> {
     fn send_operator_ack(&mut self, command: OperatorCommand, accepted: bool) -> Result<(), LinkError> {
         self.send_message(&codec::operator_ack_message(command, accepted))
     }
+
+    fn send_mission_current(&mut self, seq: u16, total: u16) -> Result<(), LinkError> {
+        let _ = total;
+        self.send_message(&codec::mission_current_message(seq))
+    }
 }

@@ -65,7 +65,7 @@ impl SimAutopilot {
         }
         vec![
             AutopilotEvent::Heartbeat(AutopilotHeartbeat { system_id: 1, component_id: 1, base_mode: self.base_mode, custom_mode: self.custom_mode }),
-            AutopilotEvent::LocalPositionZ { down_m: self.down_m },
+            AutopilotEvent::LocalPosition { north_m: 0.0, east_m: 0.0, down_m: self.down_m },
         ]
     }
 
