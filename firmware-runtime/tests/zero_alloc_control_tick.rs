@@ -140,9 +140,11 @@ fn count_steady_state_of<A: AutopilotPort>(mut ctl: Controller, link: &mut A, po
     let before = ctl.counters().decisions;
     ALLOCATIONS.with(|n| n.set(0));
     COUNTING.with(|on| on.set(true));
-    for _ in 0..ticks {
+    for i in 0..ticks {
         ticker.tick(&mut ctl, &mut TickIo { link: &mut *link, frames: &mut frames, inference: &mut inference });
-        if ctl.take_replan().is_some() {
+        // The fake policy rarely clears a take-over three decisions in a row, so a path also
+        // comes every 6 s, as a re-plan's answer would.
+        if ctl.take_replan().is_some() || (ctl.mission().is_some() && i % 90 == 45) {
             ctl.set_mission_path(&replanned, false);
         }
     }
