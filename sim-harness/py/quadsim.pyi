@@ -32,6 +32,14 @@ positive yaw rate turns right (nav_core::avoid::AVOID_ACTIONS)."""
 AVOID_ACTION_TABLE: list[dict[str, float]]
 """The same table as rows ``{"forward_mps", "yaw_rate_rps"}``, the field names of
 nav_core::avoid::AvoidAction (what a model card's ``action_table`` carries, plus its index)."""
+MISSION_HELD_OUT_SEED_START: int
+"""First held-out mission seed (nav_core::mission); the final claims fly 5,000,000 .."""
+MISSION_VALIDATION_SEED_START: int
+"""First validation mission seed: where the arbitration's settings are chosen."""
+MISSION_MARGIN_M: float
+"""Default inflation of known footprints on a mission's map, m."""
+GOAL_RADIUS_M: float
+"""Default distance from the goal that ends a mission, m."""
 MAP_HEIGHT: int
 """Planner map rows (Table 5), px."""
 MAP_WIDTH: int
@@ -163,3 +171,39 @@ class PlanEnv:
         """Occupancy, uint8 (120, 160), 1 = occupied."""
     def info(self) -> dict[str, Any]:
         """position_px, goal_px, astar_steps."""
+
+def mission(seed: int) -> dict[str, Any] | None:
+    """The mission of ``seed`` (nav_core::mission::generate, family seed % 3): ``scenario_json``
+    (the world, goal set), ``family``, ``start_ned_m``, ``goal_ned_m``, ``unknown_on_path``,
+    ``astar_known_steps``; None when the world allows no goal."""
+def mission_toml(seed: int, scenario_file: str) -> str:
+    """The mission file (TOML) of mission ``seed``, its known map read from ``scenario_file``."""
+def mission_maps(
+    scenario_json: str, margin_m: float = ...
+) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8], tuple[float, float, float]]:
+    """(known occupancy, full occupancy at flight altitude, (north_max_m, east_min_m, m_per_px))."""
+
+class Navigator:
+    """The arbitration rule between the global path and the avoidance policy (nav_core::mission)."""
+
+    def __init__(
+        self,
+        goal: tuple[float, float],
+        path: list[tuple[float, float]],
+        q_tolerance: float | None = None,
+        lookahead_m: float | None = None,
+        track_time_s: float | None = None,
+        clear_decisions: int | None = None,
+        replan_off_path_m: float | None = None,
+        goal_radius_m: float | None = None,
+    ) -> None: ...
+    def set_path(self, path: list[tuple[float, float]]) -> None:
+        """Replaces the path (a re-plan)."""
+    def decide(self, position: tuple[float, float], yaw_rad: float, q: list[float] | None = None) -> dict[str, Any]:
+        """One decision: action, path_action, mode, event, waypoint, replan, goal_distance_m, off_path_m."""
+    def path(self) -> list[tuple[float, float]]:
+        """The current path's waypoints (north, east), m."""
+    def counts(self) -> tuple[int, int]:
+        """(re-plans, avoid take-overs) so far."""
+    def config(self) -> dict[str, Any]:
+        """The settings in force."""

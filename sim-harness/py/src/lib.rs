@@ -387,6 +387,148 @@ fn render_spawn_view<'py>(py: Python<'py>, family: &str, seed: u64, altitude_m: 
     Ok((PyArray1::from_vec(py, rgb).reshape([h, w, 3])?.into_any(), PyArray1::from_vec(py, depth).reshape([h, w])?.into_any()))
 }
 
+/// The held-out or validation mission of `seed` (`nav_core::mission::generate`, family seed % 3):
+/// a dict with `scenario_json` (the whole world, `goal_ned_m` set, its spawn the start),
+/// `family`, `start_ned_m`, `goal_ned_m`, `unknown_on_path` (unknown obstacles within 1 m of
+/// the known-map A* path) and `astar_known_steps`; None when the world allows no such goal.
+#[pyfunction]
+fn mission<'py>(py: Python<'py>, seed: u64) -> PyResult<Option<Bound<'py, PyDict>>> {
+    let Some(m) = nav_core::mission::generate(nav_core::mission::family_of_seed(seed), seed) else { return Ok(None) };
+    let d = PyDict::new(py);
+    let s = &m.scenario;
+    d.set_item("scenario_json", serde_json::to_string(s).map_err(|e| PyRuntimeError::new_err(e.to_string()))?)?;
+    d.set_item("family", s.family.map(|f| f.name()))?;
+    d.set_item("start_ned_m", (s.spawn.north_m, s.spawn.east_m))?;
+    d.set_item("goal_ned_m", s.goal_ned_m.map(|g| (g[0], g[1])))?;
+    d.set_item("unknown_on_path", m.unknown_on_path)?;
+    d.set_item("astar_known_steps", m.astar_known_steps)?;
+    Ok(Some(d))
+}
+
+/// The mission file (TOML text, `nav_core::mission::MissionFile`) of mission `seed`, its known
+/// map read from `scenario_file` (a path relative to the mission file's folder).
+#[pyfunction]
+fn mission_toml(seed: u64, scenario_file: &str) -> PyResult<String> {
+    let m = nav_core::mission::generate(nav_core::mission::family_of_seed(seed), seed).ok_or_else(|| PyValueError::new_err(format!("seed {seed} has no mission")))?;
+    Ok(m.mission_file(std::path::Path::new(scenario_file)).to_toml())
+}
+
+fn scenario_of(json: &str) -> PyResult<Scenario> {
+    let s: Scenario = serde_json::from_str(json).map_err(|e| PyValueError::new_err(format!("scenario_json: {e}")))?;
+    s.validate(std::path::Path::new("scenario_json")).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(s)
+}
+
+/// The two maps of a world (`nav_core::mission::MissionMaps`), in its arena frame: (known uint8
+/// (120, 160), full uint8 (120, 160): known and unknown obstacles at flight altitude, frame
+/// (north_max_m, east_min_m, m_per_px)); every footprint grown by `margin_m`.
+#[pyfunction]
+#[pyo3(signature = (scenario_json, margin_m=nav_core::mission::MISSION_MARGIN_M))]
+fn mission_maps<'py>(py: Python<'py>, scenario_json: &str, margin_m: f32) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, (f32, f32, f32))> {
+    let s = scenario_of(scenario_json)?;
+    let frame = nav_core::mission::arena_frame(s.half_extent_m);
+    let maps = nav_core::mission::MissionMaps::of(&s, frame, margin_m);
+    let arr = |g: &GridMap| -> PyResult<Bound<'py, PyAny>> { Ok(PyArray1::from_slice(py, g.cells()).reshape([MAP_H, MAP_W])?.into_any()) };
+    Ok((arr(&maps.known)?, arr(&maps.full)?, (frame.north_max_m, frame.east_min_m, frame.m_per_px)))
+}
+
+/// The arbitration rule between the global path and the avoidance policy
+/// (`nav_core::mission::Navigator`, the code `flightd fly --mission` flies). Settings left None
+/// take `NavConfig::default()`.
+#[pyclass(unsendable)]
+struct Navigator {
+    nav: nav_core::mission::Navigator,
+}
+
+fn nav_event(e: nav_core::mission::NavEvent) -> (&'static str, Option<u16>) {
+    use nav_core::mission::NavEvent;
+    match e {
+        NavEvent::WaypointReached(i) => ("waypoint_reached", Some(i)),
+        NavEvent::AvoidTakeover => ("avoid_takeover", None),
+        NavEvent::Clear => ("clear", None),
+        NavEvent::OffPath => ("off_path", None),
+        NavEvent::GoalReached => ("goal_reached", None),
+    }
+}
+
+#[pymethods]
+impl Navigator {
+    #[new]
+    #[pyo3(signature = (goal, path, q_tolerance=None, lookahead_m=None, track_time_s=None, clear_decisions=None, replan_off_path_m=None, goal_radius_m=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(goal: (f32, f32), path: Vec<(f32, f32)>, q_tolerance: Option<f32>, lookahead_m: Option<f32>, track_time_s: Option<f32>, clear_decisions: Option<u32>, replan_off_path_m: Option<f32>, goal_radius_m: Option<f32>) -> PyResult<Self> {
+        let d = nav_core::mission::NavConfig::default();
+        let cfg = nav_core::mission::NavConfig {
+            q_tolerance: q_tolerance.unwrap_or(d.q_tolerance),
+            lookahead_m: lookahead_m.unwrap_or(d.lookahead_m),
+            track_time_s: track_time_s.unwrap_or(d.track_time_s),
+            clear_decisions: clear_decisions.unwrap_or(d.clear_decisions),
+            replan_off_path_m: replan_off_path_m.unwrap_or(d.replan_off_path_m),
+            goal_radius_m: goal_radius_m.unwrap_or(d.goal_radius_m),
+        };
+        if !(cfg.q_tolerance >= 0.0 && cfg.lookahead_m > 0.0 && cfg.track_time_s > 0.0 && cfg.goal_radius_m > 0.0 && cfg.replan_off_path_m > 0.0) {
+            return Err(PyValueError::new_err(format!("navigator settings out of range: {cfg:?} (q_tolerance >= 0, the others > 0)")));
+        }
+        let nav = nav_core::mission::Navigator::new(cfg, goal, &path).map_err(|e| PyValueError::new_err(format!("path: {e}")))?;
+        Ok(Navigator { nav })
+    }
+
+    /// Replaces the path (a re-plan).
+    fn set_path(&mut self, path: Vec<(f32, f32)>) -> PyResult<()> {
+        self.nav.set_path(&path).map_err(|e| PyValueError::new_err(format!("path: {e}")))
+    }
+
+    /// One decision at `position` (north, east, m), `yaw_rad`, with the policy's 5 Q-values or
+    /// None (follow only): a dict with action, path_action, mode ("follow"/"avoid"), event
+    /// (None or its name), waypoint (for "waypoint_reached"), replan, goal_distance_m, off_path_m.
+    #[pyo3(signature = (position, yaw_rad, q=None))]
+    fn decide<'py>(&mut self, py: Python<'py>, position: (f32, f32), yaw_rad: f32, q: Option<Vec<f32>>) -> PyResult<Bound<'py, PyDict>> {
+        let q: Option<[f32; AVOID_ACTIONS_N]> = q
+            .map(|v| v.try_into().map_err(|v: Vec<f32>| PyValueError::new_err(format!("q has {} values; Table 4 has {AVOID_ACTIONS_N} actions", v.len()))))
+            .transpose()?;
+        if let Some(q) = &q {
+            if q.iter().any(|v| !v.is_finite()) {
+                return Err(PyValueError::new_err(format!("q {q:?} is not finite")));
+            }
+        }
+        let dec = self.nav.decide(position, yaw_rad, q.as_ref());
+        let d = PyDict::new(py);
+        d.set_item("action", dec.action)?;
+        d.set_item("path_action", dec.path_action)?;
+        d.set_item("mode", match dec.mode { nav_core::mission::NavMode::Follow => "follow", nav_core::mission::NavMode::Avoid => "avoid" })?;
+        let (ev, wp) = dec.event.map(nav_event).map_or((None, None), |(n, w)| (Some(n), w));
+        d.set_item("event", ev)?;
+        d.set_item("waypoint", wp)?;
+        d.set_item("replan", dec.replan)?;
+        d.set_item("goal_distance_m", dec.goal_distance_m)?;
+        d.set_item("off_path_m", dec.off_path_m)?;
+        Ok(d)
+    }
+
+    /// The current path's waypoints (north, east), m.
+    fn path(&self) -> Vec<(f32, f32)> {
+        self.nav.path().to_vec()
+    }
+
+    /// (re-plans so far, avoid take-overs so far).
+    fn counts(&self) -> (u32, u32) {
+        self.nav.counts()
+    }
+
+    /// The settings in force, as a dict.
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.nav.config();
+        let d = PyDict::new(py);
+        d.set_item("q_tolerance", decimal(c.q_tolerance))?;
+        d.set_item("lookahead_m", decimal(c.lookahead_m))?;
+        d.set_item("track_time_s", decimal(c.track_time_s))?;
+        d.set_item("clear_decisions", c.clear_decisions)?;
+        d.set_item("replan_off_path_m", decimal(c.replan_off_path_m))?;
+        d.set_item("goal_radius_m", decimal(c.goal_radius_m))?;
+        Ok(d)
+    }
+}
+
 /// An f32 constant as the Python float of its shortest decimal (0.4, not 0.4000000059604645): the
 /// number the Rust source writes, and the same f32 again when the runtime parses it from a card.
 fn decimal(x: f32) -> f64 {
@@ -400,6 +542,10 @@ fn quadsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<AvoidEnv>()?;
     m.add_class::<PlanEnv>()?;
     m.add_class::<FenceGuard>()?;
+    m.add_class::<Navigator>()?;
+    m.add_function(wrap_pyfunction!(mission, m)?)?;
+    m.add_function(wrap_pyfunction!(mission_toml, m)?)?;
+    m.add_function(wrap_pyfunction!(mission_maps, m)?)?;
     m.add_function(wrap_pyfunction!(astar, m)?)?;
     m.add_function(wrap_pyfunction!(rrt, m)?)?;
     m.add_function(wrap_pyfunction!(heading_costs, m)?)?;
@@ -438,5 +584,9 @@ fn quadsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("PLAN_HEADINGS", headings)?;
     m.add("PLAN_STEP_PX", decimal(nav_core::plan::STEP_PX))?;
     m.add("PLAN_GOAL_RADIUS_PX", decimal(nav_core::plan::GOAL_RADIUS_PX))?;
+    m.add("MISSION_HELD_OUT_SEED_START", nav_core::mission::MISSION_HELD_OUT_SEED_START)?;
+    m.add("MISSION_VALIDATION_SEED_START", nav_core::mission::MISSION_VALIDATION_SEED_START)?;
+    m.add("MISSION_MARGIN_M", decimal(nav_core::mission::MISSION_MARGIN_M))?;
+    m.add("GOAL_RADIUS_M", decimal(nav_core::mission::GOAL_RADIUS_M))?;
     Ok(())
 }
