@@ -109,6 +109,8 @@ class AvoidEnv:
         """Starts the episode of ``seed``; the first frame, uint8 (240, 320, 3)."""
     def step(self, action: int) -> tuple[npt.NDArray[np.uint8], float, bool, bool, dict[str, Any]]:
         """Holds ``action`` for one decision: (frame, reward, terminated, truncated, info)."""
+    def step_command(self, forward_mps: float, yaw_rate_rps: float) -> tuple[npt.NDArray[np.uint8], float, bool, bool, dict[str, Any]]:
+        """Holds an explicit body-FRD command for one decision (a mission navigator's turn in place)."""
     def replay_blind(self, seed: int, actions: list[int]) -> tuple[bool, bool, int]:
         """Resets to ``seed`` and holds ``actions`` without rendering: (terminated, truncated, decisions)."""
     def expert_rollout(self, margin_m: float | None = None, horizon_decisions: int | None = None) -> tuple[bool, int]:
@@ -196,11 +198,13 @@ class Navigator:
         clear_decisions: int | None = None,
         replan_off_path_m: float | None = None,
         goal_radius_m: float | None = None,
+        turn_in_place_rad: float | None = None,
     ) -> None: ...
     def set_path(self, path: list[tuple[float, float]]) -> None:
         """Replaces the path (a re-plan)."""
     def decide(self, position: tuple[float, float], yaw_rad: float, q: list[float] | None = None) -> dict[str, Any]:
-        """One decision: action, path_action, mode, event, waypoint, replan, goal_distance_m, off_path_m."""
+        """One decision: action, turn_in_place, forward_mps, yaw_rate_rps (what to fly), path_action, mode, event,
+        waypoint, replan, goal_distance_m, off_path_m."""
     def path(self) -> list[tuple[float, float]]:
         """The current path's waypoints (north, east), m."""
     def counts(self) -> tuple[int, int]:

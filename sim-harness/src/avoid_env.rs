@@ -64,6 +64,9 @@ pub enum EnvError {
     /// Action outside the action space.
     #[error("action {0} is outside Discrete({1})")]
     BadAction(usize, usize),
+    /// A command beyond Table 4's speeds (forward m/s, yaw rate rad/s), or not finite.
+    #[error("command forward {0} m/s, yaw rate {1} rad/s: must be finite and within Table 4's fastest action")]
+    BadCommand(f32, f32),
     /// Range-scan bin count that does not divide the image width.
     #[error("range scan of {0} bins: the bin count must divide the image width {1} (e.g. 32 for 320 px)")]
     ScanBins(usize, usize),
@@ -188,8 +191,24 @@ impl AvoidEnv {
         }
     }
 
+    /// Holds an explicit body-FRD command (forward speed m/s, yaw rate rad/s) for one decision
+    /// interval and renders the next frame: what a mission's navigator flies when it turns in
+    /// place (`nav_core::mission::Decision::command`). Counts as a decision like [`Self::step`].
+    pub fn step_command(&mut self, command: nav_core::avoid::AvoidAction) -> Result<AvoidStep, EnvError> {
+        let fastest = nav_core::avoid::AVOID_ACTIONS.iter().fold((0f32, 0f32), |m, a| (m.0.max(a.forward_mps.abs()), m.1.max(a.yaw_rate_rps.abs())));
+        let ok = command.forward_mps.is_finite() && command.yaw_rate_rps.is_finite() && command.forward_mps.abs() <= fastest.0 && command.yaw_rate_rps.abs() <= fastest.1;
+        if !ok {
+            return Err(EnvError::BadCommand(command.forward_mps, command.yaw_rate_rps));
+        }
+        self.advance_command(command, true)
+    }
+
     fn advance(&mut self, a: usize, render: bool) -> Result<AvoidStep, EnvError> {
         let act = avoid_action(a).ok_or(EnvError::BadAction(a, nav_core::avoid::AVOID_ACTIONS_N))?;
+        self.advance_command(act, render)
+    }
+
+    fn advance_command(&mut self, act: nav_core::avoid::AvoidAction, render: bool) -> Result<AvoidStep, EnvError> {
         let sim = self.sim.as_mut().ok_or(EnvError::NotReset)?;
         sim.set_command(Command::Velocity { frame: VelFrame::BodyFrd, v_mps: [act.forward_mps, 0.0, 0.0], yaw_rate_rps: act.yaw_rate_rps });
         let n = (self.cfg.decision_interval_s as f64 * sim.config().physics_hz as f64).round() as u64;

@@ -71,6 +71,8 @@ class EvalMissionConfig:
     """navigator: decisions in a row with the path action acceptable that end a take-over (None: default)"""
     lookahead_m: float | None = None
     """navigator: pure-pursuit lookahead along the path, m (None: default)"""
+    turn_in_place_rad: float | None = None
+    """navigator: heading error above which following hovers and turns in place, rad (None: default)"""
     max_decisions: int = 500
     """decisions (0.4 s each) before a mission times out"""
     out: Path | None = None
@@ -154,7 +156,7 @@ def _init(cfg: EvalMissionConfig) -> None:
 
 def _navigator(cfg: EvalMissionConfig, goal, path):
     return spec.quadsim.Navigator(tuple(goal), [tuple(p) for p in path], q_tolerance=cfg.q_tolerance,
-                                  lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions)
+                                  lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad)
 
 
 def fly_mission(seed: int) -> dict:
@@ -229,7 +231,10 @@ def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPl
                     replans_refused += 1
                 else:
                     nav.set_path([pos] + new[1:])
-        frame, _, terminated, _, info = env.step(int(d["action"]))
+        if d["turn_in_place"]:
+            frame, _, terminated, _, info = env.step_command(float(d["forward_mps"]), float(d["yaw_rate_rps"]))
+        else:
+            frame, _, terminated, _, info = env.step(int(d["action"]))
         decisions += 1
         track.append([round(float(info["position_ned"][0]), 3), round(float(info["position_ned"][1]), 3)])
         if use_camera:
@@ -360,7 +365,7 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
     out = Path(cfg.out or REPO_ROOT / "results" / "mission")
     out.mkdir(parents=True, exist_ok=True)
     header = {"seed_start": seed_start, "episodes": cfg.episodes, "systems": systems, "q_tolerance": cfg.q_tolerance,
-              "clear_decisions": cfg.clear_decisions, "lookahead_m": cfg.lookahead_m, "max_decisions": cfg.max_decisions,
+              "clear_decisions": cfg.clear_decisions, "lookahead_m": cfg.lookahead_m, "turn_in_place_rad": cfg.turn_in_place_rad, "max_decisions": cfg.max_decisions,
               "models": str(Path(cfg.onnx or SHIPPED_MODELS).name)}
     partial = out / "missions.partial.jsonl"
     done: dict[int, dict] = {}
@@ -398,7 +403,7 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
     header.update(missions=sum("systems" in m for m in missions), margin_m=float(qs.MISSION_MARGIN_M),
                   planner_fallbacks=sum(bool(m.get("planner_fallback")) for m in missions), wall_s=round(time.perf_counter() - t0, 1),
                   navigator=qs.Navigator((0.0, 1.0), [(0.0, 0.0), (0.0, 1.0)], q_tolerance=cfg.q_tolerance,
-                                         lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions).config())
+                                         lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad).config())
     (out / "table.md").write_text(table(summary, header))
     flown = [m for m in missions if "systems" in m]
     picks = flown[: max(cfg.pngs // 2, 1)] + [m for m in flown if "fused" in m["systems"] and not m["systems"]["fused"]["goal_reached"]]

@@ -25,6 +25,11 @@
 //! - **Clear**: after `clear_decisions` decisions in a row with the path action acceptable again,
 //!   back to Follow, and the navigator asks for a re-plan from where the vehicle is
 //!   ([`Decision::replan`]; the caller plans and calls [`Navigator::set_path`]).
+//! - **Turn in place**: following, with the heading error above `turn_in_place_rad` (at the
+//!   start, after a re-plan that points back, or beside the goal), the vehicle hovers and turns at
+//!   Table 4's largest yaw rate toward the path instead of flying a 4 m-radius circle into
+//!   whatever is beside it ([`Decision::command`] then has zero forward speed). Hovering, the
+//!   policy is not asked: nothing moves toward an obstacle.
 //! - Following, a vehicle more than `replan_off_path_m` from its path also asks for a re-plan.
 //! - Within `goal_radius_m` of the goal the mission is over ([`NavEvent::GoalReached`]).
 //!
@@ -441,11 +446,13 @@ pub struct NavConfig {
     pub replan_off_path_m: f32,
     /// Distance from the goal that completes the mission, m.
     pub goal_radius_m: f32,
+    /// Heading error above which following turns in place (hover, largest yaw rate), rad.
+    pub turn_in_place_rad: f32,
 }
 
 impl Default for NavConfig {
     fn default() -> Self {
-        NavConfig { lookahead_m: 3.0, track_time_s: 1.0, q_tolerance: 1.0, clear_decisions: 3, replan_off_path_m: 4.0, goal_radius_m: GOAL_RADIUS_M }
+        NavConfig { lookahead_m: 3.0, track_time_s: 1.0, q_tolerance: 1.0, clear_decisions: 3, replan_off_path_m: 4.0, goal_radius_m: GOAL_RADIUS_M, turn_in_place_rad: 1.3 }
     }
 }
 
@@ -476,8 +483,13 @@ pub enum NavEvent {
 /// One decision of the navigator.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Decision {
-    /// Table 4 action to hold until the next decision.
+    /// Table 4 action chosen (the yaw rate of [`Decision::command`]).
     pub action: usize,
+    /// What to fly until the next decision: Table 4's `action`, or, turning in place, its yaw
+    /// rate at zero forward speed (body FRD, m/s and rad/s).
+    pub command: crate::avoid::AvoidAction,
+    /// Hovering and turning toward the path (module docs, "Turn in place").
+    pub turn_in_place: bool,
     /// The path action (what following alone would fly).
     pub path_action: usize,
     /// Mode after this decision.
@@ -639,8 +651,14 @@ impl Navigator {
         let rate = (err / self.cfg.track_time_s).clamp(-max_rate, max_rate);
         let path_action = action_nearest_yaw_rate(rate);
         let mut replan = false;
+        let fly = |action: usize| AVOID_ACTIONS[action];
         if goal_d <= self.cfg.goal_radius_m {
-            return Decision { action: path_action, path_action, mode: self.mode, event: Some(NavEvent::GoalReached), replan: false, goal_distance_m: goal_d, off_path_m: best_d };
+            return Decision { action: path_action, command: fly(path_action), turn_in_place: false, path_action, mode: self.mode, event: Some(NavEvent::GoalReached), replan: false, goal_distance_m: goal_d, off_path_m: best_d };
+        }
+        if self.mode == NavMode::Follow && err.abs() > self.cfg.turn_in_place_rad {
+            let action = action_nearest_yaw_rate(max_rate.copysign(err));
+            let command = crate::avoid::AvoidAction { forward_mps: 0.0, yaw_rate_rps: AVOID_ACTIONS[action].yaw_rate_rps };
+            return Decision { action, command, turn_in_place: true, path_action, mode: self.mode, event, replan: false, goal_distance_m: goal_d, off_path_m: best_d };
         }
         let action = match q {
             None => path_action,
@@ -689,7 +707,7 @@ impl Navigator {
                 event = Some(NavEvent::OffPath);
             }
         }
-        Decision { action, path_action, mode: self.mode, event, replan, goal_distance_m: goal_d, off_path_m: best_d }
+        Decision { action, command: fly(action), turn_in_place: false, path_action, mode: self.mode, event, replan, goal_distance_m: goal_d, off_path_m: best_d }
     }
 }
 
@@ -708,8 +726,12 @@ mod tests {
         assert_eq!(nav.decide((0.0, 1.0), std::f32::consts::FRAC_PI_2, None).action, 0);
         // Heading north: the path is to the right (east), so turn right (positive rate: action 3).
         assert_eq!(nav.decide((0.0, 1.0), 0.0, None).action, 3);
-        // Heading south (pi): turn left.
-        assert_eq!(nav.decide((0.0, 1.0), std::f32::consts::PI - 0.01, None).action, 4);
+        // Heading south-east (2.2 rad, 0.63 rad off): turn left, flying on.
+        let d = nav.decide((0.0, 1.0), 2.2, None);
+        assert_eq!((d.action, d.turn_in_place, d.command.forward_mps), (4, false, 2.0));
+        // Heading south (pi, more than turn_in_place_rad off): hover and turn left in place.
+        let d = nav.decide((0.0, 1.0), std::f32::consts::PI - 0.01, None);
+        assert_eq!((d.action, d.turn_in_place, d.command.forward_mps, d.command.yaw_rate_rps), (4, true, 0.0, -0.5));
     }
 
     #[test]

@@ -85,6 +85,16 @@ impl AvoidEnv {
         Ok((self.frame(py)?, s.reward, s.terminated, s.truncated, info))
     }
 
+    /// Holds an explicit body-FRD command for one decision (forward m/s, yaw rate rad/s, within
+    /// Table 4's fastest action): a mission navigator's turn in place. Returns what `step` returns.
+    fn step_command<'py>(&mut self, py: Python<'py>, forward_mps: f32, yaw_rate_rps: f32) -> PyResult<(Bound<'py, PyAny>, f32, bool, bool, Bound<'py, PyDict>)> {
+        let s = self.env.step_command(nav_core::avoid::AvoidAction { forward_mps, yaw_rate_rps }).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let info = self.info(py)?;
+        info.set_item("success", s.truncated)?;
+        info.set_item("min_obstacle_m", s.min_obstacle_m)?;
+        Ok((self.frame(py)?, s.reward, s.terminated, s.truncated, info))
+    }
+
     /// Resets to `seed` and holds `actions` in turn without rendering (a recorded flight
     /// replayed, e.g. to branch it at a decision); stops early if one collides. Returns
     /// (terminated, truncated, decisions) of the last step taken; the frame is left stale.
@@ -454,9 +464,9 @@ fn nav_event(e: nav_core::mission::NavEvent) -> (&'static str, Option<u16>) {
 #[pymethods]
 impl Navigator {
     #[new]
-    #[pyo3(signature = (goal, path, q_tolerance=None, lookahead_m=None, track_time_s=None, clear_decisions=None, replan_off_path_m=None, goal_radius_m=None))]
+    #[pyo3(signature = (goal, path, q_tolerance=None, lookahead_m=None, track_time_s=None, clear_decisions=None, replan_off_path_m=None, goal_radius_m=None, turn_in_place_rad=None))]
     #[allow(clippy::too_many_arguments)]
-    fn new(goal: (f32, f32), path: Vec<(f32, f32)>, q_tolerance: Option<f32>, lookahead_m: Option<f32>, track_time_s: Option<f32>, clear_decisions: Option<u32>, replan_off_path_m: Option<f32>, goal_radius_m: Option<f32>) -> PyResult<Self> {
+    fn new(goal: (f32, f32), path: Vec<(f32, f32)>, q_tolerance: Option<f32>, lookahead_m: Option<f32>, track_time_s: Option<f32>, clear_decisions: Option<u32>, replan_off_path_m: Option<f32>, goal_radius_m: Option<f32>, turn_in_place_rad: Option<f32>) -> PyResult<Self> {
         let d = nav_core::mission::NavConfig::default();
         let cfg = nav_core::mission::NavConfig {
             q_tolerance: q_tolerance.unwrap_or(d.q_tolerance),
@@ -465,6 +475,7 @@ impl Navigator {
             clear_decisions: clear_decisions.unwrap_or(d.clear_decisions),
             replan_off_path_m: replan_off_path_m.unwrap_or(d.replan_off_path_m),
             goal_radius_m: goal_radius_m.unwrap_or(d.goal_radius_m),
+            turn_in_place_rad: turn_in_place_rad.unwrap_or(d.turn_in_place_rad),
         };
         if !(cfg.q_tolerance >= 0.0 && cfg.lookahead_m > 0.0 && cfg.track_time_s > 0.0 && cfg.goal_radius_m > 0.0 && cfg.replan_off_path_m > 0.0) {
             return Err(PyValueError::new_err(format!("navigator settings out of range: {cfg:?} (q_tolerance >= 0, the others > 0)")));
@@ -494,6 +505,9 @@ impl Navigator {
         let dec = self.nav.decide(position, yaw_rad, q.as_ref());
         let d = PyDict::new(py);
         d.set_item("action", dec.action)?;
+        d.set_item("turn_in_place", dec.turn_in_place)?;
+        d.set_item("forward_mps", decimal(dec.command.forward_mps))?;
+        d.set_item("yaw_rate_rps", decimal(dec.command.yaw_rate_rps))?;
         d.set_item("path_action", dec.path_action)?;
         d.set_item("mode", match dec.mode { nav_core::mission::NavMode::Follow => "follow", nav_core::mission::NavMode::Avoid => "avoid" })?;
         let (ev, wp) = dec.event.map(nav_event).map_or((None, None), |(n, w)| (Some(n), w));
@@ -525,6 +539,7 @@ impl Navigator {
         d.set_item("clear_decisions", c.clear_decisions)?;
         d.set_item("replan_off_path_m", decimal(c.replan_off_path_m))?;
         d.set_item("goal_radius_m", decimal(c.goal_radius_m))?;
+        d.set_item("turn_in_place_rad", decimal(c.turn_in_place_rad))?;
         Ok(d)
     }
 }
