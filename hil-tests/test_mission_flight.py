@@ -18,7 +18,9 @@ re-plan, and a tree placed squarely on the straight known-map path (start (-20, 
 """
 from __future__ import annotations
 
+import hashlib
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -113,9 +115,19 @@ def test_mission_flight_reaches_goal_without_collision_and_gcs_sees_replan(start
     assert m["replans"] >= 1 and len(m["planned_paths_m"]) == m["replans"] + 1, m
     assert any(t.startswith("flightd: re-planned:") for t in texts), texts
     assert any("goal reached" in t for t in texts), texts
-    # Every planned path starts where it was planned from and ends at the goal.
+    # Every planned path ends at the goal.
     for p in m["planned_paths_m"]:
         assert p[-1] == [20.0, 0.0], p
+    # The avoid phase's ticks allocate nothing between re-plans (re-plans are not counted).
+    plain = re.sub(r"\x1b\[[0-9;]*m", "", log)
+    steady = re.findall(r"avoid phase steady state.*?ticks=(\d+) allocations=(\d+)", plain)
+    assert steady, f"flightd logged no steady-state allocation count: {plain[-3000:]}"
+    ticks, allocations = map(int, steady[0])
+    assert ticks >= 300 and allocations == 0, f"{allocations} allocations over {ticks} steady-state ticks"
+    # Lockstep makes the flight a function of the mission: its fingerprint (everything but wall
+    # times) is printed so two runs can be compared.
+    fingerprint = hashlib.sha256(json.dumps({k: v for k, v in m.items() if k != "planning_ms"}, sort_keys=True).encode()).hexdigest()[:16]
+    print(f"mission fingerprint {fingerprint}; SITL final position {s['final_position_ned_m']}; steady ticks {ticks}")
 
 
 if __name__ == "__main__":
