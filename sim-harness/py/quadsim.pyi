@@ -199,6 +199,7 @@ class Navigator:
         replan_off_path_m: float | None = None,
         goal_radius_m: float | None = None,
         turn_in_place_rad: float | None = None,
+        replan_on_clear: bool | None = None,
     ) -> None: ...
     def set_path(self, path: list[tuple[float, float]]) -> None:
         """Replaces the path (a re-plan)."""

@@ -36,7 +36,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Literal, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -73,6 +73,8 @@ class EvalMissionConfig:
     """navigator: pure-pursuit lookahead along the path, m (None: default)"""
     turn_in_place_rad: float | None = None
     """navigator: heading error above which following hovers and turns in place, rad (None: default)"""
+    replan_on_clear: Literal["default", "yes", "no"] = "default"
+    """navigator: re-plan at every end of a take-over (yes), or only when it left the vehicle off its path (no)"""
     max_decisions: int = 500
     """decisions (0.4 s each) before a mission times out"""
     out: Path | None = None
@@ -154,9 +156,13 @@ def _init(cfg: EvalMissionConfig) -> None:
     _W.update(cfg=cfg, policy=OnnxAvoid(folder, cfg.threads), env=env, flightd=flightd, planner=planner, scratch=scratch)
 
 
+def _yes_no(v: str) -> bool | None:
+    return None if v == "default" else v == "yes"
+
+
 def _navigator(cfg: EvalMissionConfig, goal, path):
     return spec.quadsim.Navigator(tuple(goal), [tuple(p) for p in path], q_tolerance=cfg.q_tolerance,
-                                  lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad)
+                                  lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad, replan_on_clear=_yes_no(cfg.replan_on_clear))
 
 
 def fly_mission(seed: int) -> dict:
@@ -208,6 +214,8 @@ def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPl
     if use_camera:
         window.reset(pol.encode(frame))
     track = [list(start)]
+    modes: list[str] = []
+    gaps: list[float] = []
     events: dict[str, int] = {}
     replans_refused, t0 = 0, time.perf_counter()
     reached = collided = False
@@ -217,6 +225,9 @@ def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPl
         pos = (float(info["position_ned"][0]), float(info["position_ned"][1]))
         q = pol.q(window.array()).astype(np.float32).tolist() if use_camera else None
         d = nav.decide(pos, float(info["yaw_rad"]), q)
+        modes.append("T" if d["turn_in_place"] else ("A" if d["mode"] == "avoid" else "F"))
+        if q is not None:
+            gaps.append(round(max(q) - q[d["path_action"]], 3))
         if d["event"]:
             events[d["event"]] = events.get(d["event"], 0) + 1
         if d["event"] == "goal_reached":
@@ -247,7 +258,8 @@ def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPl
     return {"goal_reached": reached, "collision": collided, "timeout": not (reached or collided), "decisions": decisions,
             "time_s": round(decisions * spec.quadsim.DECISION_INTERVAL_S, 2), "path_m": round(flown, 2),
             "replans": replans, "replans_refused": replans_refused, "takeovers": takeovers, "events": events,
-            "wall_s": round(time.perf_counter() - t0, 2), "track": track}
+            "wall_s": round(time.perf_counter() - t0, 2), "track": track,
+            "modes": "".join(modes), "q_gaps": gaps}
 
 
 def _fly_many(seeds: Sequence[int]) -> list[dict]:
@@ -365,7 +377,7 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
     out = Path(cfg.out or REPO_ROOT / "results" / "mission")
     out.mkdir(parents=True, exist_ok=True)
     header = {"seed_start": seed_start, "episodes": cfg.episodes, "systems": systems, "q_tolerance": cfg.q_tolerance,
-              "clear_decisions": cfg.clear_decisions, "lookahead_m": cfg.lookahead_m, "turn_in_place_rad": cfg.turn_in_place_rad, "max_decisions": cfg.max_decisions,
+              "clear_decisions": cfg.clear_decisions, "lookahead_m": cfg.lookahead_m, "turn_in_place_rad": cfg.turn_in_place_rad, "replan_on_clear": cfg.replan_on_clear, "max_decisions": cfg.max_decisions,
               "models": str(Path(cfg.onnx or SHIPPED_MODELS).name)}
     partial = out / "missions.partial.jsonl"
     done: dict[int, dict] = {}
@@ -403,7 +415,7 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
     header.update(missions=sum("systems" in m for m in missions), margin_m=float(qs.MISSION_MARGIN_M),
                   planner_fallbacks=sum(bool(m.get("planner_fallback")) for m in missions), wall_s=round(time.perf_counter() - t0, 1),
                   navigator=qs.Navigator((0.0, 1.0), [(0.0, 0.0), (0.0, 1.0)], q_tolerance=cfg.q_tolerance,
-                                         lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad).config())
+                                         lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad, replan_on_clear=_yes_no(cfg.replan_on_clear)).config())
     (out / "table.md").write_text(table(summary, header))
     flown = [m for m in missions if "systems" in m]
     picks = flown[: max(cfg.pngs // 2, 1)] + [m for m in flown if "fused" in m["systems"] and not m["systems"]["fused"]["goal_reached"]]

@@ -448,11 +448,15 @@ pub struct NavConfig {
     pub goal_radius_m: f32,
     /// Heading error above which following turns in place (hover, largest yaw rate), rad.
     pub turn_in_place_rad: f32,
+    /// Re-plan at every end of a take-over; false: only when the take-over left the vehicle more
+    /// than `replan_off_path_m` off its path (else it rejoins the path ahead of the obstacle: a
+    /// re-plan from beside an unknown obstacle, which the map does not hold, can lead back into it).
+    pub replan_on_clear: bool,
 }
 
 impl Default for NavConfig {
     fn default() -> Self {
-        NavConfig { lookahead_m: 3.0, track_time_s: 1.0, q_tolerance: 1.0, clear_decisions: 3, replan_off_path_m: 4.0, goal_radius_m: GOAL_RADIUS_M, turn_in_place_rad: 1.3 }
+        NavConfig { lookahead_m: 3.0, track_time_s: 1.0, q_tolerance: 1.0, clear_decisions: 3, replan_off_path_m: 4.0, goal_radius_m: GOAL_RADIUS_M, turn_in_place_rad: 1.3, replan_on_clear: true }
     }
 }
 
@@ -672,7 +676,7 @@ impl Navigator {
                             self.mode = NavMode::Follow;
                             self.clear_run = 0;
                             event = Some(NavEvent::Clear);
-                            replan = true;
+                            replan = self.cfg.replan_on_clear || best_d > self.cfg.replan_off_path_m;
                         }
                     }
                     path_action

@@ -464,9 +464,9 @@ fn nav_event(e: nav_core::mission::NavEvent) -> (&'static str, Option<u16>) {
 #[pymethods]
 impl Navigator {
     #[new]
-    #[pyo3(signature = (goal, path, q_tolerance=None, lookahead_m=None, track_time_s=None, clear_decisions=None, replan_off_path_m=None, goal_radius_m=None, turn_in_place_rad=None))]
+    #[pyo3(signature = (goal, path, q_tolerance=None, lookahead_m=None, track_time_s=None, clear_decisions=None, replan_off_path_m=None, goal_radius_m=None, turn_in_place_rad=None, replan_on_clear=None))]
     #[allow(clippy::too_many_arguments)]
-    fn new(goal: (f32, f32), path: Vec<(f32, f32)>, q_tolerance: Option<f32>, lookahead_m: Option<f32>, track_time_s: Option<f32>, clear_decisions: Option<u32>, replan_off_path_m: Option<f32>, goal_radius_m: Option<f32>, turn_in_place_rad: Option<f32>) -> PyResult<Self> {
+    fn new(goal: (f32, f32), path: Vec<(f32, f32)>, q_tolerance: Option<f32>, lookahead_m: Option<f32>, track_time_s: Option<f32>, clear_decisions: Option<u32>, replan_off_path_m: Option<f32>, goal_radius_m: Option<f32>, turn_in_place_rad: Option<f32>, replan_on_clear: Option<bool>) -> PyResult<Self> {
         let d = nav_core::mission::NavConfig::default();
         let cfg = nav_core::mission::NavConfig {
             q_tolerance: q_tolerance.unwrap_or(d.q_tolerance),
@@ -476,6 +476,7 @@ impl Navigator {
             replan_off_path_m: replan_off_path_m.unwrap_or(d.replan_off_path_m),
             goal_radius_m: goal_radius_m.unwrap_or(d.goal_radius_m),
             turn_in_place_rad: turn_in_place_rad.unwrap_or(d.turn_in_place_rad),
+            replan_on_clear: replan_on_clear.unwrap_or(d.replan_on_clear),
         };
         if !(cfg.q_tolerance >= 0.0 && cfg.lookahead_m > 0.0 && cfg.track_time_s > 0.0 && cfg.goal_radius_m > 0.0 && cfg.replan_off_path_m > 0.0) {
             return Err(PyValueError::new_err(format!("navigator settings out of range: {cfg:?} (q_tolerance >= 0, the others > 0)")));
@@ -540,6 +541,7 @@ impl Navigator {
         d.set_item("replan_off_path_m", decimal(c.replan_off_path_m))?;
         d.set_item("goal_radius_m", decimal(c.goal_radius_m))?;
         d.set_item("turn_in_place_rad", decimal(c.turn_in_place_rad))?;
+        d.set_item("replan_on_clear", c.replan_on_clear)?;
         Ok(d)
     }
 }
