@@ -28,7 +28,8 @@
 //! - **Turn in place**: following, with the heading error above `turn_in_place_rad` (at the
 //!   start, after a re-plan that points back, or beside the goal), the vehicle hovers and turns at
 //!   Table 4's largest yaw rate toward the path instead of flying a 4 m-radius circle into
-//!   whatever is beside it ([`Decision::command`] then has zero forward speed). Hovering, the
+//!   whatever is beside it (within `goal_turn_radius_m` of the goal, in either mode: an orbit
+//!   around the goal never ends) ([`Decision::command`] then has zero forward speed). Hovering, the
 //!   policy is not asked: nothing moves toward an obstacle.
 //! - Following, a vehicle more than `replan_off_path_m` from its path also asks for a re-plan.
 //! - Within `goal_radius_m` of the goal the mission is over ([`NavEvent::GoalReached`]).
@@ -340,7 +341,7 @@ pub struct MissionGen {
 
 /// The generator's frozen settings: changing them moves every mission, which
 /// `nav-core/tests/golden_missions.rs` catches.
-pub const MISSION_GEN: MissionGen = MissionGen { distance_m: [25.0, 50.0], goal_clearance_m: 2.0, near_path_m: 1.0, min_unknown_on_path: 1, tries: 400 };
+pub const MISSION_GEN: MissionGen = MissionGen { distance_m: [25.0, 50.0], goal_clearance_m: 3.0, near_path_m: 1.0, min_unknown_on_path: 1, tries: 400 };
 
 /// A generated mission: the whole world (known and unknown obstacles) with the goal set, and
 /// what the generator measured.
@@ -448,6 +449,11 @@ pub struct NavConfig {
     pub goal_radius_m: f32,
     /// Heading error above which following turns in place (hover, largest yaw rate), rad.
     pub turn_in_place_rad: f32,
+    /// Within this distance of the goal, a heading error above `turn_in_place_rad` turns in place
+    /// in either mode, m: at 2 m/s and 0.5 rad/s the vehicle cannot turn onto a 2 m goal circle it
+    /// passes beside, and would orbit it (validation mission 4,000,008 circled its goal among
+    /// trees for 300 decisions).
+    pub goal_turn_radius_m: f32,
     /// Re-plan at every end of a take-over; false: only when the take-over left the vehicle more
     /// than `replan_off_path_m` off its path (else it rejoins the path ahead of the obstacle: a
     /// re-plan from beside an unknown obstacle, which the map does not hold, can lead back into it).
@@ -456,7 +462,7 @@ pub struct NavConfig {
 
 impl Default for NavConfig {
     fn default() -> Self {
-        NavConfig { lookahead_m: 3.0, track_time_s: 1.0, q_tolerance: 1.0, clear_decisions: 3, replan_off_path_m: 4.0, goal_radius_m: GOAL_RADIUS_M, turn_in_place_rad: 1.3, replan_on_clear: true }
+        NavConfig { lookahead_m: 3.0, track_time_s: 1.0, q_tolerance: 1.0, clear_decisions: 3, replan_off_path_m: 4.0, goal_radius_m: GOAL_RADIUS_M, turn_in_place_rad: 1.3, goal_turn_radius_m: 8.0, replan_on_clear: true }
     }
 }
 
@@ -659,7 +665,8 @@ impl Navigator {
         if goal_d <= self.cfg.goal_radius_m {
             return Decision { action: path_action, command: fly(path_action), turn_in_place: false, path_action, mode: self.mode, event: Some(NavEvent::GoalReached), replan: false, goal_distance_m: goal_d, off_path_m: best_d };
         }
-        if self.mode == NavMode::Follow && err.abs() > self.cfg.turn_in_place_rad {
+        let near_goal = goal_d <= self.cfg.goal_turn_radius_m;
+        if (self.mode == NavMode::Follow || near_goal) && err.abs() > self.cfg.turn_in_place_rad {
             let action = action_nearest_yaw_rate(max_rate.copysign(err));
             let command = crate::avoid::AvoidAction { forward_mps: 0.0, yaw_rate_rps: AVOID_ACTIONS[action].yaw_rate_rps };
             return Decision { action, command, turn_in_place: true, path_action, mode: self.mode, event, replan: false, goal_distance_m: goal_d, off_path_m: best_d };

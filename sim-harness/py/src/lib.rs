@@ -542,6 +542,7 @@ impl Navigator {
         d.set_item("goal_radius_m", decimal(c.goal_radius_m))?;
         d.set_item("turn_in_place_rad", decimal(c.turn_in_place_rad))?;
         d.set_item("replan_on_clear", c.replan_on_clear)?;
+        d.set_item("goal_turn_radius_m", decimal(c.goal_turn_radius_m))?;
         Ok(d)
     }
 }
