@@ -477,6 +477,7 @@ impl Navigator {
             goal_radius_m: goal_radius_m.unwrap_or(d.goal_radius_m),
             turn_in_place_rad: turn_in_place_rad.unwrap_or(d.turn_in_place_rad),
             replan_on_clear: replan_on_clear.unwrap_or(d.replan_on_clear),
+            goal_turn_radius_m: d.goal_turn_radius_m,
         };
         if !(cfg.q_tolerance >= 0.0 && cfg.lookahead_m > 0.0 && cfg.track_time_s > 0.0 && cfg.goal_radius_m > 0.0 && cfg.replan_off_path_m > 0.0) {
             return Err(PyValueError::new_err(format!("navigator settings out of range: {cfg:?} (q_tolerance >= 0, the others > 0)")));
