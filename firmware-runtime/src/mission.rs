@@ -12,8 +12,11 @@
 //! map, inside an inflated known obstacle: the avoidance policy may have flown close to one) or
 //! that finds no path keeps the old path ([`ReplanError`]).
 //!
-//! A re-plan allocates (the rollout's window and path); the avoid phase's ticks between
-//! re-plans do not.
+//! Re-plans run on their own thread ([`ReplanWorker`]) while the control loop keeps flying the
+//! old path; the new path is taken in at a fixed tick, the one before the next policy decision,
+//! waiting there if the plan is not done (so in lockstep the flight does not depend on how
+//! fast the planner ran). A re-plan allocates (the rollout's window and path); the avoid
+//! phase's ticks with no re-plan in flight do not.
 
 use std::path::{Path, PathBuf};
 
@@ -230,8 +233,12 @@ impl MissionPlanner {
 /// A mission ready to fly: the planner for re-plans, the flight state for the controller, the
 /// paths planned so far.
 pub struct MissionRun {
-    /// The planner on the mission's known map.
-    pub planner: MissionPlanner,
+    /// The planner on the mission's known map (moved onto the [`ReplanWorker`] for the flight).
+    pub planner: Option<MissionPlanner>,
+    /// The mission file's contents.
+    pub file: MissionFile,
+    /// The mission file.
+    pub path: PathBuf,
     /// The navigator and position state, handed to the controller.
     pub flight: MissionFlight,
     /// Every path flown, the initial one first (map frame, m).
@@ -261,14 +268,15 @@ impl MissionRun {
             planning_ms = initial.planning_ms,
             "mission: initial path planned"
         );
-        Ok(MissionRun { planner, flight, planned: vec![initial] })
+        let (file, path) = (planner.mission().file.clone(), planner.mission().path.clone());
+        Ok(MissionRun { planner: Some(planner), file, path, flight, planned: vec![initial] })
     }
 
     /// The summary's `mission` object, from the flight's final statistics.
     pub fn summary(&self, stats: MissionStats) -> MissionSummary {
-        let f = &self.planner.mission().file;
+        let f = &self.file;
         MissionSummary {
-            file: self.planner.mission().path.display().to_string(),
+            file: self.path.display().to_string(),
             start_ned_m: f.start_ned_m,
             goal_ned_m: f.goal_ned_m,
             goal_reached: stats.goal_reached,
@@ -317,4 +325,95 @@ pub struct MissionSummary {
     pub planning_ms: Vec<f64>,
     /// Every path flown, initial first: waypoints [north, east], m.
     pub planned_paths_m: Vec<Vec<[f32; 2]>>,
+}
+
+type ReplanResult = Result<PlannedPath, ReplanError>;
+
+#[derive(Default)]
+struct ReplanSlot {
+    job: Option<(f32, f32)>,
+    result: Option<ReplanResult>,
+    stop: bool,
+}
+
+/// The planner on its own thread: one re-plan in flight at a time, handed over through one
+/// slot (mutex + condvar), as the inference thread's jobs are.
+pub struct ReplanWorker {
+    shared: std::sync::Arc<(std::sync::Mutex<ReplanSlot>, std::sync::Condvar)>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    in_flight: bool,
+}
+
+impl ReplanWorker {
+    /// Starts the planner thread.
+    pub fn spawn(mut planner: MissionPlanner) -> std::io::Result<Self> {
+        let shared = std::sync::Arc::new((std::sync::Mutex::new(ReplanSlot::default()), std::sync::Condvar::new()));
+        let theirs = shared.clone();
+        let thread = std::thread::Builder::new().name("flightd-replan".into()).spawn(move || {
+            let (lock, cv) = &*theirs;
+            loop {
+                let pos = {
+                    let mut slot = lock.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                    loop {
+                        if slot.stop {
+                            return;
+                        }
+                        if let Some(pos) = slot.job.take() {
+                            break pos;
+                        }
+                        slot = cv.wait(slot).unwrap_or_else(std::sync::PoisonError::into_inner);
+                    }
+                };
+                let result = planner.plan_from(pos);
+                let mut slot = lock.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                slot.result = Some(result);
+                cv.notify_all();
+            }
+        })?;
+        Ok(ReplanWorker { shared, thread: Some(thread), in_flight: false })
+    }
+
+    /// Starts a re-plan from `pos` (map frame, m); false if one is already in flight.
+    pub fn submit(&mut self, pos: (f32, f32)) -> bool {
+        if self.in_flight {
+            return false;
+        }
+        let (lock, cv) = &*self.shared;
+        lock.lock().unwrap_or_else(std::sync::PoisonError::into_inner).job = Some(pos);
+        cv.notify_all();
+        self.in_flight = true;
+        true
+    }
+
+    /// True while a submitted re-plan has not been collected.
+    pub fn in_flight(&self) -> bool {
+        self.in_flight
+    }
+
+    /// Waits for the re-plan in flight; `None` when none is.
+    pub fn wait(&mut self) -> Option<ReplanResult> {
+        if !self.in_flight {
+            return None;
+        }
+        let (lock, cv) = &*self.shared;
+        let mut slot = lock.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        loop {
+            if let Some(result) = slot.result.take() {
+                self.in_flight = false;
+                return Some(result);
+            }
+            slot = cv.wait(slot).unwrap_or_else(std::sync::PoisonError::into_inner);
+        }
+    }
+}
+
+impl Drop for ReplanWorker {
+    fn drop(&mut self) {
+        let (lock, cv) = &*self.shared;
+        lock.lock().unwrap_or_else(std::sync::PoisonError::into_inner).stop = true;
+        cv.notify_all();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }

@@ -211,14 +211,22 @@ pub fn fly(config: &Config, backend: Box<dyn Backend>, signals: &Signals, limits
 
 /// [`fly`], flying `mission` in the avoid phase when given (`flightd fly --mission`).
 ///
-/// Re-plans run here, on the control thread, right after the tick whose decision asked for one
-/// and before the next tick: the new path is flown from the next decision on. With the frame
-/// clock in lockstep this is deterministic (the SITL waits for the next setpoint, and the
-/// re-plan is a pure function of the map position at the asking decision); in real time the
-/// loop stalls for the plan's wall time (~0.1-0.5 s: 100 planner decisions at most), hovering
-/// on the last setpoint, which PX4 holds (COM_OF_LOSS_T is 1 s). With lockstep the SITL's
-/// `--lockstep-timeout-ms` must exceed a plan's wall time. The re-plan allocates; it is outside
-/// the steady-state allocation count, the ticks around it are inside.
+/// Re-plans run on the planner thread ([`crate::mission::ReplanWorker`]), started after the
+/// tick whose decision asked for one (the re-plan is a pure function of the map position at
+/// that decision). Either way the new path is flown from the next decision on:
+/// - Wall clock (a real flight): the loop keeps flying (the held action, 15 Hz setpoints) and
+///   takes the new path in right before the tick `decision_every_ticks - 1` ticks later, the one
+///   that takes the next decision, waiting there only if the plan is not done (it stalls only
+///   when a plan takes longer than 0.33 s at 15 Hz; a plan is up to 100 planner decisions,
+///   0.06-0.4 s measured on the 2-core machine).
+/// - Frame clock (lockstep SITL): the loop waits for the plan before its next tick. The SITL
+///   waits for that tick's setpoint, so this costs no sim time, and nothing the plan does can
+///   race the SITL's rendering for the CPU: a frame later than two tick periods of wall time
+///   would make the tick extrapolate sim time by the wall clock and the flight depend on machine
+///   speed. Deterministic; the SITL's `--lockstep-timeout-ms` must exceed a plan's wall time.
+///
+/// The re-plan allocates; ticks with a re-plan in flight are left out of the steady-state
+/// allocation count (the count is process-wide), the others are in it.
 pub fn fly_mission(config: &Config, backend: Box<dyn Backend>, signals: &Signals, limits: Limits, mut mission: Option<crate::mission::MissionRun>) -> Result<FlightSummary, RuntimeError> {
     config.validate()?;
     let signing = match &config.link.signing_key_file {
@@ -265,9 +273,14 @@ pub fn fly_mission(config: &Config, backend: Box<dyn Backend>, signals: &Signals
     let frame_clock = config.control.clock == crate::control::tick::ClockMode::Frame;
     let mut outcome = Ok(());
     let steady_from_tick = STEADY_AFTER_DECISIONS * u64::from(config.decision_every_ticks());
+    let mut replanner = match mission.as_mut().and_then(|run| run.planner.take()) {
+        Some(planner) => Some(crate::mission::ReplanWorker::spawn(planner).map_err(|source| RuntimeError::Thread { what: "re-plan", source })?),
+        None => None,
+    };
+    // Tick count (`ticker.ticks`) before which the re-plan in flight is taken in.
+    let mut replan_due: Option<u64> = None;
     let (mut avoid_ticks, mut steady) = (0u64, limits.allocations.map(|_| SteadyAllocations::default()));
     loop {
-        let allocs_before = limits.allocations.map(|count| count());
         if signals.exit.load(Ordering::Relaxed) {
             tracing::warn!("exit requested");
             break;
@@ -276,6 +289,16 @@ pub fn fly_mission(config: &Config, backend: Box<dyn Backend>, signals: &Signals
             land_sent = true;
             controller.command(ticker.now_s(), OperatorCommand::Land);
         }
+        if let (Some(due), Some(worker), Some(run)) = (replan_due, replanner.as_mut(), mission.as_mut()) {
+            if ticker.ticks >= due {
+                replan_due = None;
+                if let Some(result) = worker.wait() {
+                    take_replan(run, &mut controller, result);
+                }
+            }
+        }
+        // Counted only with no re-plan in flight (the planner thread allocates meanwhile).
+        let allocs_before = if replan_due.is_some() { None } else { limits.allocations.map(|count| count()) };
         let report = ticker.tick(&mut controller, &mut TickIo { link: &mut mavlink, frames: &mut frames, inference: &mut inference });
         if let Some(w) = watchdog.as_mut() {
             w.tick(std::time::Instant::now());
@@ -305,8 +328,13 @@ pub fn fly_mission(config: &Config, backend: Box<dyn Backend>, signals: &Signals
             }
             avoid_ticks = 0;
         }
-        if let (Some(run), Some(pos)) = (mission.as_mut(), controller.take_replan()) {
-            replan(run, &mut controller, pos);
+        if let (Some(worker), Some(pos)) = (replanner.as_mut(), controller.take_replan()) {
+            if worker.submit(pos) {
+                // Frame clock: taken in before the very next tick (the lockstep SITL waits).
+                // Wall clock: before the tick of the next decision, flying on meanwhile.
+                let ahead = if frame_clock { 0 } else { u64::from(config.decision_every_ticks().max(1)) - 1 };
+                replan_due = Some(ticker.ticks + ahead);
+            }
         }
         if report.phase == Phase::Done {
             if config.control.after_flight == crate::config::AfterFlight::Restart && !signals.exit.load(Ordering::Relaxed) {
@@ -366,15 +394,16 @@ pub fn fly_mission(config: &Config, backend: Box<dyn Backend>, signals: &Signals
     })
 }
 
-/// One re-plan from the map position `pos`, between two ticks (see [`fly_mission`]).
-fn replan(run: &mut crate::mission::MissionRun, controller: &mut Controller, pos: (f32, f32)) {
-    match run.planner.plan_from(pos) {
+/// Takes in a re-plan's result between two ticks (see [`fly_mission`]).
+fn take_replan(run: &mut crate::mission::MissionRun, controller: &mut Controller, result: Result<crate::mission::PlannedPath, crate::mission::ReplanError>) {
+    match result {
         Ok(planned) => {
             if planned.fallback {
                 tracing::warn!(outcome = %planned.outcome, "re-plan: the learned planner did not reach the goal: flying the A* path");
             }
             if controller.set_mission_path(&planned.waypoints_m, planned.fallback) {
-                tracing::info!(north_m = pos.0, east_m = pos.1, waypoints = planned.waypoints_m.len(), fallback = planned.fallback, planning_ms = planned.planning_ms, "re-planned");
+                let (north_m, east_m) = planned.waypoints_m[0];
+                tracing::info!(north_m, east_m, waypoints = planned.waypoints_m.len(), fallback = planned.fallback, planning_ms = planned.planning_ms, "re-planned");
                 run.planned.push(planned);
             }
         }
