@@ -29,6 +29,7 @@ import json
 import re
 import subprocess
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -39,6 +40,18 @@ from test_flightd import flightd_bin, write_config
 DATA = Path(__file__).resolve().parent / "data" / "mission_tree"
 SHIPPED = REPO / "onnx-models"
 FLIGHTD = (1, 191)
+
+
+@dataclass
+class MissionGcs(Client):
+    """The conftest ground station, also keeping flightd's MISSION_CURRENT sequence numbers."""
+
+    mission_current: list = field(default_factory=list)
+
+    def _record(self, m) -> None:
+        super()._record(m)
+        if m.get_type() == "MISSION_CURRENT" and (m.get_srcSystem(), m.get_srcComponent()) == FLIGHTD:
+            self.mission_current.append(m.seq)
 
 
 def _box(kind: str, x: float, y: float, hx: float, hy: float, top: float, colour, texture: str) -> dict:
@@ -95,7 +108,7 @@ def test_mission_flight_reaches_goal_without_collision_and_gcs_sees_replan(start
         fd = spawn([str(flightd_bin()), "fly", "--config", str(cfg), "--mission", str(DATA / "mission.toml"), "--max-wall-s", "900"],
                    stdout=out, stderr=log)
     try:
-        gcs = Client.connect(sitl.gcs_port, timeout=60)
+        gcs = MissionGcs.connect(sitl.gcs_port, timeout=60)
         gcs.pump_until(lambda: fd.poll() is not None, 900, "flightd to finish the mission")
         gcs.pump(1.0)
         code = fd.wait(timeout=10)
@@ -121,6 +134,9 @@ def test_mission_flight_reaches_goal_without_collision_and_gcs_sees_replan(start
     assert m["replans"] >= 1 and len(m["planned_paths_m"]) == m["replans"] + 1, m
     assert any(t.startswith("flightd: re-planned:") for t in texts), texts
     assert any("goal reached" in t for t in texts), texts
+    # Each "waypoint I/N reached" came with MISSION_CURRENT seq = I from flightd.
+    waypoints = [int(re.match(r"flightd: waypoint (\d+)/\d+ reached", t).group(1)) for t in texts if t.startswith("flightd: waypoint ")]
+    assert waypoints and gcs.mission_current == waypoints, (gcs.mission_current, waypoints)
     # Every planned path ends at the goal.
     for p in m["planned_paths_m"]:
         assert p[-1] == [20.0, 0.0], p

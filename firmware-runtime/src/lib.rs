@@ -52,6 +52,8 @@
 //! and 160 per policy run; `flightd bench` counts them) is given a slot index or a copy of the window through one job slot and
 //! returns results through one result slot (mutex + condvar, no channel); MAVLink frames are
 //! serialised into a stack `MAVLinkV2MessageRaw`. `tests/zero_alloc_control_tick.rs` checks it.
+//! With `--mission`, a fourth thread runs the re-plans ([`mission::ReplanWorker`], one slot,
+//! mutex + condvar); a re-plan allocates on it, the control thread's ticks still do not.
 #![deny(missing_docs)]
 
 pub mod alloc_count;

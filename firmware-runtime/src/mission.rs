@@ -37,14 +37,14 @@ pub const MISSION_MAX_STEPS: usize = 100;
 pub enum MissionSetupError {
     /// The file, a value in it, or its start/goal on the known map (`nav_core::mission`).
     #[error(transparent)]
-    Mission(#[from] MissionError),
+    Mission(#[from] Box<MissionError>),
     /// The scenario named by `known_map.scenario` cannot be read.
     #[error("{mission}: known_map.scenario: {source}")]
     Scenario {
         /// The mission file.
         mission: PathBuf,
         /// What is wrong with the scenario file (names it and its field).
-        source: nav_core::scenario::ScenarioError,
+        source: Box<nav_core::scenario::ScenarioError>,
     },
     /// The picture named by `known_map.picture` cannot be used.
     #[error("{mission}: known_map.picture: {source}")]
@@ -52,7 +52,7 @@ pub enum MissionSetupError {
         /// The mission file.
         mission: PathBuf,
         /// What is wrong with the picture.
-        source: PlanCmdError,
+        source: Box<PlanCmdError>,
     },
     /// The planner model cannot be loaded, or it produced non-finite Q-values.
     #[error("{mission}: planning the initial path: {source}")]
@@ -60,7 +60,7 @@ pub enum MissionSetupError {
         /// The mission file.
         mission: PathBuf,
         /// The model's error (names the model file and the fix).
-        source: PlanCmdError,
+        source: Box<PlanCmdError>,
     },
     /// The initial path cannot be flown by the navigator.
     #[error("{mission}: the initial path from start_ned_m to goal_ned_m has {waypoints} waypoints; the navigator holds at most {MAX_WAYPOINTS} (move the goal closer)")]
@@ -92,12 +92,12 @@ pub struct CheckedMission {
 /// picture, paths relative to the mission file), start on the map and off known obstacles,
 /// goal off known obstacles and reachable (A*).
 pub fn check(mission_path: &Path) -> Result<CheckedMission, MissionSetupError> {
-    let file = MissionFile::load(mission_path)?;
+    let file = MissionFile::load(mission_path).map_err(Box::new)?;
     let k = &file.known_map;
     let centre = k.centre_ned_m.unwrap_or([0.0, 0.0]);
     let (grid, frame) = if let Some(scenario) = &k.scenario {
         let scenario_path = MissionFile::resolve(mission_path, scenario);
-        let scenario = nav_core::scenario::Scenario::load(&scenario_path).map_err(|source| MissionSetupError::Scenario { mission: mission_path.into(), source })?;
+        let scenario = nav_core::scenario::Scenario::load(&scenario_path).map_err(|e| MissionSetupError::Scenario { mission: mission_path.into(), source: Box::new(e) })?;
         let frame = match (k.m_per_px, k.centre_ned_m) {
             (None, None) => arena_frame(scenario.half_extent_m),
             (m_per_px, _) => MapFrame::centred(centre[0], centre[1], m_per_px.unwrap_or(arena_frame(scenario.half_extent_m).m_per_px)),
@@ -105,11 +105,11 @@ pub fn check(mission_path: &Path) -> Result<CheckedMission, MissionSetupError> {
         (MissionMaps::of(&scenario, frame, k.margin_m).known, frame)
     } else {
         let picture = MissionFile::resolve(mission_path, k.picture.as_deref().unwrap_or(Path::new("")));
-        let grid = crate::plan::known_map::read_map_png(&picture).map_err(|source| MissionSetupError::Picture { mission: mission_path.into(), source })?;
+        let grid = crate::plan::known_map::read_map_png(&picture).map_err(|e| MissionSetupError::Picture { mission: mission_path.into(), source: Box::new(e) })?;
         // validate() guarantees m_per_px for a picture.
         (grid, MapFrame::centred(centre[0], centre[1], k.m_per_px.unwrap_or(crate::plan::DEFAULT_PICTURE_M_PER_PX)))
     };
-    let astar = check_on_map(&file, mission_path, &grid, &frame)?;
+    let astar = check_on_map(&file, mission_path, &grid, &frame).map_err(Box::new)?;
     Ok(CheckedMission { file, path: mission_path.into(), grid, frame, astar })
 }
 
@@ -143,7 +143,7 @@ pub enum ReplanError {
     TooLong(usize),
     /// The planner network failed.
     #[error("planner: {0}")]
-    Planner(PlanCmdError),
+    Planner(Box<PlanCmdError>),
 }
 
 /// The planner network on a mission's known map.
@@ -156,7 +156,7 @@ pub struct MissionPlanner {
 impl MissionPlanner {
     /// Loads the planner model (card checked) for a checked mission.
     pub fn load(checked: CheckedMission, model: &Path) -> Result<Self, MissionSetupError> {
-        let net = PlannerNet::load(model).map_err(|source| MissionSetupError::Planner { mission: checked.path.clone(), source })?;
+        let net = PlannerNet::load(model).map_err(|e| MissionSetupError::Planner { mission: checked.path.clone(), source: Box::new(e) })?;
         Ok(MissionPlanner { checked, net, model: model.into() })
     }
 
@@ -202,9 +202,9 @@ impl MissionPlanner {
         let mission = c.path.clone();
         let planned = self
             .plan_px(start_px, Some(astar_path))
-            .map_err(|source| MissionSetupError::Planner { mission: mission.clone(), source })?
+            .map_err(|e| MissionSetupError::Planner { mission: mission.clone(), source: Box::new(e) })?
             // check_on_map found the A* path, so a plan always comes back.
-            .ok_or_else(|| MissionSetupError::Mission(MissionError::Invalid { path: mission.clone(), field: "goal_ned_m", message: "cannot be reached on the known map".into() }))?;
+            .ok_or_else(|| MissionSetupError::Mission(Box::new(MissionError::Invalid { path: mission.clone(), field: "goal_ned_m", message: "cannot be reached on the known map".into() })))?;
         if planned.waypoints_m.len() > MAX_WAYPOINTS {
             return Err(MissionSetupError::PathTooLong { mission, waypoints: planned.waypoints_m.len() });
         }
@@ -222,7 +222,7 @@ impl MissionPlanner {
         if !c.grid.free_at(start_px.0, start_px.1) {
             return Err(ReplanError::InsideObstacle(pos.0, pos.1));
         }
-        let planned = self.plan_px(start_px, None).map_err(ReplanError::Planner)?.ok_or(ReplanError::NoPath(pos.0, pos.1))?;
+        let planned = self.plan_px(start_px, None).map_err(|e| ReplanError::Planner(Box::new(e)))?.ok_or(ReplanError::NoPath(pos.0, pos.1))?;
         if planned.waypoints_m.len() > MAX_WAYPOINTS {
             return Err(ReplanError::TooLong(planned.waypoints_m.len()));
         }
@@ -260,7 +260,7 @@ impl MissionRun {
         let cfg = NavConfig { goal_radius_m: f.goal_radius_m, ..NavConfig::default() };
         let (start, goal) = ((f.start_ned_m[0], f.start_ned_m[1]), (f.goal_ned_m[0], f.goal_ned_m[1]));
         let flight = MissionFlight::new(cfg, start, goal, &initial.waypoints_m, f64::from(f.max_duration_s), u32::from(initial.fallback))
-            .map_err(|e| MissionSetupError::Mission(MissionError::Invalid { path: mission_path.into(), field: "goal_ned_m", message: format!("the initial path cannot be flown: {e}") }))?;
+            .map_err(|e| MissionSetupError::Mission(Box::new(MissionError::Invalid { path: mission_path.into(), field: "goal_ned_m", message: format!("the initial path cannot be flown: {e}") })))?;
         tracing::info!(
             mission = %mission_path.display(),
             waypoints = initial.waypoints_m.len(),

@@ -396,6 +396,10 @@ pub fn fly_mission(config: &Config, backend: Box<dyn Backend>, signals: &Signals
 
 /// Takes in a re-plan's result between two ticks (see [`fly_mission`]).
 fn take_replan(run: &mut crate::mission::MissionRun, controller: &mut Controller, result: Result<crate::mission::PlannedPath, crate::mission::ReplanError>) {
+    if controller.phase() != Phase::Avoid {
+        // The mission phase ended (goal, timeout, operator) while the plan ran.
+        return;
+    }
     match result {
         Ok(planned) => {
             if planned.fallback {

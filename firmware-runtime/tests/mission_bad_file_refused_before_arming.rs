@@ -4,49 +4,17 @@
 //! the field, and not one datagram reaches the autopilot's port (so nothing that arms was
 //! sent). A mission that fails only once airborne would leave a vehicle hovering with no path.
 
+mod mission_support;
+
 use std::net::UdpSocket;
-use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("mission_refused").join(name);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn rect(x: f32, y: f32, hx: f32, hy: f32, kind: &str) -> serde_json::Value {
-    serde_json::json!({
-        "kind": kind, "known": true,
-        "footprint": {"shape": "rect", "x": x, "y": y, "hx": hx, "hy": hy, "yaw": 0.0},
-        "bottom_m": 0.0, "top_m": 6.0, "colour": [150, 146, 140], "texture": "bricks"
-    })
-}
-
-/// A 40 m walled arena with a known building at (5, 5) and a closed known box around (10, -10).
-fn write_scenario(dir: &Path) {
-    let mut obstacles = vec![
-        rect(20.0, 0.0, 0.5, 20.5, "wall"),
-        rect(-20.0, 0.0, 0.5, 20.5, "wall"),
-        rect(0.0, 20.0, 20.5, 0.5, "wall"),
-        rect(0.0, -20.0, 20.5, 0.5, "wall"),
-        rect(5.0, 5.0, 2.0, 2.0, "building"),
-    ];
-    for (x, y, hx, hy) in [(14.0, -10.0, 0.3, 4.3), (6.0, -10.0, 0.3, 4.3), (10.0, -6.0, 4.3, 0.3), (10.0, -14.0, 4.3, 0.3)] {
-        obstacles.push(rect(x, y, hx, hy, "wall"));
-    }
-    let s = serde_json::json!({
-        "half_extent_m": 20.0,
-        "spawn": {"north_m": -12.0, "east_m": 0.0, "yaw_rad": 0.0},
-        "obstacles": obstacles,
-    });
-    std::fs::write(dir.join("world.json"), serde_json::to_string_pretty(&s).unwrap()).unwrap();
-}
+use mission_support::{scratch, write_scenario};
 
 /// Runs `flightd fly --mission` with `mission` (TOML) against a UDP port standing in for the
 /// autopilot; returns (exit code, stderr, datagrams the port received).
-fn fly(name: &str, mission: &str) -> (Option<i32>, String, usize) {
+fn fly(name: &str, mission: &str, control: &str) -> (Option<i32>, String, usize) {
     let dir = scratch(name);
     write_scenario(&dir);
     let mission_path = dir.join("mission.toml");
@@ -54,7 +22,7 @@ fn fly(name: &str, mission: &str) -> (Option<i32>, String, usize) {
     let autopilot = UdpSocket::bind("127.0.0.1:0").unwrap();
     let port = autopilot.local_addr().unwrap().port();
     let config = dir.join("flightd.toml");
-    std::fs::write(&config, format!("[link]\nendpoint = \"udpout:127.0.0.1:{port}\"\n[camera]\naddress = \"127.0.0.1:9\"\n[telemetry]\nlatency_json = \"\"\n")).unwrap();
+    std::fs::write(&config, format!("[link]\nendpoint = \"udpout:127.0.0.1:{port}\"\n[camera]\naddress = \"127.0.0.1:9\"\n[telemetry]\nlatency_json = \"\"\n[control]\n{control}")).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_flightd"))
         .args(["fly", "--config", config.to_str().unwrap(), "--mission", mission_path.to_str().unwrap(), "--max-wall-s", "3"])
         .env("FLIGHTD_MODELS", "/nonexistent-models")
@@ -70,7 +38,11 @@ fn fly(name: &str, mission: &str) -> (Option<i32>, String, usize) {
 }
 
 fn assert_refused(name: &str, mission: &str, want: &[&str]) {
-    let (code, stderr, received) = fly(name, mission);
+    assert_refused_with(name, mission, "", want);
+}
+
+fn assert_refused_with(name: &str, mission: &str, control: &str, want: &[&str]) {
+    let (code, stderr, received) = fly(name, mission, control);
     assert_eq!(code, Some(1), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(stderr.contains("mission.toml"), "the file is not named: {stderr}");
@@ -111,4 +83,9 @@ fn mission_missing_scenario_and_bad_values_refused_before_arming() {
     assert_refused("bad_radius", &format!("start_ned_m = [-12.0, 0.0]\ngoal_ned_m = [12.0, 0.0]\ngoal_radius_m = -1.0\n{MAP}"), &["goal_radius_m"]);
     // A good mission gets as far as the planner model (missing here): still refused, still before arming.
     assert_refused("no_model", &format!("start_ned_m = [-12.0, 0.0]\ngoal_ned_m = [12.0, 0.0]\n{MAP}"), &["planner model not found"]);
+}
+
+#[test]
+fn mission_with_restart_after_flight_refused_before_arming() {
+    assert_refused_with("restart", &format!("start_ned_m = [-12.0, 0.0]\ngoal_ned_m = [12.0, 0.0]\n{MAP}"), "after_flight = \"restart\"\n", &["control.after_flight", "flown once"]);
 }

@@ -230,6 +230,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             // A mission is checked and planned before anything else is opened: refused, nothing is armed.
             let mission = match &mission {
                 Some(path) => {
+                    anyhow::ensure!(
+                        config.control.after_flight == firmware_runtime::config::AfterFlight::Exit,
+                        "--mission {}: a mission is flown once; control.after_flight must be \"exit\" (nothing was armed)",
+                        path.display()
+                    );
                     let model = config.models_dir().join("planner.onnx");
                     let run = firmware_runtime::mission::MissionRun::prepare(path, &model).with_context(|| format!("mission {} refused (nothing was armed)", path.display()))?;
                     Some(run)
