@@ -131,3 +131,16 @@ fn mission_timeout_lands_with_a_warning() {
     assert_eq!(Notice::Mission(MissionNotice::Replanned(17)).text().as_str(), "flightd: re-planned: 17 waypoints");
     assert_eq!(Notice::Mission(MissionNotice::Waypoint { index: 3, total: 12 }).text().as_str(), "flightd: waypoint 3/12 reached");
 }
+
+#[test]
+fn mission_turn_in_place_is_flown_at_zero_forward_speed() {
+    // The path lies straight behind the vehicle (it faces north, the path runs south).
+    let path = [(0.0, 0.0), (-30.0, 0.0)];
+    let mut ctl = mission(&path, 120.0);
+    let mut ap = autopilot();
+    fly(&mut ctl, &mut ap, 30.0, |_| [1.0; 5], |c| c.mission_stats().is_some_and(|s| s.decisions >= 1));
+    let out = ctl.outputs(30.0);
+    let body = out.setpoint.expect("a setpoint").body;
+    assert_eq!(body.forward_mps, 0.0, "{body:?}");
+    assert!(body.yaw_rate_rps.abs() > 0.0, "{body:?}");
+}

@@ -2,7 +2,7 @@
 //! failsafes (camera stall, bad model output, heartbeat loss). Pure: time comes in as seconds,
 //! events as data, and [`Controller::outputs`] says what to send. No I/O, no allocation.
 
-use nav_core::avoid::{AVOID_ACTIONS, AVOID_ACTIONS_N};
+use nav_core::avoid::AVOID_ACTIONS_N;
 
 use super::mission::{MissionFlight, MissionNotice, MissionStats};
 use super::ports::{
@@ -631,7 +631,8 @@ impl Controller {
     }
 
     /// A policy decision of a mission: the navigator picks the Table 4 action from the path
-    /// and the (finite) Q-values; it is flown exactly as the policy's own choice would be.
+    /// and the (finite) Q-values; it is flown exactly as the policy's own choice would be
+    /// (or, when the navigator turns in place, its yaw rate with zero forward speed).
     fn mission_decision(&mut self, q: &QValues) {
         let Some(yaw) = self.yaw_rad else {
             self.held = VelocitySetpoint::HOVER;
@@ -648,7 +649,10 @@ impl Controller {
         };
         let notice = d.event.map(|e| m.notice_of(e));
         self.counters.decisions += 1;
-        self.held = VelocitySetpoint::from_action(AVOID_ACTIONS[d.action], self.cfg.cruise_speed_mps);
+        // The navigator's command: Table 4's action at the cruise speed, or, turning in place,
+        // its yaw rate at zero forward speed.
+        let forward = if d.turn_in_place { 0.0 } else { self.cfg.cruise_speed_mps };
+        self.held = VelocitySetpoint::from_action(d.command, forward);
         self.held_action = Some(d.action);
         self.hover = None;
         if let Some(n) = notice {
