@@ -138,9 +138,16 @@ fn mission_turn_in_place_is_flown_at_zero_forward_speed() {
     let path = [(0.0, 0.0), (-30.0, 0.0)];
     let mut ctl = mission(&path, 120.0);
     let mut ap = autopilot();
-    fly(&mut ctl, &mut ap, 30.0, |_| [1.0; 5], |c| c.mission_stats().is_some_and(|s| s.decisions >= 1));
-    let out = ctl.outputs(30.0);
-    let body = out.setpoint.expect("a setpoint").body;
+    let mut notices = Vec::new();
+    let mut t = 0.0;
+    while ctl.phase() != Phase::Avoid {
+        tick(&mut ctl, &mut ap, t, &mut notices);
+        t += DT;
+    }
+    ctl.on_q(&[1.0; 5]);
+    ctl.observe(t, &ap.events());
+    ctl.note_frame(t);
+    let body = ctl.outputs(t).setpoint.expect("a setpoint").body;
     assert_eq!(body.forward_mps, 0.0, "{body:?}");
     assert!(body.yaw_rate_rps.abs() > 0.0, "{body:?}");
 }
