@@ -67,6 +67,6 @@ def test_eval_mission_entry_point_flies_every_system_and_writes_its_table(quadsi
     for rec in mission["systems"].values():
         assert rec["decisions"] >= 1 and len(rec["track"]) == rec["decisions"] + 1
         assert rec["goal_reached"] + rec["collision"] + rec["timeout"] == 1
-    assert (tmp_path / "table.md").read_text().startswith("# Semi-known missions: 1 missions")
+    assert (tmp_path / "table.md").read_text().startswith("# Semi-known missions: 1 missions, seeds 4000000..4000000, in-process")
     assert (tmp_path / f"mission_{mission['seed']}.png").stat().st_size > 0
     assert not (tmp_path / "missions.partial.jsonl").exists()

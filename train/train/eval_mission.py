@@ -75,8 +75,13 @@ class EvalMissionConfig:
     """navigator: heading error above which following hovers and turns in place, rad (None: default)"""
     replan_on_clear: Literal["default", "yes", "no"] = "default"
     """navigator: re-plan at every end of a take-over (yes), or only when it left the vehicle off its path (no)"""
+    turn_window: Literal["reset", "keep"] = "reset"
+    """the policy's feature window while turning in place: reset to the latest frame (as at a flight's start), or keep sliding"""
     max_decisions: int = 500
     """decisions (0.4 s each) before a mission times out"""
+    sitl: bool = False
+    """fly the fused system with the flightd binary (`flightd fly --mission`) against the SITL (`sitl run --lockstep`)
+    instead of in-process; planner and avoid are in-process systems only"""
     out: Path | None = None
     """folder for table.md, results.json and the PNGs; default results/mission of this repository"""
     pngs: int = 6
@@ -211,6 +216,7 @@ def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPl
     frame = env.reset(seed)
     window = Window(spec.WINDOW)
     use_camera = system != "planner"
+    reset_after_turn = cfg.turn_window == "reset"
     if use_camera:
         window.reset(pol.encode(frame))
     track = [list(start)]
@@ -249,7 +255,12 @@ def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPl
         decisions += 1
         track.append([round(float(info["position_ned"][0]), 3), round(float(info["position_ned"][1]), 3)])
         if use_camera:
-            window.push(pol.encode(frame))
+            # Turning in place, the window holds the latest frame only (padded, as at a flight's start):
+            # the policy never saw a window of hover-turn frames in training.
+            if d["turn_in_place"] and reset_after_turn:
+                window.reset(pol.encode(frame))
+            else:
+                window.push(pol.encode(frame))
         if terminated or info.get("collision"):
             collided = True
             break
@@ -262,7 +273,86 @@ def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPl
             "modes": "".join(modes), "q_gaps": gaps}
 
 
+def fly_sitl(seed: int, models: Path, work: Path, max_decisions: int, timeout_s: float = 1200.0) -> dict:
+    """Mission ``seed`` flown by ``flightd fly --mission`` against ``sitl run --lockstep --scenario`` (the
+    binaries of target/release): the mission's facts and a ``systems["fused"]`` record like the in-process
+    one, from flightd's summary (its ``mission`` object) and the SITL's verdict (collisions, flight log).
+    Processes run in their own process groups (hil-tests/conftest.py's ``spawn``/``end``) and are gone on return."""
+    import csv
+    import sys
+
+    sys.path.insert(0, str(REPO_ROOT / "hil-tests"))
+    from conftest import Sitl, end, free_tcp_port, free_udp_port, spawn  # the hil-tests' process helpers
+    from test_flightd import write_config
+
+    qs = spec.quadsim
+    m = qs.mission(seed)
+    if m is None:
+        return {"seed": seed, "skipped": "no mission in this world"}
+    sitl_bin, flightd_bin = RELEASE_BIN / "sitl", RELEASE_BIN / "flightd"
+    for b in (sitl_bin, flightd_bin):
+        if not b.exists():
+            raise FileNotFoundError(f"{b}: missing (build it with `bash scripts/setup.sh`)")
+    work.mkdir(parents=True, exist_ok=True)
+    world, mission = work / "world.json", work / "mission.toml"
+    world.write_text(m["scenario_json"])
+    mission.write_text(qs.mission_toml(seed, world.name))
+    off, gcs, cam = free_udp_port(), free_udp_port(), free_tcp_port()
+    duration = max_decisions * float(qs.DECISION_INTERVAL_S) + 40.0
+    cmd = [str(sitl_bin), "run", "--lockstep", "--lockstep-timeout-ms", "3000", "--duration", str(duration), "--scenario", str(world),
+           "--offboard-port", str(off), "--gcs-port", str(gcs), "--offboard-local-port", "0", "--gcs-local-port", "0",
+           "--camera-port", str(cam), "--out", str(work / "sitl")]
+    t0 = time.perf_counter()
+    rc, mrec = None, None
+    with open(work / "sitl.stderr", "w") as se, open(work / "flightd.out", "w") as fo, open(work / "flightd.log", "w") as fl:
+        sitl = Sitl(spawn(cmd, stdout=subprocess.DEVNULL, stderr=se), work / "sitl", off, gcs, cam, work / "sitl.stderr")
+        fd = None
+        try:
+            cfg = write_config(work / "flightd.toml", sitl, models, avoid_duration_s=0.0, end_action="land")
+            fd = spawn([str(flightd_bin), "fly", "--config", str(cfg), "--mission", str(mission), "--max-wall-s", str(timeout_s - 15.0)],
+                       stdout=fo, stderr=fl)
+            try:
+                rc = fd.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                pass
+        finally:
+            end(fd, timeout=5)
+            sitl.stop()
+    lines = [ln for ln in (work / "flightd.out").read_text().splitlines() if ln.startswith("{")]
+    if lines:
+        mrec = json.loads(lines[-1]).get("mission")
+    summary = json.loads((work / "sitl" / "summary.json").read_text()) if (work / "sitl" / "summary.json").exists() else {}
+    rows = list(csv.DictReader((work / "sitl" / "flight_log.csv").open())) if (work / "sitl" / "flight_log.csv").exists() else []
+    track = [[round(float(r["x_m"]), 3), round(float(r["y_m"]), 3)] for r in rows[::24]]  # every 0.4 s of the 60 Hz log
+    collided = bool(summary.get("collisions"))
+    reached = bool(mrec and mrec.get("goal_reached")) and not collided
+    path = mrec.get("planned_paths_m", [[m["start_ned_m"], m["goal_ned_m"]]])[0] if mrec else [m["start_ned_m"], m["goal_ned_m"]]
+    rec = {"goal_reached": reached, "collision": collided, "timeout": not (reached or collided),
+           "decisions": (mrec or {}).get("decisions", 0), "time_s": round((mrec or {}).get("decisions", 0) * float(qs.DECISION_INTERVAL_S), 2),
+           "path_m": round(float((mrec or {}).get("flown_path_m", 0.0)), 2), "replans": (mrec or {}).get("replans", 0),
+           "takeovers": (mrec or {}).get("takeovers", 0), "planner_fallbacks": (mrec or {}).get("planner_fallbacks", 0),
+           "final_goal_distance_m": (mrec or {}).get("final_goal_distance_m"), "flightd_rc": rc, "wall_s": round(time.perf_counter() - t0, 1),
+           "track": track, "sitl_min_obstacle_m": summary.get("min_obstacle_distance_m")}
+    if not reached and not collided:
+        rec["flightd_log_tail"] = (work / "flightd.log").read_text(errors="replace")[-3000:]
+    known, full, fr = qs.mission_maps(m["scenario_json"], qs.MISSION_MARGIN_M)
+    frame = Frame(fr)
+    ref = qs.astar(full, frame.to_px(m["start_ned_m"]), frame.to_px(m["goal_ned_m"]))
+    astar_full_m = None
+    if ref is not None:
+        pos = np.array(frame.to_px(m["start_ned_m"]), np.float64)
+        for k in ref:
+            pos = pos + np.array(qs.PLAN_HEADINGS[k][1:], np.float64)
+        astar_full_m = lattice_length_m(len(ref), tuple(pos), frame.to_px(m["goal_ned_m"]), frame.m_per_px)
+    return {"seed": seed, "family": m["family"], "start_ned_m": list(m["start_ned_m"]), "goal_ned_m": list(m["goal_ned_m"]),
+            "unknown_on_path": m["unknown_on_path"], "astar_full_m": astar_full_m, "planner_fallback": bool(rec["planner_fallbacks"]),
+            "initial_path": path, "systems": {"fused": rec}}
+
+
 def _fly_many(seeds: Sequence[int]) -> list[dict]:
+    cfg = _W["cfg"]
+    if cfg.sitl:
+        return [fly_sitl(int(s), Path(cfg.onnx or SHIPPED_MODELS).resolve(), _W["scratch"] / f"sitl-{s}", cfg.max_decisions) for s in seeds]
     return [fly_mission(int(s)) for s in seeds]
 
 
@@ -299,7 +389,7 @@ def summarise(missions: Sequence[dict], systems: Sequence[str]) -> dict:
 
 def table(summary: dict, header: dict) -> str:
     fmt = lambda x, d=3: "-" if x is None else f"{x:.{d}f}"  # noqa: E731
-    lines = [f"# Semi-known missions: {header['missions']} missions, seeds {header['seed_start']}..{header['seed_start'] + header['episodes'] - 1}", "",
+    lines = [f"# Semi-known missions: {header['missions']} missions, seeds {header['seed_start']}..{header['seed_start'] + header['episodes'] - 1}, {header['harness']}", "",
              "| system | missions | goal reached | collisions | time-outs | time to goal (s) | path / A* full map | p90 | re-plans | take-overs |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for s, r in summary["systems"].items():
@@ -374,10 +464,16 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
     if cfg.episodes < 1:
         raise ValueError(f"--episodes {cfg.episodes}: fly at least one mission")
     seed_start = int(qs.MISSION_HELD_OUT_SEED_START if cfg.seed_start is None else cfg.seed_start)
+    if cfg.sitl:
+        systems = ["fused"]  # the SITL flies what flightd flies: the fused system
+        tuned = {k: v for k, v in {"q_tolerance": cfg.q_tolerance, "clear_decisions": cfg.clear_decisions, "lookahead_m": cfg.lookahead_m,
+                                  "turn_in_place_rad": cfg.turn_in_place_rad}.items() if v is not None}
+        if tuned or cfg.replan_on_clear != "default" or cfg.turn_window != "reset":
+            raise ValueError(f"--sitl flies flightd, which flies nav_core's NavConfig defaults: drop {sorted(tuned) or 'the navigator flags'}")
     out = Path(cfg.out or REPO_ROOT / "results" / "mission")
     out.mkdir(parents=True, exist_ok=True)
-    header = {"seed_start": seed_start, "episodes": cfg.episodes, "systems": systems, "q_tolerance": cfg.q_tolerance,
-              "clear_decisions": cfg.clear_decisions, "lookahead_m": cfg.lookahead_m, "turn_in_place_rad": cfg.turn_in_place_rad, "replan_on_clear": cfg.replan_on_clear, "max_decisions": cfg.max_decisions,
+    header = {"seed_start": seed_start, "episodes": cfg.episodes, "systems": systems, "harness": "sitl" if cfg.sitl else "in-process", "q_tolerance": cfg.q_tolerance,
+              "clear_decisions": cfg.clear_decisions, "lookahead_m": cfg.lookahead_m, "turn_in_place_rad": cfg.turn_in_place_rad, "replan_on_clear": cfg.replan_on_clear, "turn_window": cfg.turn_window, "max_decisions": cfg.max_decisions,
               "models": str(Path(cfg.onnx or SHIPPED_MODELS).name)}
     partial = out / "missions.partial.jsonl"
     done: dict[int, dict] = {}
@@ -412,7 +508,12 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
                     landed(recs)
     missions = [done[s] for s in sorted(done) if seed_start <= s < seed_start + cfg.episodes]
     summary = summarise(missions, systems)
-    header.update(missions=sum("systems" in m for m in missions), margin_m=float(qs.MISSION_MARGIN_M),
+    import sys
+
+    from train.avoid_pipeline.run import git_commit
+
+    header.update(command=["python", "-m", "train", "eval-mission", *sys.argv[1:]] if sys.argv and sys.argv[0].endswith("__main__.py") else None,
+                  git=git_commit(), missions=sum("systems" in m for m in missions), margin_m=float(qs.MISSION_MARGIN_M),
                   planner_fallbacks=sum(bool(m.get("planner_fallback")) for m in missions), wall_s=round(time.perf_counter() - t0, 1),
                   navigator=qs.Navigator((0.0, 1.0), [(0.0, 0.0), (0.0, 1.0)], q_tolerance=cfg.q_tolerance,
                                          lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad, replan_on_clear=_yes_no(cfg.replan_on_clear)).config())
