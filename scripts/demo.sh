@@ -1,38 +1,36 @@
 #!/usr/bin/env bash
-# The main job: a SITL flight on a default scenario (forest, evaluation seed 1000000) with the
-# flight runtime in the loop, in real time. Writes results/demo/: the autopilot's flight log,
-# summary.json and trajectory.png, and flightd's latency report.
+# The main job: a semi-known mission flown by `flightd fly --mission` with the shipped models
+# against the SITL autopilot, in lockstep. The map knows the buildings and walls; the trees, poles
+# and billboards are seen only by the camera. flightd plans on the known map (planner.onnx),
+# follows the path, lets the avoidance policy (encoder.onnx + avoid_policy.onnx) take over where the
+# camera sees what the map lacks, re-plans from where it is, and lands at the goal.
+#
+#   bash scripts/demo.sh              # validation mission 4,000,000 (dense)
+#   DEMO_SEED=4000005 bash scripts/demo.sh
+#
+# Writes results/demo/: table.md (goal reached, collisions, path length against A* on the full
+# map), results.json, mission_<seed>.png (the planned path and the flown track over the world),
+# and the flight's files (sitl-<seed>/: the autopilot's flight log and summary, flightd's log).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 out=results/demo
+seed=${DEMO_SEED:-4000000}
+rm -rf "$out"
 mkdir -p "$out"
-models=onnx-models
-if [ ! -f "$models/encoder.onnx" ] || [ ! -f "$models/avoid_policy.onnx" ]; then
-  models=target/demo-models
-  echo "demo: NOTE no trained models are shipped in onnx-models/ yet; flying seeded UNTRAINED"
-  echo "      Table 2/3 models from '$models' (the runtime works; the policy does not avoid)."
-  .venv/bin/python -m train export --init random --seed 0 --out "$models" > /dev/null
-fi
-cat > "$out/flightd.toml" <<TOML
-[models]
-dir = "$PWD/$models"
-[control]
-avoid_duration_s = 45.0
-end_action = "land"
-[telemetry]
-latency_json = "$PWD/$out/flightd-latency.json"
-TOML
-target/release/sitl run --family forest --seed 1000000 --duration 60 --out "$out" > "$out/sitl.log" 2>&1 &
-sitl_pid=$!
-trap 'kill $sitl_pid $fd_pid 2>/dev/null || true' EXIT
-sleep 1
-target/release/flightd fly --config "$out/flightd.toml" > "$out/flightd.log" 2>&1 &
-fd_pid=$!
-wait $sitl_pid || true
-kill -INT $fd_pid 2>/dev/null || true
-sleep 2
-kill $fd_pid 2>/dev/null || true
-echo "demo: autopilot summary ($out/summary.json):"
-cat "$out/summary.json"
-echo "demo: trajectory picture $out/trajectory.png, flight log $out/flight_log.csv, runtime log $out/flightd.log"
+for m in encoder avoid_policy planner; do
+  [ -f "onnx-models/$m.onnx" ] || { echo "demo: onnx-models/$m.onnx is missing; the demo flies the shipped models" >&2; exit 1; }
+done
+.venv/bin/python -m train eval-mission --sitl --seed-start "$seed" --episodes 1 --pngs 1 --no-resume \
+  --keep-flights --out "$out" --json | tee "$out/eval.log"
+.venv/bin/python - "$out" "$seed" <<'PY'
+import json, sys
+out, seed = sys.argv[1], int(sys.argv[2])
+m = json.load(open(f"{out}/results.json"))["missions"][0]
+r = m["systems"]["fused"]
+verdict = "reached the goal" if r["goal_reached"] else ("collided" if r["collision"] else "did not reach the goal")
+print(f"demo: mission {seed} ({m['family']}): flightd {verdict} after {r['decisions']} decisions, "
+      f"{r['replans']} re-plans, {r['takeovers']} avoidance take-overs, flown {r['path_m']:.1f} m "
+      f"(A* on the full map {m['astar_full_m']:.1f} m), final distance to the goal {r['final_goal_distance_m']} m")
+print(f"demo: trajectory with the planned path: {out}/mission_{seed}.png; flight files: {out}/flights/sitl-{seed}/")
+PY

@@ -51,22 +51,30 @@ def test_missions_have_a_reachable_goal_with_unknown_obstacles_on_the_known_path
         assert "start_ned_m" in toml and 'scenario = "world.json"' in toml
 
 
-def test_eval_mission_entry_point_flies_every_system_and_writes_its_table(quadsim_required, tmp_path, capsys):
+def test_eval_mission_entry_point_flies_every_system_and_writes_its_table(quadsim_required, tmp_path, capsys, monkeypatch):
     flightd = RELEASE_BIN / "flightd"
     if not flightd.exists():
         pytest.fail(f"{flightd} is missing: run `bash scripts/setup.sh` (cargo build --release) first", pytrace=False)
+    import tempfile
+
     from train.eval_mission import main
 
-    rc = main(["--seed-start", "4000000", "--episodes", "1", "--max-decisions", "30", "--pngs", "1", "--out", str(tmp_path), "--json"])
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    out = tmp_path / "out"
+    rc = main(["--seed-start", "4000000", "--episodes", "1", "--max-decisions", "30", "--pngs", "1", "--out", str(out), "--json"])
     assert rc == 0
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(last["systems"]) == {"fused", "planner", "avoid"}
     assert all(s["missions"] == 1 for s in last["systems"].values())
-    res = json.loads((tmp_path / "results.json").read_text())
+    assert [p.name for p in scratch.glob("eval-mission-*")] == [], "the run left its scratch files behind"
+    res = json.loads((out / "results.json").read_text())
     mission = res["missions"][0]
     for rec in mission["systems"].values():
         assert rec["decisions"] >= 1 and len(rec["track"]) == rec["decisions"] + 1
         assert rec["goal_reached"] + rec["collision"] + rec["timeout"] == 1
-    assert (tmp_path / "table.md").read_text().startswith("# Semi-known missions: 1 missions, seeds 4000000..4000000, in-process")
-    assert (tmp_path / f"mission_{mission['seed']}.png").stat().st_size > 0
-    assert not (tmp_path / "missions.partial.jsonl").exists()
+    assert (out / "table.md").read_text().startswith("# Semi-known missions: 1 missions, seeds 4000000..4000000, in-process")
+    assert (out / f"mission_{mission['seed']}.png").stat().st_size > 0
+    assert not (out / "missions.partial.jsonl").exists()
+    assert res["git"]["commit"] and res["harness"] == "in-process"

@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import shutil
+from multiprocessing import util as mp_util
 import subprocess
 import tempfile
 import time
@@ -82,6 +84,8 @@ class EvalMissionConfig:
     sitl: bool = False
     """fly the fused system with the flightd binary (`flightd fly --mission`) against the SITL (`sitl run --lockstep`)
     instead of in-process; planner and avoid are in-process systems only"""
+    keep_flights: bool = False
+    """with --sitl: keep each flight's files (the SITL's flight log and summary, flightd's log and summary) in --out/flights/"""
     out: Path | None = None
     """folder for table.md, results.json and the PNGs; default results/mission of this repository"""
     pngs: int = 6
@@ -157,12 +161,22 @@ def _init(cfg: EvalMissionConfig) -> None:
     if not planner.exists():
         raise FileNotFoundError(f"--onnx {folder}: no planner.onnx there")
     scratch = Path(tempfile.mkdtemp(prefix="eval-mission-"))
+    # The planner's scenario files and PNGs, the SITL flights' files: removed when this process ends (a pool
+    # worker runs multiprocessing's finalizers, not atexit, when the pool is closed and joined).
+    mp_util.Finalize(None, shutil.rmtree, args=(str(scratch), True), exitpriority=0)
     env = spec.quadsim.AvoidEnv(None, spec.quadsim.DECISION_INTERVAL_S, 1.5, 10**9, 10.0, False)
     _W.update(cfg=cfg, policy=OnnxAvoid(folder, cfg.threads), env=env, flightd=flightd, planner=planner, scratch=scratch)
 
 
 def _yes_no(v: str) -> bool | None:
     return None if v == "default" else v == "yes"
+
+
+def _close() -> None:
+    """Removes this process's scratch folder and forgets its models (the in-process run's end)."""
+    if "scratch" in _W:
+        shutil.rmtree(_W["scratch"], ignore_errors=True)
+    _W.clear()
 
 
 def _navigator(cfg: EvalMissionConfig, goal, path):
@@ -352,7 +366,9 @@ def fly_sitl(seed: int, models: Path, work: Path, max_decisions: int, timeout_s:
 def _fly_many(seeds: Sequence[int]) -> list[dict]:
     cfg = _W["cfg"]
     if cfg.sitl:
-        return [fly_sitl(int(s), Path(cfg.onnx or SHIPPED_MODELS).resolve(), _W["scratch"] / f"sitl-{s}", cfg.max_decisions) for s in seeds]
+        keep = Path(cfg.out or REPO_ROOT / "results" / "mission") / "flights"
+        return [fly_sitl(int(s), Path(cfg.onnx or SHIPPED_MODELS).resolve(), (keep if cfg.keep_flights else _W["scratch"]) / f"sitl-{s}",
+                         cfg.max_decisions) for s in seeds]
     return [fly_mission(int(s)) for s in seeds]
 
 
@@ -500,12 +516,17 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
             bar.update(len(recs))
         if cfg.workers <= 1:
             _init(cfg)
-            for c in chunks:
-                landed(_fly_many(c))
+            try:
+                for c in chunks:
+                    landed(_fly_many(c))
+            finally:
+                _close()
         else:
             with mp.get_context("spawn").Pool(cfg.workers, initializer=_init, initargs=(cfg,)) as pool:
                 for recs in pool.imap(_fly_many, chunks):
                     landed(recs)
+                pool.close()
+                pool.join()
     missions = [done[s] for s in sorted(done) if seed_start <= s < seed_start + cfg.episodes]
     summary = summarise(missions, systems)
     import sys
