@@ -16,11 +16,11 @@ re-plan, and a tree placed squarely on the straight known-map path (start (-20, 
 (20, 0), tree at (0, 0)) makes one certain without a search over seeds; the seeded missions
 (`quadsim.mission(seed)`, nav_core::mission::generate) are for success-rate runs.
 
-Measured (shipped models, 2-core machine, three runs): goal reached, 86 decisions, 5 re-plans,
-6 take-overs, no planner fallback, 67.4 m flown for the 40 m straight line, 1.43 m from the goal
-at the last decision, no collision (closest obstacle surface 1.66 m), 0 allocations over ~470
-steady-state ticks, the same fingerprint every run (lockstep: the flight is a function of the
-mission). About 190 s of wall time.
+Measured (shipped models, 2-core machine): goal reached, 88 decisions, 6 re-plans, 7 take-overs,
+no planner fallback, 58.7 m flown for the 40 m straight line, 1.70 m from the goal at the last
+decision, no collision (closest obstacle surface 1.66 m), 0 allocations over ~500 steady-state
+ticks; the fingerprint is the same run to run (lockstep: the flight is a function of the mission
+and the models). About 190 s of wall time.
 """
 from __future__ import annotations
 
