@@ -254,6 +254,9 @@ pub struct Controller {
     mission: Option<MissionFlight>,
     /// The mission asked to land (goal reached) in a decision; entered at the next `outputs`.
     mission_land: bool,
+    /// The last mission decision turned in place: the next frame restarts the feature window
+    /// (nav_core::mission, "Turn in place"; what `eval-mission` flies, `--turn-window reset`).
+    turned_in_place: bool,
 }
 
 impl Controller {
@@ -284,6 +287,7 @@ impl Controller {
             acks: heapless::Deque::new(),
             mission: None,
             mission_land: false,
+            turned_in_place: false,
         }
     }
 
@@ -601,6 +605,12 @@ impl Controller {
         if self.phase != Phase::Avoid {
             return None;
         }
+        if self.turned_in_place {
+            // Hovering and turning, the window holds the latest frame only, padded as at a
+            // flight's start: the policy never saw a window of hover-turn frames in training.
+            self.window.clear();
+            self.turned_in_place = false;
+        }
         self.window.push_padded(features);
         if self.window.copy_oldest_first(&mut self.policy_input) {
             Some(&self.policy_input)
@@ -652,6 +662,7 @@ impl Controller {
         // The navigator's command: Table 4's action at the cruise speed, or, turning in place,
         // its yaw rate at zero forward speed.
         let forward = if d.turn_in_place { 0.0 } else { self.cfg.cruise_speed_mps };
+        self.turned_in_place = d.turn_in_place;
         self.held = VelocitySetpoint::from_action(d.command, forward);
         self.held_action = Some(d.action);
         self.hover = None;
