@@ -107,6 +107,15 @@ fn plan_solvable_map_reaches_goal_or_reports() {
     );
     let reached = check_report(&run, &open, &frame(), (20.0, 20.0), [0.0, 30.0], 100);
     eprintln!("untrained test model, open map: reached = {reached}, {} after {} steps", run.json()["outcome"], run.json()["steps"]);
+
+    // Without --png nothing is written: the working directory holds what it held before.
+    let quiet = scratch("no-png");
+    let map = write_map(&quiet, "open.png", &open);
+    let before: Vec<_> = std::fs::read_dir(&quiet).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let run = flightd_plan(&quiet, &["--map", map.to_str().unwrap(), "--start", "20", "-30", "--goal", "0", "30", "--model", model.to_str().unwrap()]);
+    assert!(run.json()["png"].is_null(), "{}", run.stdout);
+    let after: Vec<_> = std::fs::read_dir(&quiet).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(before, after, "flightd plan without --png wrote into its working directory");
 }
 
 #[test]

@@ -491,6 +491,9 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
     header = {"seed_start": seed_start, "episodes": cfg.episodes, "systems": systems, "harness": "sitl" if cfg.sitl else "in-process", "q_tolerance": cfg.q_tolerance,
               "clear_decisions": cfg.clear_decisions, "lookahead_m": cfg.lookahead_m, "turn_in_place_rad": cfg.turn_in_place_rad, "replan_on_clear": cfg.replan_on_clear, "turn_window": cfg.turn_window, "max_decisions": cfg.max_decisions,
               "models": str(Path(cfg.onnx or SHIPPED_MODELS).name)}
+    from train.avoid_pipeline.run import git_commit
+
+    started = git_commit()  # the code this run flies: recorded at its start (a long run outlives commits)
     partial = out / "missions.partial.jsonl"
     done: dict[int, dict] = {}
     if cfg.resume and partial.exists():
@@ -531,10 +534,8 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
     summary = summarise(missions, systems)
     import sys
 
-    from train.avoid_pipeline.run import git_commit
-
     header.update(command=["python", "-m", "train", "eval-mission", *sys.argv[1:]] if sys.argv and sys.argv[0].endswith("__main__.py") else None,
-                  git=git_commit(), missions=sum("systems" in m for m in missions), margin_m=float(qs.MISSION_MARGIN_M),
+                  git=started, missions=sum("systems" in m for m in missions), margin_m=float(qs.MISSION_MARGIN_M),
                   planner_fallbacks=sum(bool(m.get("planner_fallback")) for m in missions), wall_s=round(time.perf_counter() - t0, 1),
                   navigator=qs.Navigator((0.0, 1.0), [(0.0, 0.0), (0.0, 1.0)], q_tolerance=cfg.q_tolerance,
                                          lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad, replan_on_clear=_yes_no(cfg.replan_on_clear)).config())

@@ -82,9 +82,10 @@ pub struct PlanArgs {
     /// alone; `none` flies the raw argmax even into an obstacle (the plan ends `collided`).
     #[arg(long, value_name = "all|mask-goal|mask|none", default_value = "all", value_parser = |s: &str| nav_core::plan::PlanRules::from_name(s))]
     pub rules: nav_core::plan::PlanRules,
-    /// Where to write the picture of the map, start, goal and path (PNG, 640 x 480).
-    #[arg(long, value_name = "FILE.png", default_value = "plan.png")]
-    pub png: PathBuf,
+    /// Where to write the picture of the map, start, goal and path (PNG, 640 x 480). Without
+    /// it no picture is written (nothing lands in the working directory by default).
+    #[arg(long, value_name = "FILE.png")]
+    pub png: Option<PathBuf>,
 }
 
 /// Why planning failed. Every message names the thing and the fix.
@@ -198,7 +199,7 @@ pub enum PlanCmdError {
     },
     /// The network ran but did not reach the goal; the partial path was printed and drawn.
     #[error(
-        "planner did not reach the goal ({outcome} after {steps} steps; A* needs {astar_steps}); the partial path was printed with \"reached\": false and drawn in {png} (an untrained model rarely reaches it: use a trained onnx-models/planner.onnx, or raise --max-steps)"
+        "planner did not reach the goal ({outcome} after {steps} steps; A* needs {astar_steps}); the partial path was printed with \"reached\": false{png} (an untrained model rarely reaches it: use a trained onnx-models/planner.onnx, or raise --max-steps)"
     )]
     NotReached {
         /// How the rollout ended.
@@ -207,7 +208,7 @@ pub enum PlanCmdError {
         steps: usize,
         /// A* optimum, steps.
         astar_steps: usize,
-        /// Where the picture went.
+        /// ", and drawn in FILE" when a picture was written, else empty.
         png: String,
     },
 }
@@ -258,8 +259,8 @@ pub struct PlanReport {
     pub model_load_ms: f64,
     /// The planner model file.
     pub model: String,
-    /// The picture written.
-    pub png: String,
+    /// The picture written (`--png`), or null.
+    pub png: Option<String>,
 }
 
 /// Planner model path: `--model`, else `planner.onnx` in the model folder.
@@ -354,7 +355,7 @@ pub fn plan_with(problem: &Problem, planner: &mut dyn rollout::HeadingQ, max_ste
 }
 
 /// The report of a rollout on a problem.
-pub fn report(problem: &Problem, roll: &rollout::Rollout, model: &Path, model_load_ms: f64, png: &Path) -> PlanReport {
+pub fn report(problem: &Problem, roll: &rollout::Rollout, model: &Path, model_load_ms: f64, png: Option<&Path>) -> PlanReport {
     let frame = problem.map.frame;
     PlanReport {
         reached: roll.outcome == Outcome::Reached,
@@ -382,7 +383,7 @@ pub fn report(problem: &Problem, roll: &rollout::Rollout, model: &Path, model_lo
         no_revisit_overrides: roll.no_revisit_overrides,
         model_load_ms,
         model: model.display().to_string(),
-        png: png.display().to_string(),
+        png: png.map(|p| p.display().to_string()),
     }
 }
 
@@ -395,8 +396,10 @@ pub fn run(args: &PlanArgs) -> Result<(), PlanCmdError> {
     let mut planner = model::PlannerNet::load(&model)?;
     let model_load_ms = t0.elapsed().as_secs_f64() * 1e3;
     let roll = plan_with(&problem, &mut planner, args.max_steps as usize, args.rules)?;
-    let report = report(&problem, &roll, &model, model_load_ms, &args.png);
-    picture::write_plan_png(&args.png, &problem, &roll)?;
+    let report = report(&problem, &roll, &model, model_load_ms, args.png.as_deref());
+    if let Some(png) = &args.png {
+        picture::write_plan_png(png, &problem, &roll)?;
+    }
     eprintln!(
         "flightd plan: {} after {} steps (A* needs {}), {} waypoints, tract {:.1} ms, picture {}",
         roll.outcome,
@@ -404,12 +407,12 @@ pub fn run(args: &PlanArgs) -> Result<(), PlanCmdError> {
         problem.astar_steps,
         roll.positions_px.len(),
         roll.inference_ms,
-        args.png.display()
+        args.png.as_deref().map_or_else(|| "not written (no --png)".to_string(), |p| p.display().to_string())
     );
     let json = serde_json::to_string(&report).map_err(|e| PlanCmdError::Io { path: PathBuf::from("<stdout>"), cause: e.into() })?;
     println!("{json}");
     if roll.outcome != Outcome::Reached {
-        return Err(PlanCmdError::NotReached { outcome: roll.outcome, steps: roll.steps, astar_steps: problem.astar_steps, png: args.png.display().to_string() });
+        return Err(PlanCmdError::NotReached { outcome: roll.outcome, steps: roll.steps, astar_steps: problem.astar_steps, png: args.png.as_deref().map_or_else(String::new, |p| format!(" and drawn in {}", p.display())) });
     }
     Ok(())
 }
