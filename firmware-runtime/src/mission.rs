@@ -279,22 +279,15 @@ impl MissionRun {
             file: self.path.display().to_string(),
             start_ned_m: f.start_ned_m,
             goal_ned_m: f.goal_ned_m,
-            goal_reached: stats.goal_reached,
-            timed_out: stats.timed_out,
-            replans: stats.replans,
-            replans_refused: stats.replans_refused,
-            planner_fallbacks: stats.planner_fallbacks,
-            takeovers: stats.takeovers,
-            decisions: stats.decisions,
-            flown_path_m: stats.flown_m,
-            final_goal_distance_m: stats.goal_distance_m,
+            stats,
             planning_ms: self.planned.iter().map(|p| p.planning_ms).collect(),
             planned_paths_m: self.planned.iter().map(|p| p.waypoints_m.iter().map(|&(n, e)| [n, e]).collect()).collect(),
         }
     }
 }
 
-/// The `mission` object of the flight summary: what a harness scores a flight by.
+/// The `mission` object of the flight summary: what a harness scores a flight by (the
+/// controller's [`MissionStats`] with the mission's ends and every plan).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct MissionSummary {
     /// The mission file.
@@ -303,24 +296,9 @@ pub struct MissionSummary {
     pub start_ned_m: [f32; 2],
     /// Goal, map frame (north, east), m.
     pub goal_ned_m: [f32; 2],
-    /// Within `goal_radius_m` of the goal (then it landed).
-    pub goal_reached: bool,
-    /// `max_duration_s` ran out (then it landed).
-    pub timed_out: bool,
-    /// Paths flown after the initial one.
-    pub replans: u32,
-    /// Re-plans refused (old path kept).
-    pub replans_refused: u32,
-    /// Plans (initial included) where the A* path replaced the learned planner's.
-    pub planner_fallbacks: u32,
-    /// Avoidance take-overs.
-    pub takeovers: u32,
-    /// Navigator decisions.
-    pub decisions: u64,
-    /// Horizontal distance flown in the mission phase, m.
-    pub flown_path_m: f32,
-    /// Distance to the goal at the last decision, m.
-    pub final_goal_distance_m: f32,
+    /// What the mission phase did (goal reached, re-plans, take-overs, distance flown, ...).
+    #[serde(flatten)]
+    pub stats: MissionStats,
     /// Wall time of each plan, ms (initial first).
     pub planning_ms: Vec<f64>,
     /// Every path flown, initial first: waypoints [north, east], m.

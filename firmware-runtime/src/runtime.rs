@@ -319,7 +319,7 @@ pub fn fly_mission(config: &Config, backend: Box<dyn Backend>, signals: &Signals
                     replans = stats.replans,
                     takeovers = stats.takeovers,
                     decisions = stats.decisions,
-                    goal_distance_m = stats.goal_distance_m,
+                    goal_distance_m = stats.final_goal_distance_m,
                     "mission phase over"
                 );
             }

@@ -93,7 +93,7 @@ fn mission_follows_path_and_lands_at_goal() {
     let notices = fly(&mut ctl, &mut ap, 60.0, |_| [1.0; 5], |c| c.phase() == Phase::Land);
     assert_eq!(ctl.phase(), Phase::Land, "{notices:?}");
     let stats = ctl.mission_stats().unwrap();
-    assert!(stats.goal_reached && stats.goal_distance_m <= 2.0, "{stats:?}");
+    assert!(stats.goal_reached && stats.final_goal_distance_m <= 2.0, "{stats:?}");
     assert_eq!(stats.takeovers, 0);
     // The map position: start + displacement, although the local origin is at (100, -40).
     let (n, e) = ctl.mission().unwrap().map_position().unwrap();
@@ -103,7 +103,7 @@ fn mission_follows_path_and_lands_at_goal() {
     let goal = notices.iter().position(|n| *n == Notice::Mission(MissionNotice::GoalReached)).expect("goal notice");
     let land = notices.iter().position(|n| *n == Notice::Land).expect("land notice");
     assert!(goal < land, "{notices:?}");
-    assert!(stats.flown_m > 15.0 && stats.flown_m < 40.0, "{stats:?}");
+    assert!(stats.flown_path_m > 15.0 && stats.flown_path_m < 40.0, "{stats:?}");
 }
 
 #[test]

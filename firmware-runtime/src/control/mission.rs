@@ -36,9 +36,9 @@ pub struct MissionStats {
     /// Navigator decisions (one per policy decision).
     pub decisions: u64,
     /// Horizontal distance flown in the mission phase, m (summed over LOCAL_POSITION_NED updates).
-    pub flown_m: f32,
+    pub flown_path_m: f32,
     /// Distance to the goal at the last decision, m.
-    pub goal_distance_m: f32,
+    pub final_goal_distance_m: f32,
 }
 
 /// A ground-station event of the mission (sent as STATUSTEXT; a waypoint also as MISSION_CURRENT).
@@ -95,7 +95,7 @@ impl MissionFlight {
             local_origin: None,
             last_map: None,
             replan: None,
-            stats: MissionStats { planner_fallbacks, goal_distance_m: (dx.0 * dx.0 + dx.1 * dx.1).sqrt(), ..MissionStats::default() },
+            stats: MissionStats { planner_fallbacks, final_goal_distance_m: (dx.0 * dx.0 + dx.1 * dx.1).sqrt(), ..MissionStats::default() },
         })
     }
 
@@ -107,7 +107,7 @@ impl MissionFlight {
         self.local_now = Some((north_m, east_m));
         if let Some(now) = self.map_position() {
             if let (true, Some(last)) = (flying, self.last_map) {
-                self.stats.flown_m += ((now.0 - last.0).powi(2) + (now.1 - last.1).powi(2)).sqrt();
+                self.stats.flown_path_m += ((now.0 - last.0).powi(2) + (now.1 - last.1).powi(2)).sqrt();
             }
             self.last_map = Some(now);
         }
@@ -137,7 +137,7 @@ impl MissionFlight {
         let pos = self.map_position()?;
         let d = self.nav.decide(pos, yaw_rad, Some(q));
         self.stats.decisions += 1;
-        self.stats.goal_distance_m = d.goal_distance_m;
+        self.stats.final_goal_distance_m = d.goal_distance_m;
         if d.event == Some(NavEvent::AvoidTakeover) {
             self.stats.takeovers += 1;
         }
@@ -215,7 +215,7 @@ mod tests {
         assert_eq!(m.map_position(), Some((-10.0, 5.0)));
         m.on_local_position(103.0, -36.0, true);
         assert_eq!(m.map_position(), Some((-7.0, 9.0)));
-        assert!((m.stats().flown_m - 5.0).abs() < 1e-5);
+        assert!((m.stats().flown_path_m - 5.0).abs() < 1e-5);
     }
 
     #[test]
