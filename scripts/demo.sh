@@ -31,6 +31,7 @@ r = m["systems"]["fused"]
 verdict = "reached the goal" if r["goal_reached"] else ("collided" if r["collision"] else "did not reach the goal")
 print(f"demo: mission {seed} ({m['family']}): flightd {verdict} after {r['decisions']} decisions, "
       f"{r['replans']} re-plans, {r['takeovers']} avoidance take-overs, flown {r['path_m']:.1f} m "
-      f"(A* on the full map {m['astar_full_m']:.1f} m), final distance to the goal {r['final_goal_distance_m']} m")
+      f"(A* on the full map {m['astar_full_m']:.1f} m), final distance to the goal "
+      + (f"{r['final_goal_distance_m']:.2f} m" if r["final_goal_distance_m"] is not None else "unknown (flightd wrote no summary)"))
 print(f"demo: trajectory with the planned path: {out}/mission_{seed}.png; flight files: {out}/flights/sitl-{seed}/")
 PY
