@@ -534,7 +534,7 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
     summary = summarise(missions, systems)
     import sys
 
-    header.update(command=["python", "-m", "train", "eval-mission", *sys.argv[1:]] if sys.argv and sys.argv[0].endswith("__main__.py") else None,
+    header.update(command=["python", "-m", "train", *sys.argv[1:]] if sys.argv and sys.argv[0].endswith("__main__.py") else None,
                   git=started, missions=sum("systems" in m for m in missions), margin_m=float(qs.MISSION_MARGIN_M),
                   planner_fallbacks=sum(bool(m.get("planner_fallback")) for m in missions), wall_s=round(time.perf_counter() - t0, 1),
                   navigator=qs.Navigator((0.0, 1.0), [(0.0, 0.0), (0.0, 1.0)], q_tolerance=cfg.q_tolerance,
