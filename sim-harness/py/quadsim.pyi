@@ -185,6 +185,11 @@ def mission_maps(
 ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8], tuple[float, float, float]]:
     """(known occupancy, full occupancy at flight altitude, (north_max_m, east_min_m, m_per_px))."""
 
+def astar_path_m(
+    occupancy: npt.NDArray[np.uint8], frame: tuple[float, float, float], start: tuple[float, float], goal: tuple[float, float]
+) -> tuple[list[tuple[float, float]], float] | None:
+    """A* on a ``mission_maps`` grid in its frame, start/goal (north, east) m: (waypoints m, goal last; length m) or None."""
+
 class Navigator:
     """The arbitration rule between the global path and the avoidance policy (nav_core::mission)."""
 

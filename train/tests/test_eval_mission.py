@@ -46,6 +46,9 @@ def test_missions_have_a_reachable_goal_with_unknown_obstacles_on_the_known_path
         assert np.all(full >= known) and full.sum() > known.sum(), "the full map holds the known one and more"
         to_px = lambda p: ((north_max - p[0]) / m_per_px, (p[1] - east_min) / m_per_px)  # noqa: E731
         assert quadsim.astar(known, to_px(m["start_ned_m"]), to_px(m["goal_ned_m"])) is not None
+        way, length = quadsim.astar_path_m(known, (north_max, east_min, m_per_px), tuple(m["start_ned_m"]), tuple(m["goal_ned_m"]))
+        assert way[0] == pytest.approx(m["start_ned_m"], abs=1e-3) and way[-1] == pytest.approx(m["goal_ned_m"])
+        assert length >= dist and length == pytest.approx(sum(math.dist(a, b) for a, b in zip(way, way[1:])), rel=1e-4)
         assert json.loads(m["scenario_json"])["goal_ned_m"] == pytest.approx(list(m["goal_ned_m"]))
         toml = quadsim.mission_toml(seed, "world.json")
         assert "start_ned_m" in toml and 'scenario = "world.json"' in toml

@@ -100,21 +100,13 @@ class EvalMissionConfig:
     """continue a cut-off run in the same --out from its missions.partial.jsonl"""
 
 
-def lattice_length_m(steps: int, last_px: tuple[float, float], goal_px: tuple[float, float], m_per_px: float) -> float:
-    """A lattice path's length in m: ``steps`` steps of PLAN_STEP_PX plus the last leg to the goal
-    (``nav_core::mission::lattice_length_m``)."""
-    leg = float(np.hypot(last_px[0] - goal_px[0], last_px[1] - goal_px[1]))
-    return (steps * spec.quadsim.PLAN_STEP_PX + leg) * m_per_px
-
-
-class Frame:
-    """A map frame (north_max_m, east_min_m, m_per_px): local NED metres <-> map px (row, col)."""
-
-    def __init__(self, frame: tuple[float, float, float]) -> None:
-        self.north_max_m, self.east_min_m, self.m_per_px = frame
-
-    def to_px(self, p: Sequence[float]) -> tuple[float, float]:
-        return (self.north_max_m - p[0]) / self.m_per_px, (p[1] - self.east_min_m) / self.m_per_px
+def astar_full_m(m: dict) -> float | None:
+    """Length of A* on mission ``m``'s full map (known + unknown obstacles, inflated), m: the path-length
+    reference; None when the full map closes the goal off."""
+    qs = spec.quadsim
+    _, full, frame = qs.mission_maps(m["scenario_json"], qs.MISSION_MARGIN_M)
+    ref = qs.astar_path_m(full, frame, tuple(m["start_ned_m"]), tuple(m["goal_ned_m"]))
+    return None if ref is None else float(ref[1])
 
 
 class FlightdPlanner:
@@ -192,29 +184,17 @@ def fly_mission(seed: int) -> dict:
         return {"seed": seed, "skipped": "no mission in this world"}
     scenario_file = w["scratch"] / f"mission-{seed}.json"
     scenario_file.write_text(m["scenario_json"])
-    known, full, fr = qs.mission_maps(m["scenario_json"], qs.MISSION_MARGIN_M)
-    frame = Frame(fr)
+    known, _, frame = qs.mission_maps(m["scenario_json"], qs.MISSION_MARGIN_M)
     start, goal = tuple(m["start_ned_m"]), tuple(m["goal_ned_m"])
-    s_px, g_px = frame.to_px(start), frame.to_px(goal)
-    ref = qs.astar(full, s_px, g_px)
-    astar_full_m = None
-    if ref is not None:
-        pos = np.array(s_px, np.float64)
-        for k in ref:
-            pos = pos + np.array(qs.PLAN_HEADINGS[k][1:], np.float64)
-        astar_full_m = lattice_length_m(len(ref), tuple(pos), g_px, frame.m_per_px)
     planner = FlightdPlanner(w["flightd"], w["planner"], scenario_file, qs.MISSION_MARGIN_M, w["scratch"])
     initial, why = planner.plan(start, goal)
     fallback = initial is None
     if fallback:  # the learned planner did not reach the goal: fly the known-map A* path (flightd does the same)
-        steps = qs.astar(known, s_px, g_px) or []
-        pos, initial = np.array(s_px, np.float64), [start]
-        for k in steps:
-            pos = pos + np.array(qs.PLAN_HEADINGS[k][1:], np.float64)
-            initial.append((frame.north_max_m - pos[0] * frame.m_per_px, frame.east_min_m + pos[1] * frame.m_per_px))
-        initial.append(goal)
+        ref = qs.astar_path_m(known, frame, start, goal)
+        initial = ref[0] if ref is not None else [start, goal]
+    astar_full = astar_full_m(m)
     out = {"seed": seed, "family": m["family"], "start_ned_m": list(start), "goal_ned_m": list(goal),
-           "unknown_on_path": m["unknown_on_path"], "astar_full_m": astar_full_m, "planner_fallback": fallback,
+           "unknown_on_path": m["unknown_on_path"], "astar_full_m": astar_full, "planner_fallback": fallback,
            "planner_fallback_reason": None if not fallback else why, "initial_path": [list(p) for p in initial], "systems": {}}
     for system in [s.strip() for s in cfg.systems.split(",") if s.strip()]:
         out["systems"][system] = _fly_system(system, seed, start, goal, initial, planner)
@@ -349,17 +329,8 @@ def fly_sitl(seed: int, models: Path, work: Path, max_decisions: int, timeout_s:
            "track": track, "sitl_min_obstacle_m": summary.get("min_obstacle_distance_m")}
     if not reached and not collided:
         rec["flightd_log_tail"] = (work / "flightd.log").read_text(errors="replace")[-3000:]
-    known, full, fr = qs.mission_maps(m["scenario_json"], qs.MISSION_MARGIN_M)
-    frame = Frame(fr)
-    ref = qs.astar(full, frame.to_px(m["start_ned_m"]), frame.to_px(m["goal_ned_m"]))
-    astar_full_m = None
-    if ref is not None:
-        pos = np.array(frame.to_px(m["start_ned_m"]), np.float64)
-        for k in ref:
-            pos = pos + np.array(qs.PLAN_HEADINGS[k][1:], np.float64)
-        astar_full_m = lattice_length_m(len(ref), tuple(pos), frame.to_px(m["goal_ned_m"]), frame.m_per_px)
     return {"seed": seed, "family": m["family"], "start_ned_m": list(m["start_ned_m"]), "goal_ned_m": list(m["goal_ned_m"]),
-            "unknown_on_path": m["unknown_on_path"], "astar_full_m": astar_full_m, "planner_fallback": bool(rec["planner_fallbacks"]),
+            "unknown_on_path": m["unknown_on_path"], "astar_full_m": astar_full_m(m), "planner_fallback": bool(rec["planner_fallbacks"]),
             "initial_path": path, "systems": {"fused": rec}}
 
 

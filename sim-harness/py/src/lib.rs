@@ -442,6 +442,20 @@ fn mission_maps<'py>(py: Python<'py>, scenario_json: &str, margin_m: f32) -> PyR
     Ok((arr(&maps.known)?, arr(&maps.full)?, (frame.north_max_m, frame.east_min_m, frame.m_per_px)))
 }
 
+/// A* on `occupancy` (a grid `mission_maps` returned, in its `frame` = (north_max_m, east_min_m,
+/// m_per_px)) from `start` to `goal` (north, east, m): (waypoints (north, east) m, start first and the
+/// goal last, length m: the lattice steps plus the last leg), or None when the goal is unreachable
+/// (`nav_core::plan::astar`, `nav_core::mission::path_to_metres`, `lattice_length_m`).
+#[pyfunction]
+fn astar_path_m(occupancy: PyReadonlyArray2<'_, u8>, frame: (f32, f32, f32), start: (f32, f32), goal: (f32, f32)) -> PyResult<Option<(Vec<(f32, f32)>, f32)>> {
+    let g = grid(&occupancy)?;
+    let f = nav_core::raster::MapFrame { north_max_m: frame.0, east_min_m: frame.1, m_per_px: frame.2 };
+    let goal_px = f.to_px(goal.0, goal.1);
+    Ok(nav_core::plan::astar(&g, f.to_px(start.0, start.1), goal_px)
+        .ok()
+        .map(|p| (nav_core::mission::path_to_metres(&p, &f, goal), nav_core::mission::lattice_length_m(&p, &f, goal_px))))
+}
+
 /// The arbitration rule between the global path and the avoidance policy
 /// (`nav_core::mission::Navigator`, the code `flightd fly --mission` flies). Settings left None
 /// take `NavConfig::default()`.
@@ -565,6 +579,7 @@ fn quadsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mission, m)?)?;
     m.add_function(wrap_pyfunction!(mission_toml, m)?)?;
     m.add_function(wrap_pyfunction!(mission_maps, m)?)?;
+    m.add_function(wrap_pyfunction!(astar_path_m, m)?)?;
     m.add_function(wrap_pyfunction!(astar, m)?)?;
     m.add_function(wrap_pyfunction!(rrt, m)?)?;
     m.add_function(wrap_pyfunction!(heading_costs, m)?)?;
