@@ -132,9 +132,9 @@ fn mission_timeout_lands_with_a_warning() {
     assert_eq!(Notice::Mission(MissionNotice::Waypoint { index: 3, total: 12 }).text().as_str(), "flightd: waypoint 3/12 reached");
 }
 
-#[test]
-fn mission_turn_in_place_is_flown_at_zero_forward_speed() {
-    // The path lies straight behind the vehicle (it faces north, the path runs south).
+/// A mission whose path lies straight behind the vehicle (it faces north, the path runs south),
+/// flown up to the avoid phase: the controller, the autopilot and the tick time.
+fn path_behind_at_avoid() -> (Controller, Kinematic, f64) {
     let path = [(0.0, 0.0), (-30.0, 0.0)];
     let mut ctl = mission(&path, 120.0);
     let mut ap = autopilot();
@@ -144,9 +144,20 @@ fn mission_turn_in_place_is_flown_at_zero_forward_speed() {
         tick(&mut ctl, &mut ap, t, &mut notices);
         t += DT;
     }
+    (ctl, ap, t)
+}
+
+/// One policy decision with every action acceptable, taken in at tick time `t`.
+fn decide_all_acceptable(ctl: &mut Controller, ap: &Kinematic, t: f64) {
     ctl.on_q(&[1.0; 5]);
     ctl.observe(t, &ap.events());
     ctl.note_frame(t);
+}
+
+#[test]
+fn mission_turn_in_place_is_flown_at_zero_forward_speed() {
+    let (mut ctl, ap, t) = path_behind_at_avoid();
+    decide_all_acceptable(&mut ctl, &ap, t);
     let body = ctl.outputs(t).setpoint.expect("a setpoint").body;
     assert_eq!(body.forward_mps, 0.0, "{body:?}");
     assert!(body.yaw_rate_rps.abs() > 0.0, "{body:?}");
@@ -157,22 +168,12 @@ fn feature_window_restarts_from_the_latest_frame_after_a_turn_in_place() {
     // The path lies behind the vehicle: the first decision turns in place. The window held two
     // frames of features before it; the frame after the turn must fill the whole window (as at a
     // flight's start), not slide in beside hover-turn frames the policy never saw in training.
-    let path = [(0.0, 0.0), (-30.0, 0.0)];
-    let mut ctl = mission(&path, 120.0);
-    let mut ap = autopilot();
-    let mut notices = Vec::new();
-    let mut t = 0.0;
-    while ctl.phase() != Phase::Avoid {
-        tick(&mut ctl, &mut ap, t, &mut notices);
-        t += DT;
-    }
+    let (mut ctl, ap, t) = path_behind_at_avoid();
     let feat = |v: f32| [v; nav_core::avoid::FEATURES];
     assert!(ctl.on_features(&feat(1.0)).is_some());
     let before = *ctl.on_features(&feat(2.0)).expect("a full window");
     assert!(before.iter().any(|f| f[0] == 1.0) && before.iter().any(|f| f[0] == 2.0), "frames slide in before the turn");
-    ctl.on_q(&[1.0; 5]);
-    ctl.observe(t, &ap.events());
-    ctl.note_frame(t);
+    decide_all_acceptable(&mut ctl, &ap, t);
     assert_eq!(ctl.outputs(t).setpoint.expect("a setpoint").body.forward_mps, 0.0, "the decision turns in place");
     let after = *ctl.on_features(&feat(3.0)).expect("a full window");
     assert!(after.iter().all(|f| f.iter().all(|&v| v == 3.0)), "after a turn in place the window holds the latest frame only");
