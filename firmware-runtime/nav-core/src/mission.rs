@@ -240,9 +240,9 @@ impl MissionFile {
         Self::parse(&text, path)
     }
 
-    /// The mission as TOML text.
-    pub fn to_toml(&self) -> String {
-        toml::to_string(self).unwrap_or_default()
+    /// The mission as TOML text (fails only for a path that is not UTF-8).
+    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
+        toml::to_string(self)
     }
 
     /// Checks values that parse but make no sense (before any map is read).
@@ -802,7 +802,7 @@ mod tests {
         assert!(m.validate(p).unwrap_err().to_string().starts_with("m.toml: goal_radius_m: "));
         // A mission round-trips through its TOML text.
         let m = mission([1.5, -2.0], [20.0, 3.0]);
-        assert_eq!(MissionFile::parse(&m.to_toml(), p).unwrap(), m);
+        assert_eq!(MissionFile::parse(&m.to_toml().unwrap(), p).unwrap(), m);
     }
 
     #[test]

@@ -420,7 +420,7 @@ fn mission<'py>(py: Python<'py>, seed: u64) -> PyResult<Option<Bound<'py, PyDict
 #[pyfunction]
 fn mission_toml(seed: u64, scenario_file: &str) -> PyResult<String> {
     let m = nav_core::mission::generate(nav_core::mission::family_of_seed(seed), seed).ok_or_else(|| PyValueError::new_err(format!("seed {seed} has no mission")))?;
-    Ok(m.mission_file(std::path::Path::new(scenario_file)).to_toml())
+    m.mission_file(std::path::Path::new(scenario_file)).to_toml().map_err(|e| PyValueError::new_err(format!("scenario_file {scenario_file:?}: {e}")))
 }
 
 fn scenario_of(json: &str) -> PyResult<Scenario> {
