@@ -51,3 +51,47 @@ def test_two_lockstep_runs_write_identical_logs(start_sitl, tmp_path):
         assert sa[k] == sb[k], k
     assert sa["time_in_offboard_s"] > 5.0
     assert (a.out / "trajectory.png").exists()
+
+
+def land_in_lockstep(start_sitl, out):
+    """Hover setpoints, OFFBOARD, arm, climb; then MAV_CMD_NAV_LAND and no more setpoints, as
+    flightd does at the end of a flight. Returns (sitl, wall seconds from LAND to the disarm)."""
+    s = start_sitl("--lockstep", "--lockstep-timeout-ms", "3000", "--duration", "60",
+                   "--family", "forest", "--seed", "3", out=out)
+    c = Client.connect(s.offboard_port)
+    last = -1
+    for i in range(50):
+        if i == 20:
+            assert c.set_mode(6) == mav.MAV_RESULT_ACCEPTED
+            assert c.arm() == mav.MAV_RESULT_ACCEPTED
+        c.send_setpoint(FRAME_LOCAL_NED, 0.0, 0.0, 0.0 if i < 20 else -1.5, 0.0)
+        c.pump_until(lambda: "SYSTEM_TIME" in c.msgs and c.msgs["SYSTEM_TIME"].time_boot_ms > last, 5.0, "frame marker")
+        last = c.msgs["SYSTEM_TIME"].time_boot_ms
+    t0 = time.monotonic()
+    assert c.command(mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_ACCEPTED
+    c.pump_until(lambda: not c.armed, 60.0, "the disarm after LAND")
+    return s, time.monotonic() - t0
+
+
+def test_lockstep_does_not_wait_for_setpoints_while_the_autopilot_lands(start_sitl, tmp_path):
+    # In AUTO.LAND nobody streams setpoints. A lockstep that still waited for one would advance one
+    # frame per 3 s timeout: a descent of ~3 m and the landed-disarm delay, ~100 frames, would take
+    # minutes. The landing must also stay deterministic: the same log twice up to the disarm.
+    a, wall_a = land_in_lockstep(start_sitl, tmp_path / "a")
+    b, wall_b = land_in_lockstep(start_sitl, tmp_path / "b")
+    assert a.stop() == 0 and b.stop() == 0
+    print(f"LAND to disarm: {wall_a:.2f} s / {wall_b:.2f} s wall")
+    assert wall_a < 2.5 and wall_b < 2.5  # under one 3 s timeout
+
+    def until_disarm(out):
+        rows = (out / "flight_log.csv").read_text().splitlines()
+        armed = rows[0].split(",").index("armed")
+        mode = rows[0].split(",").index("mode")
+        landed = [i for i, r in enumerate(rows[1:], 1) if r.split(",")[mode] == "LAND"]
+        assert landed, "no row in LAND"
+        end = next(i for i in range(landed[0], len(rows)) if rows[i].split(",")[armed] == "0")
+        return rows[:end + 1]
+
+    ra, rb = until_disarm(a.out), until_disarm(b.out)
+    assert len(ra) > 100
+    assert ra == rb

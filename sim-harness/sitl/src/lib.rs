@@ -52,7 +52,10 @@
 //! without one. After each advance it sends the camera frame and then SYSTEM_TIME
 //! (time_boot_ms = sim time) on both links as the "frame done" marker; the SYSTEM_TIME stream
 //! is otherwise off in lockstep. A client that sends exactly one setpoint per marker (or per
-//! camera frame), and answers within the timeout, gets the same run every time.
+//! camera frame), and answers within the timeout, gets the same run every time. While armed in
+//! AUTO.LAND (or RTL's landing) the autopilot flies itself and no client streams, so lockstep
+//! does not wait then: it advances as fast as it can (still handling what arrives) until the
+//! vehicle disarms, and the gate closes again.
 //!
 //! # Outputs (`--out DIR`, at the end, `--duration` or Ctrl-C / SIGTERM)
 //! `flight_log.csv` (columns in [`flightlog`]), `summary.json` ([`flightlog::Summary`]), and

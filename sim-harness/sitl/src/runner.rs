@@ -207,6 +207,8 @@ impl<V: Vehicle> Shell<V> {
     }
 
     fn frame(&mut self, frame_id: u64) {
+        // While the autopilot lands by itself, lockstep does not wait for a camera client either.
+        let wait = if self.cfg.lockstep && !self.autopilot_lands() { Some(self.cfg.lockstep_timeout) } else { None };
         let Some(cam) = self.camera.as_mut() else { return };
         if !cam.has_clients() {
             return;
@@ -214,8 +216,12 @@ impl<V: Vehicle> Shell<V> {
         self.core.vehicle.render_rgb(&mut self.rgb);
         let (w, h) = self.core.vehicle.camera_size();
         let header = FrameHeader::rgb8(frame_id, (self.core.now_s() * 1e6).round() as u64, w as u16, h as u16);
-        let wait = if self.cfg.lockstep { Some(self.cfg.lockstep_timeout) } else { None };
         cam.publish(&header, &self.rgb, wait);
+    }
+
+    /// Armed in AUTO.LAND or RTL's landing: no setpoint stream is expected.
+    fn autopilot_lands(&self) -> bool {
+        self.core.autopilot.commander.status().landing
     }
 
     fn done(&self, stop: &AtomicBool) -> bool {
@@ -283,8 +289,18 @@ impl<V: Vehicle> Shell<V> {
             if self.done(stop) {
                 break;
             }
+            if self.autopilot_lands() {
+                // AUTO.LAND (or RTL's landing), armed: the autopilot flies by itself and no
+                // client streams setpoints, so waiting for one would only crawl at one frame
+                // per timeout. Handle what has arrived and go on at once; the descent does not
+                // depend on the client, so the run stays deterministic.
+                self.drain();
+                self.core.autopilot.take_setpoint_flag();
+                continue;
+            }
             let deadline = Instant::now() + self.cfg.lockstep_timeout;
-            self.wait(deadline, &mut |s| s.core.autopilot.take_setpoint_flag() || stop.load(Ordering::SeqCst));
+            // A LAND command ends the wait too: nothing else is coming for this frame.
+            self.wait(deadline, &mut |s| s.core.autopilot.take_setpoint_flag() || s.autopilot_lands() || stop.load(Ordering::SeqCst));
         }
         Ok(())
     }
