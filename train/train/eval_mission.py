@@ -121,7 +121,7 @@ class FlightdPlanner:
         reach the goal, or flightd refused the start, e.g. inside an inflated known obstacle)."""
         cmd = [str(self.flightd), "plan", "--scenario", str(self.scenario_file), "--model", str(self.model),
                "--start", f"{start[0]:.4f}", f"{start[1]:.4f}", "--goal", f"{goal[0]:.4f}", f"{goal[1]:.4f}",
-               "--margin-m", str(self.margin_m), "--png", str(self.scratch / "plan.png")]
+               "--margin-m", str(self.margin_m)]
         t0 = time.perf_counter()
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         self.seconds += time.perf_counter() - t0
@@ -136,6 +136,16 @@ class FlightdPlanner:
         if np.hypot(way[-1][0] - goal[0], way[-1][1] - goal[1]) > 1e-3:  # the lattice stops within its goal radius
             way.append((float(goal[0]), float(goal[1])))
         return way, "ok"
+
+    def replan(self, start: Sequence[float], goal: Sequence[float], known, frame) -> tuple[list[tuple[float, float]] | None, bool]:
+        """A re-plan as ``flightd fly --mission`` makes it (``MissionPlanner::plan_from``): the learned planner,
+        else A* on the same known map (``known``, ``frame``: ``quadsim.mission_maps``). Returns (waypoints, or
+        None when neither reaches the goal or the start is refused; whether A* was flown)."""
+        way, _ = self.plan(start, goal)
+        if way is not None:
+            return way, False
+        ref = spec.quadsim.astar_path_m(known, frame, tuple(start), tuple(goal))
+        return (None, False) if ref is None else (ref[0], True)
 
 
 _W: dict = {}
@@ -173,7 +183,8 @@ def _close() -> None:
 
 def _navigator(cfg: EvalMissionConfig, goal, path):
     return spec.quadsim.Navigator(tuple(goal), [tuple(p) for p in path], q_tolerance=cfg.q_tolerance,
-                                  lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad, replan_on_clear=_yes_no(cfg.replan_on_clear))
+                                  lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad,
+                                  replan_on_clear=_yes_no(cfg.replan_on_clear))
 
 
 def fly_mission(seed: int) -> dict:
@@ -197,13 +208,13 @@ def fly_mission(seed: int) -> dict:
            "unknown_on_path": m["unknown_on_path"], "astar_full_m": astar_full, "planner_fallback": fallback,
            "planner_fallback_reason": None if not fallback else why, "initial_path": [list(p) for p in initial], "systems": {}}
     for system in [s.strip() for s in cfg.systems.split(",") if s.strip()]:
-        out["systems"][system] = _fly_system(system, seed, start, goal, initial, planner)
+        out["systems"][system] = _fly_system(system, seed, start, goal, initial, planner, (known, frame))
     out["planner_calls"], out["planner_s"] = planner.calls, round(planner.seconds, 3)
     scenario_file.unlink(missing_ok=True)
     return out
 
 
-def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPlanner) -> dict:
+def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPlanner, known_map) -> dict:
     cfg, env, pol = _W["cfg"], _W["env"], _W["policy"]
     path = [start, goal] if system == "avoid" else list(initial)
     nav = _navigator(cfg, goal, path)
@@ -217,7 +228,7 @@ def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPl
     modes: list[str] = []
     gaps: list[float] = []
     events: dict[str, int] = {}
-    replans_refused, t0 = 0, time.perf_counter()
+    replans_refused, replan_fallbacks, t0 = 0, 0, time.perf_counter()
     reached = collided = False
     decisions = 0
     info = env.info()
@@ -237,7 +248,8 @@ def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPl
             if system == "avoid":
                 nav.set_path([pos, goal])
             else:
-                new, _ = planner.plan(pos, goal)
+                new, fell_back = planner.replan(pos, goal, *known_map)
+                replan_fallbacks += fell_back
                 if new is None:
                     replans_refused += 1
                 else:
@@ -262,8 +274,8 @@ def _fly_system(system: str, seed: int, start, goal, initial, planner: FlightdPl
     replans, takeovers = nav.counts()
     return {"goal_reached": reached, "collision": collided, "timeout": not (reached or collided), "decisions": decisions,
             "time_s": round(decisions * spec.quadsim.DECISION_INTERVAL_S, 2), "path_m": round(flown, 2),
-            "replans": replans, "replans_refused": replans_refused, "takeovers": takeovers, "events": events,
-            "wall_s": round(time.perf_counter() - t0, 2), "track": track,
+            "replans": replans, "replans_refused": replans_refused, "replan_fallbacks": replan_fallbacks, "takeovers": takeovers,
+            "events": events, "wall_s": round(time.perf_counter() - t0, 2), "track": track,
             "modes": "".join(modes), "q_gaps": gaps}
 
 
@@ -508,8 +520,7 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
     header.update(command=["python", "-m", "train", *sys.argv[1:]] if sys.argv and sys.argv[0].endswith("__main__.py") else None,
                   git=started, missions=sum("systems" in m for m in missions), margin_m=float(qs.MISSION_MARGIN_M),
                   planner_fallbacks=sum(bool(m.get("planner_fallback")) for m in missions), wall_s=round(time.perf_counter() - t0, 1),
-                  navigator=qs.Navigator((0.0, 1.0), [(0.0, 0.0), (0.0, 1.0)], q_tolerance=cfg.q_tolerance,
-                                         lookahead_m=cfg.lookahead_m, clear_decisions=cfg.clear_decisions, turn_in_place_rad=cfg.turn_in_place_rad, replan_on_clear=_yes_no(cfg.replan_on_clear)).config())
+                  navigator=_navigator(cfg, (0.0, 1.0), [(0.0, 0.0), (0.0, 1.0)]).config())
     (out / "table.md").write_text(table(summary, header))
     flown = [m for m in missions if "systems" in m]
     picks = flown[: max(cfg.pngs // 2, 1)] + [m for m in flown if "fused" in m["systems"] and not m["systems"]["fused"]["goal_reached"]]
