@@ -12,11 +12,13 @@ whole run if anything is left alive at its end.
 """
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import signal
 import socket
 import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,9 +63,20 @@ def sitl_bin() -> Path:
     pytest.skip(f"sitl binary not found ({', '.join(map(str, candidates))}); run `cargo build -p sitl --release`")
 
 
+_LIBC = ctypes.CDLL(None) if sys.platform.startswith("linux") else None
+
+
+def _sigterm_when_parent_dies() -> None:
+    """Runs in the child before exec: Linux PR_SET_PDEATHSIG, so a harness killed outright (an
+    evaluation's pool worker, a pytest run) takes its SITL and flightd with it."""
+    _LIBC.prctl(1, signal.SIGTERM, 0, 0, 0)
+
+
 def spawn(cmd: list[str], **kwargs) -> subprocess.Popen:
-    """Popen in a new session (its own process group), so `end` can kill it with its children."""
-    return subprocess.Popen(cmd, start_new_session=True, **kwargs)
+    """Popen in a new session (its own process group), so `end` can kill it with its children; on
+    Linux it also gets SIGTERM if the process that started it dies first."""
+    pre = _sigterm_when_parent_dies if _LIBC is not None else None
+    return subprocess.Popen(cmd, start_new_session=True, preexec_fn=pre, **kwargs)
 
 
 def end(proc: subprocess.Popen | None, sig: int = signal.SIGTERM, timeout: float = 10.0) -> int | None:

@@ -25,6 +25,23 @@ RELEASE_BIN = REPO_ROOT / "target" / "release"
 """Where `bash scripts/setup.sh` (cargo build --release) puts `flightd` and `sitl`."""
 
 
+def die_with_parent() -> None:
+    """In a pool worker (or any child): ask the kernel to SIGTERM this process when its parent dies
+    (Linux ``PR_SET_PDEATHSIG``), so a killed evaluation leaves no worker flying on; elsewhere a no-op.
+    Not for a run's main process: under ``nohup`` its parent is the shell that started it."""
+    import ctypes
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    PR_SET_PDEATHSIG = 1
+    libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() == 1:  # the parent died before the call
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def seed_everything(seed: int, threads: int | None = None) -> torch.Generator:
     """Seed Python, NumPy and torch; returns a torch generator seeded the same way."""
     random.seed(seed)

@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from train import config as cfglib
 from train import networks, simenv, spec
-from train.common import SHIPPED_MODELS, load_checkpoint, seed_everything, write_json
+from train.common import SHIPPED_MODELS, die_with_parent, load_checkpoint, seed_everything, write_json
 from train.dqn import greedy_action
 from train.replay import Window
 from train.report import learning_curve_png, table_9
@@ -268,6 +268,11 @@ def _families(cfg: EvalAvoidConfig) -> list[str]:
     return [f.strip() for f in cfg.families.split(",") if f.strip()]
 
 
+def _pool_init(cfg: EvalAvoidConfig) -> None:
+    die_with_parent()
+    _worker_init(cfg)
+
+
 def _worker_init(cfg: EvalAvoidConfig, loaded=None) -> None:
     """Build what one process flies with: the policy (``loaded`` = (act, encoder) when the caller has
     it already), one env per family and the feature window."""
@@ -415,7 +420,7 @@ def evaluate(cfg: EvalAvoidConfig) -> dict:
                 landed(_fly_flights(ks, seed_start, families))
             _worker_close()
         else:
-            with mp.get_context("spawn").Pool(cfg.workers, initializer=_worker_init, initargs=(cfg, None)) as pool:
+            with mp.get_context("spawn").Pool(cfg.workers, initializer=_pool_init, initargs=(cfg,)) as pool:
                 for part in pool.imap_unordered(partial(_fly_flights, seed_start=seed_start, families=families), chunks):
                     landed(part)
     bar.close()

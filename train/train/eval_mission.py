@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import re
 import shutil
 from multiprocessing import util as mp_util
 import subprocess
@@ -45,7 +46,7 @@ from tqdm import tqdm
 
 from train import config as cfglib
 from train import spec
-from train.common import RELEASE_BIN, REPO_ROOT, SHIPPED_MODELS, write_json
+from train.common import RELEASE_BIN, REPO_ROOT, SHIPPED_MODELS, die_with_parent, write_json
 from train.replay import Window
 from train.report import paired_outcomes
 
@@ -150,6 +151,11 @@ class FlightdPlanner:
 
 _W: dict = {}
 """this process's models, env and settings"""
+
+
+def _pool_init(cfg: EvalMissionConfig) -> None:
+    die_with_parent()
+    _init(cfg)
 
 
 def _init(cfg: EvalMissionConfig) -> None:
@@ -302,7 +308,12 @@ def fly_sitl(seed: int, models: Path, work: Path, max_decisions: int, timeout_s:
     work.mkdir(parents=True, exist_ok=True)
     world, mission = work / "world.json", work / "mission.toml"
     world.write_text(m["scenario_json"])
-    mission.write_text(qs.mission_toml(seed, world.name))
+    # flightd's mission phase ends (lands) after max_decisions' worth of time, as the in-process
+    # harness stops; the SITL's run is 40 s longer, for the take-off and the landing.
+    toml, n = re.subn(r"(?m)^max_duration_s = .*$", f"max_duration_s = {max_decisions * float(qs.DECISION_INTERVAL_S):.1f}", qs.mission_toml(seed, world.name))
+    if n != 1:
+        raise RuntimeError(f"quadsim.mission_toml({seed}) wrote {n} max_duration_s lines, expected 1")
+    mission.write_text(toml)
     off, gcs, cam = free_udp_port(), free_udp_port(), free_tcp_port()
     duration = max_decisions * float(qs.DECISION_INTERVAL_S) + 40.0
     cmd = [str(sitl_bin), "run", "--lockstep", "--lockstep-timeout-ms", "3000", "--duration", str(duration), "--scenario", str(world),
@@ -317,10 +328,15 @@ def fly_sitl(seed: int, models: Path, work: Path, max_decisions: int, timeout_s:
             cfg = write_config(work / "flightd.toml", sitl, models, avoid_duration_s=0.0, end_action="land")
             fd = spawn([str(flightd_bin), "fly", "--config", str(cfg), "--mission", str(mission), "--max-wall-s", str(timeout_s - 15.0)],
                        stdout=fo, stderr=fl)
-            try:
-                rc = fd.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                pass
+            # Until flightd exits; if the SITL's run ends first (flightd would wait for its lost
+            # autopilot until --max-wall-s), flightd gets 10 s more.
+            deadline = time.monotonic() + timeout_s
+            while rc is None and time.monotonic() < deadline:
+                try:
+                    rc = fd.wait(timeout=1.0)
+                except subprocess.TimeoutExpired:
+                    if sitl.proc.poll() is not None:
+                        deadline = min(deadline, time.monotonic() + 10.0)
         finally:
             end(fd, timeout=5)
             sitl.stop()
@@ -508,7 +524,7 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
             finally:
                 _close()
         else:
-            with mp.get_context("spawn").Pool(cfg.workers, initializer=_init, initargs=(cfg,)) as pool:
+            with mp.get_context("spawn").Pool(cfg.workers, initializer=_pool_init, initargs=(cfg,)) as pool:
                 for recs in pool.imap(_fly_many, chunks):
                     landed(recs)
                 pool.close()
