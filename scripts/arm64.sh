@@ -7,17 +7,26 @@
 # Route (Debian 12): rustup cannot fetch targets here, so Debian's `rustc-web` (a rustc with
 # the aarch64 target built in) and `libstd-rust-web-dev:arm64` (its aarch64 standard library)
 # compile, `gcc-aarch64-linux-gnu` links (and builds the C/assembly of tract-linalg), and
-# `qemu-user` runs the result with `qemu-aarch64 -L /usr/aarch64-linux-gnu`.
+# `qemu-user` runs the result with `qemu-aarch64 -cpu cortex-a76 -L /usr/aarch64-linux-gnu -E
+# LD_LIBRARY_PATH=/usr/aarch64-linux-gnu/lib`. The -E matters: libstd-rust-web-dev:arm64 pulls in
+# the multiarch libc6:arm64, so the host's /etc/ld.so.cache lists /lib/aarch64-linux-gnu/libc.so.6;
+# the sysroot's loader (libc6-arm64-cross) would then load that libc, a different glibc build
+# (Debian 12: ld.so 2.36-8cross1, libc 2.36-9+deb12u15), and the first pthread_create spins
+# forever (flightd hangs right after "models checked", when it starts its first thread).
 #
 # Output: target/aarch64/aarch64-unknown-linux-gnu/release/flightd (a separate target dir:
 # another rustc than the x86 build's, so the two never invalidate each other).
 #
 # Checks (each prints one line, the script exits 1 if any fails):
 #   (a) `flightd verify-model` on every shipped model in onnx-models/, under qemu;
-#   (b) the arm64 and x86 `flightd` pick the same action, and Q-values within 1e-4, on the
-#       policy's reference vectors (`flightd verify-model` of both, compared line by line);
-#   (c) one short lockstep SITL flight of the arm64 flightd against the x86 `sitl`
-#       (hil-tests/test_arm64_flight.py).
+#   (b) the same actions: both builds' Q-values lie within verify-model's max |diff| of the
+#       exporter's reference, and on every reference vector the best Q leads the second by more
+#       than the two diffs together, so both pick the reference's action; then a planner
+#       rollout (raw argmax per step) on a fixed map, compared step by step;
+#   (c) one short lockstep SITL flight of the arm64 flightd (default arena backend) against the
+#       x86 `sitl` (hil-tests/test_arm64_flight.py; a few minutes: ~28 s per encoder run under
+#       qemu).
+# The x86 flightd and sitl are the ones in target/release, built only if missing.
 #
 # Environment: JOBS (cargo -j, default 1: the build machine is shared), NICE (default 19).
 set -euo pipefail
@@ -29,6 +38,10 @@ ARM_BIN=$TARGET_DIR/$TARGET/release/flightd
 JOBS=${JOBS:-1}
 NICE=${NICE:-19}
 SYSROOT=/usr/aarch64-linux-gnu
+# The loader and the libraries from the same glibc build (see the header); the Pi 5's core
+# (ARMv8.2, no SVE): qemu's default `max` CPU also emulates 512-bit SVE and ran verify-model of
+# the encoder 1.7x slower (29.1 s against 17.2 s).
+QEMU=(qemu-aarch64 -cpu cortex-a76 -L "$SYSROOT" -E "LD_LIBRARY_PATH=$SYSROOT/lib")
 start=$(date +%s)
 
 log() { printf '[arm64] %s\n' "$*" >&2; }
@@ -65,7 +78,7 @@ cross_build() {
   CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc \
   CC_aarch64_unknown_linux_gnu=aarch64-linux-gnu-gcc \
   AR_aarch64_unknown_linux_gnu=aarch64-linux-gnu-ar \
-  CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L $SYSROOT" \
+  CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="${QEMU[*]}" \
     nice -n "$NICE" cargo build --release -j "$JOBS" -p firmware-runtime --bin flightd \
       --target "$TARGET" --target-dir "$TARGET_DIR"
   # ELF e_machine (2 bytes at offset 18) is 0xb7 for aarch64.
@@ -74,13 +87,10 @@ cross_build() {
 
 install_tools
 cross_build
-if [[ "${1:-}" == "--build-only" ]]; then
-  log "built in $(( $(date +%s) - start )) s"
-  exit 0
-fi
+log "installed and built in $(( $(date +%s) - start )) s"
+[[ "${1:-}" == "--build-only" ]] && exit 0
 
 # ---- emulated checks ------------------------------------------------------------------------
-QEMU=(qemu-aarch64 -L "$SYSROOT")
 X86_BIN=$ROOT/target/release/flightd
 CHECKS=$ROOT/target/arm64-checks
 rm -rf "$CHECKS" && mkdir -p "$CHECKS"
@@ -88,8 +98,16 @@ failed=0
 pass() { printf 'PASS %s\n' "$*"; }
 fail() { printf 'FAIL %s\n' "$*"; failed=1; }
 
-log "x86 binaries (flightd, sitl) for the comparisons and the flight"
-nice -n "$NICE" cargo build --release -j "$JOBS" --workspace --bins >&2
+# The x86 release binaries (flightd for (b), sitl for (c)) are used as they are when present
+# (scripts/setup.sh builds them); only a missing one is built, so this script never rebuilds a
+# tree someone else is building.
+X86_SITL=$ROOT/target/release/sitl
+if [[ -x "$X86_BIN" && -x "$X86_SITL" ]]; then
+  log "x86 binaries as found: $(ls -l --time-style=+%F.%T "$X86_BIN" "$X86_SITL" | awk '{print $7, $6}' | tr '\n' ' ')"
+else
+  log "building the missing x86 binaries (flightd, sitl) for the comparisons and the flight"
+  nice -n "$NICE" cargo build --release -j "$JOBS" -p firmware-runtime --bin flightd -p sitl --bin sitl >&2
+fi
 
 # (a) verify-model on every shipped model, under qemu (and on x86, for (b)).
 for model in onnx-models/*.onnx; do
@@ -169,12 +187,14 @@ fi
 # (c) one lockstep SITL flight of the arm64 flightd against the x86 sitl.
 PY=${PYTHON:-$ROOT/.venv/bin/python}
 if [[ -x "$PY" ]]; then
+  t0=$(date +%s)
   if "$PY" -m pytest -q -rs hil-tests/test_arm64_flight.py -s -o tmp_path_retention_policy=failed >"$CHECKS/flight.txt" 2>&1; then
-    pass "(c) lockstep SITL flight: $(grep -m1 'arm64 under qemu' "$CHECKS/flight.txt" || tail -1 "$CHECKS/flight.txt")"
+    pass "(c) lockstep SITL flight ($(( $(date +%s) - t0 )) s with pytest): $(grep -m1 'arm64 under qemu' "$CHECKS/flight.txt" || tail -1 "$CHECKS/flight.txt")"
   else
     fail "(c) lockstep SITL flight: $(tail -5 "$CHECKS/flight.txt" | tr '\n' ' ')"
   fi
-  grep -q ' skipped' "$CHECKS/flight.txt" && fail "(c) the flight was skipped: $(grep -m1 SKIP "$CHECKS/flight.txt")"
+  # pytest's own summary ("1 skipped in 0.1s"), not the test's "N skipped:" decision count.
+  grep -qE '[0-9]+ skipped( in |,)' "$CHECKS/flight.txt" && fail "(c) the flight was skipped: $(grep -m1 SKIPPED "$CHECKS/flight.txt")"
 else
   fail "(c) no Python at $PY with pytest + pymavlink (bash scripts/setup.sh makes .venv; or set PYTHON)"
 fi
