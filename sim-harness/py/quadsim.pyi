@@ -14,6 +14,12 @@ import numpy.typing as npt
 
 EVAL_SEED_START: int
 """First held-out evaluation seed; training uses seeds below it (sim_harness::avoid_env)."""
+SCAN_BAND_ROWS: tuple[int, int]
+"""Image rows [first, end) of the depth scan's horizon band (sim_harness::avoid_env::SCAN_BAND_ROWS)."""
+SCAN_CAP_M: float
+"""Depth beyond this is one value in the depth scan, m; the scan is depth / this, in [0, 1]."""
+SCAN_BINS: int
+"""Bearing bins of the depth scan, left to right."""
 DECISION_INTERVAL_S: float
 """Seconds between two avoidance decisions; an action is held this long, s (Table 8)."""
 SUCCESS_DECISIONS: int
@@ -121,6 +127,13 @@ class AvoidEnv:
         """Depth of the current view, float32 (240, 320), m along each pixel's ray (privileged)."""
     def range_scan(self, bins: int = 32) -> npt.NDArray[np.float32]:
         """Eye-level range scan of the current view, float32 (bins,), m, left to right (privileged)."""
+    def depth_scan(self, bins: int = 32) -> npt.NDArray[np.float32]:
+        """Depth scan of the current view, float32 (bins,) in [0, 1]: per bin the nearest depth over the
+        band rows ``SCAN_BAND_ROWS``, capped at ``SCAN_CAP_M``, divided by it (privileged)."""
+    def reset_scan(self, seed: int) -> npt.NDArray[np.float32]:
+        """Starts the episode of ``seed`` without rendering the frame; its depth scan, float32 (32,)."""
+    def step_scan(self, action: int) -> tuple[npt.NDArray[np.float32], float, bool, bool]:
+        """Holds ``action`` for one decision without the RGB frame: (depth scan (32,), reward, terminated, truncated)."""
     def info(self) -> dict[str, Any]:
         """position_ned (m), yaw_rad, nearest_obstacle_m, collision, family, time_s (s)."""
     def expert_values(
@@ -143,6 +156,34 @@ class AvoidEnv:
         """(north m, east m, v_north m/s, v_east m/s, yaw rad, yaw rate rad/s), local NED."""
     def family_for_seed(self, seed: int) -> str:
         """The family this env flies for ``seed`` (its fixed family, else ``family_of_seed(seed)``)."""
+
+class AvoidBatch:
+    """``n`` avoidance episodes stepped together on depth scans, no RGB (sim_harness::avoid_batch),
+    in Rust threads with the GIL released: the reinforcement-learning env of the avoidance pipeline."""
+
+    def __init__(
+        self,
+        n: int,
+        family: str | None = None,
+        threads: int = 0,
+        decision_interval_s: float = 0.4,
+        altitude_m: float = 1.5,
+        success_decisions: int = 50,
+        reward_cap_m: float = 10.0,
+    ) -> None: ...
+    def __len__(self) -> int: ...
+    def reset(self, seeds: list[int], slots: list[int] | None = None) -> npt.NDArray[np.float32]:
+        """Starts ``seeds[k]`` in slot ``slots[k]`` (all slots when None); every slot's scan, float32 (n, 32)."""
+    def step(
+        self, actions: list[int]
+    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.bool_], npt.NDArray[np.bool_], npt.NDArray[np.float32]]:
+        """One decision in every slot: (scans (n, 32), rewards (n,), terminated (n,), truncated (n,), min_obstacle_m (n,))."""
+    def scans(self) -> npt.NDArray[np.float32]:
+        """Every slot's current depth scan, float32 (n, 32)."""
+    def expert_values(self, margin_m: float | None = None, seen_frames: int | None = None) -> npt.NDArray[np.float32]:
+        """The expert's value of each Table 4 action in every slot, float32 (n, 5)."""
+    def families(self) -> list[str | None]:
+        """The scenario family of each slot's running episode."""
 
 class FenceGuard:
     """The runtime's fence guard (nav_core::fence), the code flightd would fly."""

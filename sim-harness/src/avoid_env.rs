@@ -12,6 +12,16 @@ use nav_core::reward::avoid_reward;
 /// First seed of the evaluation range; training uses seeds below it.
 pub const EVAL_SEED_START: u64 = 1_000_000;
 
+/// Image rows `[start, end)` whose nearest depth per column makes the depth scan
+/// ([`AvoidEnv::depth_scan`]): the horizon band at the camera's height in the 240-row image.
+pub const SCAN_BAND_ROWS: (usize, usize) = (96, 125);
+/// Depth beyond this is one value in the depth scan, m; the scan is depth / this, in [0, 1].
+pub const SCAN_CAP_M: f32 = 15.0;
+/// Bearing bins of the depth scan across the view, left to right.
+pub const SCAN_BINS: usize = 32;
+/// Image height the scan band is defined on, px.
+pub const SCAN_IMAGE_HEIGHT: usize = 240;
+
 /// Episode settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -70,6 +80,9 @@ pub enum EnvError {
     /// Range-scan bin count that does not divide the image width.
     #[error("range scan of {0} bins: the bin count must divide the image width {1} (e.g. 32 for 320 px)")]
     ScanBins(usize, usize),
+    /// Depth scan asked of a camera whose image the scan band is not defined on.
+    #[error("the depth scan is defined on a {SCAN_IMAGE_HEIGHT}-row image (band rows {r0}..{r1}); this camera has {0} rows", r0 = SCAN_BAND_ROWS.0, r1 = SCAN_BAND_ROWS.1)]
+    ScanImage(usize),
     /// Depth buffer of the wrong size for the camera.
     #[error("depth buffer holds {0} floats; the camera needs width * height = {1}")]
     DepthBuffer(usize, usize),
@@ -92,13 +105,15 @@ pub struct AvoidEnv {
     /// (0: the current frame; `u32::MAX`: never), for the visible-only expert.
     seen_age: Vec<u32>,
     seen_now: Vec<bool>,
+    /// Depth of the scan's band rows, allocated once.
+    band: Vec<f32>,
 }
 
 impl AvoidEnv {
     /// A new environment; call `reset` before stepping.
     pub fn new(cfg: AvoidConfig) -> Self {
         let n = cfg.sim.camera.width as usize * cfg.sim.camera.height as usize * 3;
-        AvoidEnv { cfg, sim: None, decisions: 0, rgb: vec![0; n], done: true, seen_age: Vec::new(), seen_now: Vec::new() }
+        AvoidEnv { cfg, sim: None, decisions: 0, rgb: vec![0; n], done: true, seen_age: Vec::new(), seen_now: Vec::new(), band: vec![0.0; (SCAN_BAND_ROWS.1 - SCAN_BAND_ROWS.0) * cfg.sim.camera.width as usize] }
     }
 
     /// Family the seed selects.
@@ -108,13 +123,25 @@ impl AvoidEnv {
 
     /// Starts an episode in the scenario of `seed`, hovering at the spawn; renders the first frame.
     pub fn reset(&mut self, seed: u64) -> Result<(), EnvError> {
+        self.start(seed, true)
+    }
+
+    /// [`Self::reset`] without rendering the first RGB frame (the frame is stale until a
+    /// rendering step): for perfect-perception flights that only read [`Self::depth_scan`].
+    pub fn reset_blind(&mut self, seed: u64) -> Result<(), EnvError> {
+        self.start(seed, false)
+    }
+
+    fn start(&mut self, seed: u64, render: bool) -> Result<(), EnvError> {
         let scenario = Scenario::generate(self.family_for_seed(seed), seed);
         let mut sim = Sim::new(&scenario, self.cfg.sim)?;
         sim.randomise_camera(seed);
         let sp = scenario.spawn;
         sim.teleport(sp.north_m, sp.east_m, self.cfg.altitude_m, sp.yaw_rad);
         sim.set_command(Command::Velocity { frame: VelFrame::BodyFrd, v_mps: [0.0; 3], yaw_rate_rps: 0.0 });
-        sim.render_rgb(&mut self.rgb);
+        if render {
+            sim.render_rgb(&mut self.rgb);
+        }
         self.seen_age = vec![u32::MAX; scenario.obstacles.len()];
         self.seen_now = vec![false; scenario.obstacles.len()];
         self.sim = Some(sim);
@@ -271,6 +298,43 @@ impl AvoidEnv {
             *o = chunk.iter().copied().fold(f32::INFINITY, f32::min);
         }
         Ok(())
+    }
+
+    /// The depth scan of the current view, the perfect-perception observation of the avoidance
+    /// pipeline (`train/train/avoid_pipeline/scan.py`): the image columns split into
+    /// `out.len()` equal bins, left to right; per bin the nearest depth over the band rows
+    /// [`SCAN_BAND_ROWS`] (m along each pixel's ray, as [`Self::render_depth`] gives it), capped at
+    /// [`SCAN_CAP_M`] and divided by it, so in [0, 1]. Renders the band's depth only (~1/8 of a
+    /// frame) and no RGB. Privileged: never an input of the camera policy.
+    pub fn depth_scan(&mut self, out: &mut [f32]) -> Result<(), EnvError> {
+        let sim = self.sim.as_mut().ok_or(EnvError::NotReset)?;
+        let (w, h) = (sim.camera_width(), sim.camera_height());
+        if h != SCAN_IMAGE_HEIGHT {
+            return Err(EnvError::ScanImage(h));
+        }
+        if out.is_empty() || w % out.len() != 0 {
+            return Err(EnvError::ScanBins(out.len(), w));
+        }
+        sim.render_depth_rows(SCAN_BAND_ROWS.0..SCAN_BAND_ROWS.1, &mut self.band);
+        let per_bin = w / out.len();
+        for (b, o) in out.iter_mut().enumerate() {
+            let mut m = f32::INFINITY;
+            for row in self.band.chunks_exact(w) {
+                for &d in &row[b * per_bin..(b + 1) * per_bin] {
+                    m = m.min(d);
+                }
+            }
+            *o = m.min(SCAN_CAP_M) / SCAN_CAP_M;
+        }
+        Ok(())
+    }
+
+    /// [`Self::step`] without the RGB frame, then the new view's [`Self::depth_scan`] into
+    /// `scan`: one decision of a perfect-perception flight (physics plus the band's depth).
+    pub fn step_scan(&mut self, a: usize, scan: &mut [f32]) -> Result<AvoidStep, EnvError> {
+        let s = self.advance(a, false)?;
+        self.depth_scan(scan)?;
+        Ok(s)
     }
 
     /// The simulator of the running episode.

@@ -302,14 +302,28 @@ impl Camera {
     /// Renders `scenario` seen from `pose` into `rgb` (w*h*3 bytes) and/or `depth` (w*h
     /// floats, m along the ray; sky and beyond range = `max_range_m`). Buffers of the wrong
     /// length are left untouched.
-    pub fn render(&mut self, scenario: &Scenario, pose: &CameraPose, mut rgb: Option<&mut [u8]>, mut depth: Option<&mut [f32]>) {
-        let w = self.cfg.width as usize;
+    pub fn render(&mut self, scenario: &Scenario, pose: &CameraPose, rgb: Option<&mut [u8]>, depth: Option<&mut [f32]>) {
         let h = self.cfg.height as usize;
+        self.render_rows(scenario, pose, 0..h, rgb, depth);
+    }
+
+    /// [`Self::render`] of the image rows `rows` only (top row 0), into buffers of
+    /// `rows.len() * w * 3` bytes and/or `rows.len() * w` floats, row `rows.start` first: each
+    /// pixel exactly as the whole image has it, at the cost of its rows (a horizon band of depth
+    /// for a scan costs an eighth of a frame). Rows past the image bottom are cut; buffers of the
+    /// wrong length are left untouched.
+    pub fn render_rows(&mut self, scenario: &Scenario, pose: &CameraPose, rows: std::ops::Range<usize>, mut rgb: Option<&mut [u8]>, mut depth: Option<&mut [f32]>) {
+        let w = self.cfg.width as usize;
+        let rows = rows.start.min(self.cfg.height as usize)..rows.end.min(self.cfg.height as usize);
+        let h = rows.len();
         if rgb.as_ref().is_some_and(|b| b.len() != w * h * 3) {
             rgb = None;
         }
         if depth.as_ref().is_some_and(|b| b.len() != w * h) {
             depth = None;
+        }
+        if h == 0 || (rgb.is_none() && depth.is_none()) {
+            return;
         }
         let (ox, oy, cam_h) = (pose.north_m, pose.east_m, pose.altitude_m);
         let max_r = self.cfg.max_range_m;
@@ -345,7 +359,7 @@ impl Camera {
                 }
             }
             let shade_side = |nx: f32, ny: f32| l.ambient + (1.0 - l.ambient) * (nx * l.sun[0] + ny * l.sun[1]).max(0.0) * 1.2;
-            for r in 0..h {
+            for r in rows.clone() {
                 // Upward slope per unit of horizontal distance along this column's ray.
                 let k = self.row_slope[r] / sec;
                 let along = (1.0 + k * k).sqrt();
@@ -397,7 +411,7 @@ impl Camera {
                         ];
                     }
                 }
-                let idx = r * w + c;
+                let idx = (r - rows.start) * w + c;
                 if let Some(d) = depth.as_deref_mut() {
                     d[idx] = dist.min(max_r);
                 }

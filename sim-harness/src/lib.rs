@@ -4,10 +4,12 @@
 //! - [`vehicle`]: airframe, rotors, mixer.   - [`control`]: PX4-style cascaded controller.
 //! - [`world`]: seeded semi-known scenarios.  - [`sim`]: rapier3d world, stepping, collisions.
 //! - [`camera`]: RGB/depth renderer.          - [`topdown`]: map pictures.
-//! - [`avoid_env`], [`plan_env`]: the Gymnasium environments' Rust cores.
+//! - [`avoid_env`], [`plan_env`]: the Gymnasium environments' Rust cores; [`avoid_batch`]: many
+//!   avoidance episodes stepped together on depth scans, for reinforcement learning.
 //! - [`bench`], [`gallery`]: `sitl bench` and `sitl render`.
 #![deny(missing_docs)]
 
+pub mod avoid_batch;
 pub mod avoid_env;
 pub mod avoid_expert;
 pub mod bench;

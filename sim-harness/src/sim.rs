@@ -297,6 +297,13 @@ impl Sim {
         self.camera.render(&self.scenario, &pose, Some(rgb), Some(depth));
     }
 
+    /// Renders the depth of image rows `rows` only (`rows.len() * width` floats, row
+    /// `rows.start` first; each pixel as [`Self::render_rgb_depth`] has it): `Camera::render_rows`.
+    pub fn render_depth_rows(&mut self, rows: std::ops::Range<usize>, depth: &mut [f32]) {
+        let pose = self.camera_pose();
+        self.camera.render_rows(&self.scenario, &pose, rows, None, Some(depth));
+    }
+
     /// Marks in `seen` the obstacles the current camera view shows at eye level
     /// (`Camera::mark_visible`; one flag per scenario obstacle).
     pub fn mark_visible(&mut self, seen: &mut [bool]) {

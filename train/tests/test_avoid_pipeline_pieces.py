@@ -241,6 +241,32 @@ def test_stages_skip_when_done_with_the_same_key_and_rerun_downstream_on_change(
     assert calls[-1] == "b" and len(calls) == 6 and not (tmp_path / "b" / "partial").exists()
 
 
+def test_a_resumable_stage_keeps_what_its_cut_off_attempt_left_only_under_the_same_key(tmp_path):
+    seen: list[bool] = []
+
+    def fn(folder):
+        seen.append((folder / "ckpt").exists())
+        (folder / "ckpt").write_text("half")
+        if len(seen) == 1:
+            raise KeyboardInterrupt  # cut off half-way, after a checkpoint
+        (folder / "out.txt").write_text("done")
+        return StageOutput({"out": "out.txt"})
+
+    st = Stages(tmp_path, command=["test"], log=lambda m: None)
+    with pytest.raises(KeyboardInterrupt):
+        st.run("enc", _StageCfg(1), {}, fn, resumable=True)
+    assert (tmp_path / "enc" / "stage.partial.json").exists() and not (tmp_path / "enc" / "stage.json").exists()
+    res = st.run("enc", _StageCfg(1), {}, fn, resumable=True)
+    assert seen == [False, True] and res.record["attempts"] == 2  # the second attempt found the checkpoint
+    assert not (tmp_path / "enc" / "stage.partial.json").exists()
+    seen.clear()
+    (tmp_path / "enc" / "stage.json").unlink()
+    (tmp_path / "enc" / "stage.partial.json").write_text(json.dumps({"key": "another config", "attempts": 1}))
+    with pytest.raises(KeyboardInterrupt):
+        st.run("enc", _StageCfg(1), {}, fn, resumable=True)
+    assert seen == [False]  # another key's leftovers are emptied, never resumed
+
+
 def test_pipeline_config_fields_all_have_defaults():
     cfg = PipelineConfig()
     assert dataclasses.asdict(cfg)["rl"]["gamma"] == 0.9
@@ -280,6 +306,37 @@ class _ScriptedEnv:
         term = self.t >= self.length and not self.straight
         trunc = not term and self.t >= spec.SUCCESS_DECISIONS
         return np.zeros((spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH, 3), np.uint8), 1.0, term, trunc, {}
+
+    def depth_scan(self, bins=32):
+        return scanlib.scan_from_depth(self.depth())
+
+    def reset_scan(self, seed):
+        self.reset(seed)
+        return self.depth_scan()
+
+    def step_scan(self, a):
+        _, r, term, trunc, _ = self.step(a)
+        return self.depth_scan(), r, term, trunc
+
+
+class _ScriptedBatch:
+    """A stand-in for ``quadsim.AvoidBatch`` over :class:`_ScriptedEnv` slots."""
+
+    def __init__(self, n, threads=0) -> None:
+        self.envs = [_ScriptedEnv() for _ in range(n)]
+
+    def reset(self, seeds, slots=None):
+        for i, s in zip(range(len(self.envs)) if slots is None else slots, seeds):
+            self.envs[i].reset(s)
+        return np.stack([e.depth_scan() for e in self.envs])
+
+    def step(self, actions):
+        out = [e.step(a) for e, a in zip(self.envs, actions)]
+        return (np.stack([e.depth_scan() for e in self.envs]), np.array([o[1] for o in out], np.float32),
+                np.array([o[2] for o in out]), np.array([o[3] for o in out]), np.ones(len(out), np.float32))
+
+    def expert_values(self, margin_m=None, seen_frames=None):
+        return np.array([e.expert_values(margin_m, seen_frames) for e in self.envs], np.float32)
 
 
 class _Fixed(torch.nn.Module):
@@ -351,6 +408,7 @@ def test_rl_stage_writes_a_learning_curve_and_updates_only_the_head(monkeypatch,
     from train.avoid_pipeline import flying, rl
 
     monkeypatch.setattr(flying, "make_env", _ScriptedEnv)
+    monkeypatch.setattr(flying, "make_batch", _ScriptedBatch)
     torch.manual_seed(0)
     head = scanlib.FrameD3rqn()
     trunk_before = {k: v.clone() for k, v in head.trunk.state_dict().items()}

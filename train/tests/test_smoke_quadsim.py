@@ -585,3 +585,66 @@ def test_fence_guard_binding_matches_the_boundary_and_refuses_bad_input(sim):
         quadsim.FenceGuard((1.0, 1.0, -1.0, 1.0))
     with pytest.raises(ValueError, match="5 actions"):
         g.choose([1.0, 2.0], env.kinematics())
+
+
+def test_depth_scan_equals_the_numpy_band_minimum_of_the_full_depth_image(quadsim_required):
+    """The pipeline's perfect-perception observation is computed in Rust from the band's depth alone;
+    it must be the very scan the numpy reduction of the whole depth image gives, value for value,
+    along flights (a drifted band or cap would make the distillation target another quantity)."""
+    import quadsim
+
+    from train.avoid_pipeline import scan as scanlib
+
+    env, ref = quadsim.AvoidEnv(None), quadsim.AvoidEnv(None)
+    rng = np.random.default_rng(3)
+    compared = near = 0
+    for seed in (500_000, 500_001, 500_002):
+        z = env.reset_scan(seed)
+        ref.reset(seed)
+        for _ in range(20):
+            want = scanlib.scan_from_depth(ref.depth())
+            assert np.array_equal(z, want) and np.array_equal(scanlib.scan(ref), want)
+            compared += 1
+            near += int(want.min() < 1.0)
+            a = int(rng.integers(5))
+            z, r, term, trunc = env.step_scan(a)
+            _, r2, term2, trunc2, _ = ref.step(a)
+            assert (r, term, trunc) == (r2, term2, trunc2)
+            if term or trunc:
+                break
+    assert compared >= 20 and near >= 10  # obstacles were in the band's range, not only open sky
+
+
+def test_avoid_batch_flies_each_slot_as_a_single_env_flies_its_seed(quadsim_required):
+    """AvoidBatch (Rust threads) gives each slot what AvoidEnv gives the same seed and actions: scans,
+    rewards, ends; the teacher's batched values equal the single env's; an ended slot refuses to step
+    until reset; bad arguments are errors naming them."""
+    import quadsim
+
+    n = 4
+    batch = quadsim.AvoidBatch(n, threads=2)
+    seeds = [500_100 + k for k in range(n)]
+    scans = batch.reset(seeds)
+    singles = [quadsim.AvoidEnv(None) for _ in range(n)]
+    for e, s, z in zip(singles, seeds, scans):
+        assert np.array_equal(e.reset_scan(s), z)
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        v = batch.expert_values(margin_m=0.5, seen_frames=1)
+        acts = rng.integers(0, 5, n).tolist()
+        scans, r, term, trunc, _ = batch.step(acts)
+        for k, e in enumerate(singles):
+            assert np.array_equal(v[k], np.asarray(e.expert_values(margin_m=0.5, seen_frames=1), np.float32))
+            z, rk, tk, trk = e.step_scan(acts[k])
+            assert np.array_equal(scans[k], z) and (float(r[k]), bool(term[k]), bool(trunc[k])) == (rk, tk, trk)
+        done = [k for k in range(n) if term[k] or trunc[k]]
+        if done:
+            with pytest.raises(ValueError, match="reset it with a new seed"):
+                batch.step([0] * n)
+            fresh = batch.reset([600_000 + k for k in done], done)
+            for k in done:
+                assert np.array_equal(singles[k].reset_scan(600_000 + k), fresh[k])
+    with pytest.raises(ValueError, match="actions has 2 entries; expected 4"):
+        batch.step([0, 0])
+    with pytest.raises(ValueError, match="a batch of 0 slots"):
+        quadsim.AvoidBatch(0)

@@ -12,6 +12,7 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use sim_harness::avoid_batch::AvoidBatch as RsAvoidBatch;
 use sim_harness::avoid_env::{AvoidConfig, AvoidEnv as RsAvoidEnv, EVAL_SEED_START};
 use sim_harness::avoid_expert::ExpertConfig;
 use sim_harness::plan_env::{PlanConfig, PlanEnv as RsPlanEnv};
@@ -23,6 +24,20 @@ use nav_core::raster::{GridMap, MAP_C, MAP_H, MAP_W};
 
 fn parse_family(name: Option<&str>) -> PyResult<Option<Family>> {
     name.map(|n| n.parse::<Family>().map_err(|e| PyValueError::new_err(e.to_string()))).transpose()
+}
+
+/// The episode settings of `AvoidEnv` and `AvoidBatch`, each argument checked with a message naming it.
+fn avoid_config(family: Option<&str>, decision_interval_s: f32, altitude_m: f32, success_decisions: u32, reward_cap_m: f32, randomise: bool) -> PyResult<AvoidConfig> {
+    let family = parse_family(family)?;
+    if !(decision_interval_s > 0.0 && decision_interval_s <= 5.0) {
+        return Err(PyValueError::new_err(format!("decision_interval_s = {decision_interval_s}: must be in (0, 5] s")));
+    }
+    if !(0.5..=2.5).contains(&altitude_m) {
+        return Err(PyValueError::new_err(format!("altitude_m = {altitude_m}: must be in [0.5, 2.5] m (below the canopies)")));
+    }
+    let mut sim = SimConfig::default();
+    sim.camera.randomise = randomise;
+    Ok(AvoidConfig { family, decision_interval_s, altitude_m, success_decisions, reward_cap_m, sim })
 }
 
 /// Rust core of QuadAvoid-v0.
@@ -56,16 +71,7 @@ impl AvoidEnv {
     #[new]
     #[pyo3(signature = (family=None, decision_interval_s=0.4, altitude_m=1.5, success_decisions=50, reward_cap_m=10.0, randomise=false))]
     fn new(family: Option<&str>, decision_interval_s: f32, altitude_m: f32, success_decisions: u32, reward_cap_m: f32, randomise: bool) -> PyResult<Self> {
-        let family = parse_family(family)?;
-        if !(decision_interval_s > 0.0 && decision_interval_s <= 5.0) {
-            return Err(PyValueError::new_err(format!("decision_interval_s = {decision_interval_s}: must be in (0, 5] s")));
-        }
-        if !(altitude_m >= 0.5 && altitude_m <= 2.5) {
-            return Err(PyValueError::new_err(format!("altitude_m = {altitude_m}: must be in [0.5, 2.5] m (below the canopies)")));
-        }
-        let mut sim = SimConfig::default();
-        sim.camera.randomise = randomise;
-        let cfg = AvoidConfig { family, decision_interval_s, altitude_m, success_decisions, reward_cap_m, sim };
+        let cfg = avoid_config(family, decision_interval_s, altitude_m, success_decisions, reward_cap_m, randomise)?;
         Ok(AvoidEnv { env: RsAvoidEnv::new(cfg) })
     }
 
@@ -121,6 +127,13 @@ impl AvoidEnv {
         Ok((s.truncated, s.decisions))
     }
 
+    /// Starts the episode of `seed` like `reset` without rendering the first frame (it stays
+    /// stale until `step`); returns its depth scan, float32 (32,) as `depth_scan`.
+    fn reset_scan<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        self.env.reset_blind(seed).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        self.depth_scan(py, sim_harness::avoid_env::SCAN_BINS)
+    }
+
     /// Current frame, uint8 (240, 320, 3).
     fn frame<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let c = self.env.config().sim.camera;
@@ -135,6 +148,26 @@ impl AvoidEnv {
         let mut d = vec![0f32; c.width as usize * c.height as usize];
         self.env.render_depth(&mut d).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
         Ok(PyArray1::from_vec(py, d).reshape([c.height as usize, c.width as usize])?.into_any())
+    }
+
+    /// The depth scan of the current view, float32 (bins,) in [0, 1], left to right: per bin
+    /// the nearest depth over the horizon band rows `SCAN_BAND_ROWS`, capped at `SCAN_CAP_M`,
+    /// divided by it (`sim_harness::avoid_env::AvoidEnv::depth_scan`; only the band is rendered).
+    /// The avoidance pipeline's perfect-perception observation. Privileged.
+    #[pyo3(signature = (bins=32))]
+    fn depth_scan<'py>(&mut self, py: Python<'py>, bins: usize) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let mut out = vec![0f32; bins];
+        self.env.depth_scan(&mut out).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    /// Holds `action` for one decision without rendering the RGB frame (which goes stale), then
+    /// scans the new view: (depth scan float32 (32,) as `depth_scan`, reward, terminated,
+    /// truncated). The same physics as `step`: a perfect-perception flight's decision.
+    fn step_scan<'py>(&mut self, py: Python<'py>, action: usize) -> PyResult<(Bound<'py, PyArray1<f32>>, f32, bool, bool)> {
+        let mut out = vec![0f32; sim_harness::avoid_env::SCAN_BINS];
+        let s = self.env.step_scan(action, &mut out).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok((PyArray1::from_vec(py, out), s.reward, s.terminated, s.truncated))
     }
 
     /// Eye-level range scan of the current view, float32 (bins,), m, left to right: each bin
@@ -216,6 +249,80 @@ impl AvoidEnv {
     /// Family the seed selects.
     fn family_for_seed(&self, seed: u64) -> &'static str {
         self.env.family_for_seed(seed).name()
+    }
+}
+
+/// `n` avoidance episodes stepped together on depth scans, no RGB (`sim_harness::avoid_batch`):
+/// the reinforcement-learning env of the avoidance pipeline. Each call spreads the slots over
+/// `threads` Rust threads with the GIL released. A slot whose episode ended keeps its last state
+/// until `reset` gives it a new seed.
+#[pyclass(unsendable)]
+struct AvoidBatch {
+    batch: RsAvoidBatch,
+    interval_s: f32,
+}
+
+#[pymethods]
+impl AvoidBatch {
+    /// `n` slots (1..=4096) with `AvoidEnv`'s settings; `threads` 0: every core.
+    #[new]
+    #[pyo3(signature = (n, family=None, threads=0, decision_interval_s=0.4, altitude_m=1.5, success_decisions=50, reward_cap_m=10.0))]
+    fn new(n: usize, family: Option<&str>, threads: usize, decision_interval_s: f32, altitude_m: f32, success_decisions: u32, reward_cap_m: f32) -> PyResult<Self> {
+        let cfg = avoid_config(family, decision_interval_s, altitude_m, success_decisions, reward_cap_m, false)?;
+        let batch = RsAvoidBatch::new(n, cfg, threads).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(AvoidBatch { batch, interval_s: decision_interval_s })
+    }
+
+    /// Slots in the batch.
+    fn __len__(&self) -> usize {
+        self.batch.len()
+    }
+
+    /// Starts the episode of `seeds[k]` in slot `slots[k]` (all slots in order when `slots` is
+    /// None); returns every slot's depth scan, float32 (n, 32).
+    #[pyo3(signature = (seeds, slots=None))]
+    fn reset<'py>(&mut self, py: Python<'py>, seeds: Vec<u64>, slots: Option<Vec<usize>>) -> PyResult<Bound<'py, PyAny>> {
+        let b = &mut self.batch;
+        py.detach(|| b.reset(&seeds, slots.as_deref())).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        self.scans(py)
+    }
+
+    /// Holds `actions[k]` in slot `k` for one decision, every slot (each must have a running
+    /// episode); returns (scans float32 (n, 32), rewards float32 (n,) eq. 9, terminated bool (n,),
+    /// truncated bool (n,), min_obstacle_m float32 (n,): the closest approach during the step).
+    fn step<'py>(&mut self, py: Python<'py>, actions: Vec<usize>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<f32>>)> {
+        let b = &mut self.batch;
+        py.detach(|| b.step(&actions)).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let st = self.batch.steps();
+        Ok((
+            self.scans(py)?,
+            PyArray1::from_iter(py, st.iter().map(|s| s.reward)),
+            PyArray1::from_iter(py, st.iter().map(|s| s.terminated)),
+            PyArray1::from_iter(py, st.iter().map(|s| s.truncated)),
+            PyArray1::from_iter(py, st.iter().map(|s| s.min_obstacle_m)),
+        ))
+    }
+
+    /// Every slot's current depth scan, float32 (n, 32).
+    fn scans<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        Ok(PyArray1::from_slice(py, self.batch.scans()).reshape([self.batch.len(), sim_harness::avoid_env::SCAN_BINS])?.into_any())
+    }
+
+    /// The expert's value of each Table 4 action in every slot's state, float32 (n, 5), as
+    /// `AvoidEnv.expert_values(margin_m=..., seen_frames=...)` gives it (defaults otherwise).
+    #[pyo3(signature = (margin_m=None, seen_frames=None))]
+    fn expert_values<'py>(&mut self, py: Python<'py>, margin_m: Option<f32>, seen_frames: Option<u32>) -> PyResult<Bound<'py, PyAny>> {
+        let d = ExpertConfig::default();
+        let cfg = ExpertConfig { decision_interval_s: self.interval_s, margin_m: margin_m.unwrap_or(d.margin_m).max(0.0), ..d };
+        let mut out = vec![0f32; self.batch.len() * AVOID_ACTIONS_N];
+        let b = &mut self.batch;
+        py.detach(|| b.expert_values(&cfg, seen_frames, &mut out)).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(PyArray1::from_vec(py, out).reshape([self.batch.len(), AVOID_ACTIONS_N])?.into_any())
+    }
+
+    /// The scenario family of each slot's running episode.
+    fn families(&self) -> Vec<Option<&'static str>> {
+        (0..self.batch.len()).map(|i| self.batch.env(i).and_then(|e| e.sim()).and_then(|s| s.scenario().family).map(|f| f.name())).collect()
     }
 }
 
@@ -573,6 +680,7 @@ fn decimal(x: f32) -> f64 {
 #[pymodule]
 fn quadsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<AvoidEnv>()?;
+    m.add_class::<AvoidBatch>()?;
     m.add_class::<PlanEnv>()?;
     m.add_class::<FenceGuard>()?;
     m.add_class::<Navigator>()?;
@@ -590,6 +698,9 @@ fn quadsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let families: Vec<&'static str> = Family::ALL.iter().map(|f| f.name()).collect();
     m.add("FAMILIES", pyo3::types::PyTuple::new(m.py(), families)?)?;
     m.add("EVAL_SEED_START", EVAL_SEED_START)?;
+    m.add("SCAN_BAND_ROWS", sim_harness::avoid_env::SCAN_BAND_ROWS)?;
+    m.add("SCAN_CAP_M", decimal(sim_harness::avoid_env::SCAN_CAP_M))?;
+    m.add("SCAN_BINS", sim_harness::avoid_env::SCAN_BINS)?;
     m.add("DECISION_INTERVAL_S", decimal(nav_core::avoid::DECISION_INTERVAL_S))?;
     let actions: Vec<(f64, f64)> = nav_core::avoid::AVOID_ACTIONS.iter().map(|a| (decimal(a.forward_mps), decimal(a.yaw_rate_rps))).collect();
     m.add("AVOID_ACTIONS", actions)?;

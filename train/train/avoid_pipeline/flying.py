@@ -38,6 +38,14 @@ def make_env():
     return simenv.quadsim().AvoidEnv(None)
 
 
+def make_batch(n: int, threads: int):
+    """``n`` avoidance flights stepped together on depth scans (``quadsim.AvoidBatch``: Rust
+    threads, no RGB), over every family (the seed picks it)."""
+    from train import simenv
+
+    return simenv.quadsim().AvoidBatch(n, threads=threads)
+
+
 def split(xs: Sequence[Any], n: int) -> list[list[Any]]:
     """``xs`` dealt round-robin into ``n`` lists."""
     return [list(xs[i::n]) for i in range(n)]
@@ -81,10 +89,9 @@ def fly_job(job: FlyJob) -> tuple[list[np.ndarray], list[np.ndarray], list[dict]
     Y: list[np.ndarray] = []
     recs: list[dict] = []
     for s in job.seeds:
-        env.reset(int(s))
+        z = env.reset_scan(int(s))  # no RGB: these flights see the depth scan only
         win, succ, acts, fatal = None, False, [], []
         for _ in range(job.decisions):
-            z = scanlib.scan(env)
             win = np.repeat(z[None], scanlib.WINDOW, 0) if win is None else np.concatenate([win[1:], z[None]])
             need_values = job.label or job.policy is None or job.share > 0
             v = job.teacher.values(env) if need_values else None
@@ -99,7 +106,7 @@ def fly_job(job: FlyJob) -> tuple[list[np.ndarray], list[np.ndarray], list[dict]
             if v is not None:
                 fatal.append(int(np.floor(v[a]) < np.floor(v).max()))
             acts.append(a)
-            _, _, term, trunc, _ = env.step(a)
+            z, _, term, trunc = env.step_scan(a)
             if term or trunc:
                 succ = bool(trunc and not term)
                 break

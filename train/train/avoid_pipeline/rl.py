@@ -12,14 +12,16 @@ The pieces of the paper's Algorithm 2 (3.3.2):
 
 Stated deviations: the observation is the frame's true depth scan through the frozen trunk (the
 features the camera encoder is distilled to afterwards), not the camera encoder's features, so a
-decision costs a depth render and no encoder pass; the net starts from the imitation fit, whose
+decision costs the horizon band's depth render and no encoder pass; the net starts from the imitation fit, whose
 outputs are set cross-entropy scores rather than returns (the TD loss rescales them); with
 ``margin_weight > 0`` the TD loss is joined by DQfD's large-margin loss (Hester et al. 2018,
 ``train.dqn.margin_loss``) on the agent's own states, each labelled by the visible-only teacher's
 label set, so the policy keeps the teacher's ranking where the returns do not yet separate the
 actions. The trunk stays frozen, so the distillation target does not move.
 
-``n_envs`` flights are stepped in turn with one batched forward pass per decision. Every
+``n_envs`` flights are stepped together in ``quadsim.AvoidBatch`` (Rust threads, no RGB render:
+physics plus the band's depth), with one batched forward pass and one batched teacher call per
+decision. Every
 ``val_every`` updates the greedy policy flies the validation seeds: ``curve.csv`` and
 ``curve.png`` are that success rate against gradient steps (the first row is the imitation start).
 """
@@ -49,7 +51,7 @@ class RlConfig:
     decisions: int = 100_000
     """environment decisions in all (0: no RL, the imitation policy is passed on unchanged)"""
     n_envs: int = 16
-    """flights stepped together, one batched forward pass per decision"""
+    """flights stepped together (``quadsim.AvoidBatch``), one batched forward pass per decision"""
     seed_start: int = 500_000
     """first training seed (flight k of the stage: seed_start + k; disjoint from the other ranges)"""
     learning_starts: int = 2_000
@@ -97,18 +99,17 @@ class RlConfig:
     workers: int = 2
     """processes for the validation flights"""
     threads: int = 2
-    """torch threads for the updates"""
+    """torch threads for the updates, and Rust threads stepping the flights (the two take turns)"""
     seed: int = 1
     """exploration, sampling and init seed"""
 
 
 class _Flight:
-    """One env's running flight: its scans, actions, rewards and the teacher's label sets."""
+    """One slot's running flight: its scans, actions, rewards and the teacher's label sets."""
 
-    def __init__(self, env, seed: int) -> None:
-        self.env, self.seed = env, seed
-        env.reset(int(seed))
-        self.obs = [scanlib.scan(env)]
+    def __init__(self, seed: int, first_scan: np.ndarray) -> None:
+        self.seed = seed
+        self.obs = [np.asarray(first_scan, np.float32)]
         self.actions: list[int] = []
         self.rewards: list[float] = []
         self.terminated: list[bool] = []
@@ -155,12 +156,11 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
             writer.add_scalar("rl/val_success_rate", v["success_rate"], agent.updates)
 
     validate_point(0)
-    envs = [flying.make_env() for _ in range(max(1, min(cfg.n_envs, cfg.decisions or 1)))]
-    next_seed = cfg.seed_start
-    flights = []
-    for e in envs:
-        flights.append(_Flight(e, next_seed))
-        next_seed += 1
+    n = max(1, min(cfg.n_envs, cfg.decisions or 1))
+    batch = flying.make_batch(n, cfg.threads)  # the flights, stepped in Rust threads, no RGB
+    next_seed = cfg.seed_start + n
+    first = batch.reset(list(range(cfg.seed_start, next_seed)))
+    flights = [_Flight(cfg.seed_start + j, first[j]) for j in range(n)]
     t_env = t_upd = t_teacher = 0.0
     episodes = successes = 0
     decisions = 0
@@ -175,25 +175,32 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
         wins = np.stack([f.window() for f in flights])
         with torch.no_grad():
             greedy = policy(torch.from_numpy(wins)).argmax(-1).numpy()
+        if cfg.margin_weight > 0:
+            tt = time.perf_counter()
+            v = np.asarray(batch.expert_values(margin_m=teacher.margin_m, seen_frames=teacher.seen_frames))
+            for f, vj in zip(flights, v):
+                f.expert.append(vj >= vj.max() - cfg.label_tolerance)
+            t_teacher += time.perf_counter() - tt
+        explore = rng.random(n) < eps
+        actions = np.where(explore, rng.integers(spec.AVOID_N_ACTIONS, size=n), greedy).astype(np.int64)
+        scans, r, term, trunc, _ = batch.step(actions.tolist())
+        done = []
         for j, f in enumerate(flights):
-            if cfg.margin_weight > 0:
-                tt = time.perf_counter()
-                v = teacher.values(f.env)
-                f.expert.append(v >= v.max() - cfg.label_tolerance)
-                t_teacher += time.perf_counter() - tt
-            a = int(rng.integers(spec.AVOID_N_ACTIONS)) if rng.random() < eps else int(greedy[j])
-            _, r, term, trunc, _ = f.env.step(a)
-            f.actions.append(a)
-            f.rewards.append(float(r) * cfg.reward_scale)
-            f.terminated.append(bool(term))
-            f.obs.append(scanlib.scan(f.env))
-            if term or trunc:
+            f.actions.append(int(actions[j]))
+            f.rewards.append(float(r[j]) * cfg.reward_scale)
+            f.terminated.append(bool(term[j]))
+            f.obs.append(scans[j])
+            if term[j] or trunc[j]:
                 replay.push(np.stack(f.obs), f.actions, f.rewards, f.terminated, np.stack(f.expert) if f.expert else None)
                 episodes += 1
-                successes += int(trunc and not term)
-                flights[j] = _Flight(f.env, next_seed)
-                next_seed += 1
-        n = len(flights)
+                successes += int(trunc[j] and not term[j])
+                done.append(j)
+        if done:
+            seeds = list(range(next_seed, next_seed + len(done)))
+            next_seed += len(done)
+            fresh = batch.reset(seeds, done)
+            for j, s in zip(done, seeds):
+                flights[j] = _Flight(s, fresh[j])
         decisions += n
         bar.update(n)
         t1 = time.perf_counter()

@@ -200,13 +200,13 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None) ->
         e = cfg.encoder
         summary = train_encoder.train(train_encoder.EncoderConfig(
             images=images.path("images"), seed=e.seed, steps=e.steps, batch_size=e.batch_size, lr=e.lr, negatives=e.negatives,
-            run_root=folder, run_name="run", checkpoint_every=max(e.steps, 1), resume=False, threads=cfg.threads,
+            run_root=folder, run_name="run", checkpoint_every=max(e.steps, 1), resume=True, threads=cfg.threads,
             aux_weight=e.aux_weight, scans=images.path("scans") if e.aux_weight else None, holdout=e.holdout,
             aux_cap_m=e.aux_cap_m, precision=e.precision, device=e.device, aux_init_images=min(1000, max(cfg.images.images - e.holdout, 1))))
         keep = ("steps", "wall_s", "loss", "positive_dif", "negative_dif", "holdout_r2", "holdout_mae_m")
         return StageOutput({"checkpoint": "run/checkpoint.pt"}, {k: summary[k] for k in keep if k in summary})
 
-    encoder = st.run("encoder", cfg.encoder, {"images": images}, s_encoder)
+    encoder = st.run("encoder", cfg.encoder, {"images": images}, s_encoder, resumable=True)  # checkpoints every 5 min of wall time
 
     def s_dagger(folder: Path) -> StageOutput:
         w = _writer(out, "dagger")

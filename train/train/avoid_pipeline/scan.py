@@ -20,17 +20,18 @@ import numpy as np
 import torch
 from torch import nn
 
-from train import networks, spec
+from train import networks, simenv, spec
 
-BINS = 32
+BINS: int = simenv.quadsim().SCAN_BINS
 """Bearing bins of the scan across the 90 deg view, left to right (10 image columns each)."""
 WINDOW = spec.WINDOW
 """Frames per decision window, oldest first."""
-CAP_M = 15.0
+CAP_M: float = simenv.quadsim().SCAN_CAP_M
 """Depth beyond this is one value, m; the scan is depth / CAP_M, so in [0, 1]."""
-BAND_ROWS = (96, 125)
+BAND_ROWS: tuple[int, int] = tuple(simenv.quadsim().SCAN_BAND_ROWS)
 """Image rows [first, end) whose minimum depth per column makes the scan: the horizon band at
-the camera's height (the image is 240 rows)."""
+the camera's height (the image is 240 rows). The three constants are sim_harness's
+(``avoid_env::SCAN_*``), read from quadsim, which computes the scan."""
 HIDDEN = 256
 """Hidden width of the students' MLP heads."""
 
@@ -43,8 +44,16 @@ def family(env, seed: int) -> str:
 
 def scan(env) -> np.ndarray:
     """The current frame's depth scan, float32 [BINS] in [0, 1]: per bin the nearest depth over
-    the horizon band (m along each ray, ``env.depth()``), capped at :data:`CAP_M`, divided by it."""
-    d = np.asarray(env.depth())[BAND_ROWS[0]:BAND_ROWS[1]]
+    the horizon band (m along each ray), capped at :data:`CAP_M`, divided by it. Computed in Rust
+    (``AvoidEnv.depth_scan``, which renders the band's depth only); equal, value for value, to
+    :func:`scan_from_depth` of the full depth image (``train/tests/test_avoid_pipeline_units.py``)."""
+    return np.asarray(env.depth_scan(BINS), np.float32)
+
+
+def scan_from_depth(depth: np.ndarray) -> np.ndarray:
+    """The scan of a full depth image [240, 320] (``AvoidEnv.depth()``), in numpy: the reference
+    :func:`scan` is tested against."""
+    d = np.asarray(depth)[BAND_ROWS[0]:BAND_ROWS[1]]
     d = d.min(axis=0).reshape(BINS, -1).min(axis=1)
     return (np.minimum(d, CAP_M) / CAP_M).astype(np.float32)
 

@@ -6,7 +6,8 @@ sha256 of every file they listed, the files it wrote with their sha256, what it 
 time and the command that ran it. A later run finds ``stage.json`` with the same key and skips the
 stage; a changed config (or a changed upstream stage) gives another key, so the folder is emptied
 and the stage runs again, and so does every stage after it. A stage cut off before ``stage.json``
-was written runs again from the start.
+was written runs again from the start, unless it is run as ``resumable`` (it continues from its own
+checkpoints; ``stage.partial.json`` holds the key of the attempt that left them).
 """
 
 from __future__ import annotations
@@ -77,11 +78,16 @@ class Stages:
     def key(self, name: str, cfg: Any, inputs: dict[str, StageResult]) -> str:
         return digest({"format": STAGE_FORMAT, "stage": name, "config": asdict(cfg), "inputs": {k: r.key for k, r in sorted(inputs.items())}})
 
-    def run(self, name: str, cfg: Any, inputs: dict[str, StageResult], fn: Callable[[Path], StageOutput]) -> StageResult:
-        """The stage ``name``: its cached result, or ``fn(folder)`` run now and recorded."""
+    def run(self, name: str, cfg: Any, inputs: dict[str, StageResult], fn: Callable[[Path], StageOutput], resumable: bool = False) -> StageResult:
+        """The stage ``name``: its cached result, or ``fn(folder)`` run now and recorded.
+
+        ``resumable``: ``fn`` continues from what a cut-off attempt left in its folder (its own
+        checkpoints), so a folder whose ``stage.partial.json`` carries the same key is kept rather
+        than emptied; the record then counts the attempts (``wall_s`` is the last attempt's)."""
         folder = self.out / name
         key = self.key(name, cfg, inputs)
         record_path = folder / "stage.json"
+        partial_path = folder / "stage.partial.json"
         if record_path.exists():
             record = json.loads(record_path.read_text())
             if record.get("key") == key:
@@ -90,9 +96,15 @@ class Stages:
                 self.results[name] = res
                 return res
             self.log(f"[avoid-pipeline] {name}: config or inputs changed (key {record.get('key', '?')[:12]} -> {key[:12]}); running again")
-        if folder.exists():
+        attempts = 1
+        partial = json.loads(partial_path.read_text()) if partial_path.exists() and not record_path.exists() else {}
+        if resumable and partial.get("key") == key:
+            attempts = int(partial.get("attempts", 1)) + 1
+            self.log(f"[avoid-pipeline] {name}: continuing a cut-off attempt (key {key[:12]}, attempt {attempts})")
+        elif folder.exists():
             shutil.rmtree(folder)  # a stale or cut-off stage: nothing of it is reused
-        folder.mkdir(parents=True)
+        folder.mkdir(parents=True, exist_ok=True)
+        partial_path.write_text(json.dumps({"key": key, "attempts": attempts, "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}) + "\n")
         self.log(f"[avoid-pipeline] {name}: running (key {key[:12]})")
         t0 = time.perf_counter()
         got = fn(folder)
@@ -112,12 +124,14 @@ class Stages:
             "files": files,
             "metrics": got.metrics,
             "wall_s": round(wall, 3),
+            "attempts": attempts,
             "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "command": self.command,
         }
         tmp = record_path.with_suffix(".tmp")
         tmp.write_text(json.dumps(record, indent=2, default=str) + "\n")
         tmp.replace(record_path)  # stage.json appears only once everything else is written
+        partial_path.unlink(missing_ok=True)
         self.log(f"[avoid-pipeline] {name}: done in {wall:.1f} s")
         res = StageResult(name, folder, key, record)
         self.results[name] = res
