@@ -19,7 +19,7 @@ from pathlib import Path
 
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "avoid_smoke.toml"
-STAGES = ["images", "encoder", "dagger", "trunk", "imitation", "rl", "distill_collect", "distill_fit", "export", "validate"]
+STAGES = ["dagger", "trunk", "imitation", "rl", "images", "encoder", "distill_collect", "distill_fit", "export", "validate"]
 
 
 def _sha(p: Path) -> str:

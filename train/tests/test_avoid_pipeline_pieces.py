@@ -414,7 +414,7 @@ def test_rl_stage_writes_a_learning_curve_and_updates_only_the_head(monkeypatch,
     trunk_before = {k: v.clone() for k, v in head.trunk.state_dict().items()}
     q_before = {k: v.clone() for k, v in head.q.state_dict().items()}
     cfg = rl.RlConfig(decisions=24, n_envs=2, learning_starts=8, train_every=4, batch_size=4, target_update=2, eps_decay=24,
-                      val_every=2, val_flights=1, workers=1, threads=1)
+                      val_every=2, val_flights=1, workers=1, threads=1, select="last")
     head, got = rl.run(cfg, head, tmp_path)
     assert got["decisions"] == 24 and got["updates"] == 4 and got["episodes"] == 4  # flights end at 6 decisions
     assert got["env_decisions_per_s"] > 0 and got["updates_per_s"] > 0
@@ -423,3 +423,27 @@ def test_rl_stage_writes_a_learning_curve_and_updates_only_the_head(monkeypatch,
     assert (tmp_path / "curve.png").stat().st_size > 0
     assert all(torch.equal(v, trunk_before[k]) for k, v in head.trunk.state_dict().items())
     assert any(not torch.equal(v, q_before[k]) for k, v in head.q.state_dict().items())
+
+
+def test_rl_stage_passes_on_the_weights_of_its_best_validation_point(monkeypatch, tmp_path):
+    from train.avoid_pipeline import flying, rl
+
+    monkeypatch.setattr(flying, "make_env", _ScriptedEnv)
+    monkeypatch.setattr(flying, "make_batch", _ScriptedBatch)
+    rates = iter([0.5, 0.9, 0.7])  # validation at updates 0, 2, 4: the middle one is best
+    snapshots = []
+
+    def validate(policy, *a, **k):
+        snapshots.append({n: v.clone() for n, v in policy.state_dict().items()})
+        return {"success_rate": next(rates), "per_family": {}}
+
+    monkeypatch.setattr(flying, "validate", validate)
+    torch.manual_seed(0)
+    cfg = rl.RlConfig(decisions=24, n_envs=2, learning_starts=8, train_every=4, batch_size=4, target_update=2, eps_decay=24,
+                      val_every=2, val_flights=1, workers=1, threads=1)
+    head, got = rl.run(cfg, scanlib.FrameD3rqn(), tmp_path)
+    assert got["selected_updates"] == 2 and got["val_selected"] == 0.9 and got["val_end"] == 0.7
+    assert all(torch.equal(v, snapshots[1][n]) for n, v in head.state_dict().items())
+    last = torch.load(tmp_path / "head_last.pt", weights_only=True)
+    assert all(torch.equal(v, snapshots[2][n]) for n, v in last.items())
+    assert any(not torch.equal(v, snapshots[1][n]) for n, v in last.items())

@@ -24,10 +24,13 @@ physics plus the band's depth), with one batched forward pass and one batched te
 decision. Every
 ``val_every`` updates the greedy policy flies the validation seeds: ``curve.csv`` and
 ``curve.png`` are that success rate against gradient steps (the first row is the imitation start).
+The stage passes on the weights of the best validation point (``select``; the imitation start
+unless RL beat it), and keeps the last ones in ``head_last.pt``.
 """
 
 from __future__ import annotations
 
+import copy
 import csv
 import time
 from dataclasses import dataclass
@@ -90,6 +93,9 @@ class RlConfig:
     """teacher's lookahead clearance margin, m"""
     teacher_seen_frames: int = 1
     """the visible-only teacher (0: every obstacle)"""
+    select: Literal["best_validation", "last"] = "best_validation"
+    """which weights the stage passes on: those of the curve point with the highest validation
+    success rate (the earliest on a tie, so the imitation start when RL never beat it), or the last"""
     val_every: int = 2_000
     """gradient steps between validation flights (and once at the start and at the end)"""
     val_flights: int = 300
@@ -146,12 +152,15 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
     agent = DoubleDQN(policy, cfg.lr, cfg.gamma, cfg.target_update, cfg.max_grad_norm, cfg.loss, margin_weight=cfg.margin_weight, margin=cfg.margin)
     replay = EpisodeReplay(cfg.replay_capacity, scanlib.WINDOW, FeatureCodec())
     rows: list[dict] = []
+    best: dict[str, Any] = {}
 
     def validate_point(decisions: int) -> None:
         policy.eval()
         v = flying.validate(policy, cfg.val_seed_start, cfg.val_flights, cfg.workers, teacher)
         rows.append({"updates": agent.updates, "decisions": decisions, "val_success_rate": v["success_rate"], "val_flights": cfg.val_flights,
                      **{f"val_{k}": r for k, r in v["per_family"].items()}})
+        if not best or v["success_rate"] > best["val_success_rate"]:
+            best.update(updates=agent.updates, val_success_rate=v["success_rate"], state=copy.deepcopy(policy.state_dict()))
         if writer is not None:
             writer.add_scalar("rl/val_success_rate", v["success_rate"], agent.updates)
 
@@ -228,8 +237,15 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
         w.writeheader()
         w.writerows(rows)
     _curve_png(rows, folder / "curve.png")
+    torch.save(policy.state_dict(), folder / "head_last.pt")
+    if cfg.select == "best_validation":
+        policy.load_state_dict(best["state"])
+    elif cfg.select != "last":
+        raise ValueError(f"rl.select = {cfg.select!r}: choose best_validation or last")
     policy.eval()
     return policy, {
+        "select": cfg.select, "selected_updates": best["updates"] if cfg.select == "best_validation" else agent.updates,
+        "val_selected": best["val_success_rate"] if cfg.select == "best_validation" else rows[-1]["val_success_rate"],
         "decisions": decisions, "updates": agent.updates, "episodes": episodes,
         "training_flight_success_rate": successes / max(episodes, 1),
         "env_decisions_per_s": decisions / t_env if t_env else None,

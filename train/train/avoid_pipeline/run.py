@@ -1,14 +1,15 @@
 """``python -m train avoid-pipeline --config FILE --out DIR``: the shipped avoidance pair, every stage.
 
 Stages, in order (each in ``DIR/<stage>/``, skipped when done with the same config and inputs,
-see :mod:`train.avoid_pipeline.stages`):
+see :mod:`train.avoid_pipeline.stages`); the policy half comes first, since it needs no images:
 
-1. ``images``: camera images and their range scans (``train.collect``);
-2. ``encoder``: the Table 2 encoder with eq. 8 (+ the optional range-scan loss; ``train.train_encoder``);
-3. ``dagger``: the teacher / DAgger states on perfect scans (:mod:`.dagger`);
-4. ``trunk``: the frameconv fitted on them; its per-frame layers become the frozen trunk (:mod:`.fits`);
-5. ``imitation``: Table 3's D3RQN on the trunk's features, every frame scored (:mod:`.fits`);
-6. ``rl``: that D3RQN fine-tuned by Algorithm 2 on eq. 9 (:mod:`.rl`);
+1. ``dagger``: the teacher / DAgger states on perfect scans (:mod:`.dagger`);
+2. ``trunk``: the frameconv fitted on them; its per-frame layers become the frozen trunk (:mod:`.fits`);
+3. ``imitation``: Table 3's D3RQN on the trunk's features, every frame scored (:mod:`.fits`);
+4. ``rl``: that D3RQN fine-tuned by Algorithm 2 on eq. 9 (:mod:`.rl`);
+5. ``images``: camera images and their range scans (``train.collect``);
+6. ``encoder``: the Table 2 encoder with eq. 8 (+ the optional range-scan loss; ``train.train_encoder``;
+   a cut-off attempt continues from its checkpoints);
 7. ``distill_collect`` and ``distill_fit``: the encoder's last convolutions and FC fitted to the
    trunk's features (:mod:`.distill`);
 8. ``export``: ``encoder.onnx`` and ``avoid_policy.onnx`` with cards and reference vectors
@@ -138,7 +139,7 @@ class PipelineConfig:
 
 @dataclass
 class PipelineArgs:
-    """Run the avoidance pipeline: images -> encoder -> DAgger states -> trunk -> imitation -> RL ->
+    """Run the avoidance pipeline: DAgger states -> trunk -> imitation -> RL -> images -> encoder ->
     distillation -> export -> validation, each stage skipped when already done with the same config."""
 
     config: Path
@@ -185,28 +186,6 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None) ->
     torch.set_num_threads(cfg.threads)
     st = Stages(out, list(command) if command is not None else None)
     t_start = time.perf_counter()
-
-    def s_images(folder: Path) -> StageOutput:
-        meta = collectlib.collect(collectlib.CollectConfig(out=folder / "images.npy", images=cfg.images.images, seed=cfg.images.seed,
-                                                           keep_every=cfg.images.keep_every, scan_bins=cfg.images.scan_bins))
-        files = {"images": "images.npy"}
-        if cfg.images.scan_bins:
-            files["scans"] = "images.npy.scans.npy"
-        return StageOutput(files, {"episodes": meta["episodes"], "per_family": meta["per_family"]})
-
-    images = st.run("images", cfg.images, {}, s_images)
-
-    def s_encoder(folder: Path) -> StageOutput:
-        e = cfg.encoder
-        summary = train_encoder.train(train_encoder.EncoderConfig(
-            images=images.path("images"), seed=e.seed, steps=e.steps, batch_size=e.batch_size, lr=e.lr, negatives=e.negatives,
-            run_root=folder, run_name="run", checkpoint_every=max(e.steps, 1), resume=True, threads=cfg.threads,
-            aux_weight=e.aux_weight, scans=images.path("scans") if e.aux_weight else None, holdout=e.holdout,
-            aux_cap_m=e.aux_cap_m, precision=e.precision, device=e.device, aux_init_images=min(1000, max(cfg.images.images - e.holdout, 1))))
-        keep = ("steps", "wall_s", "loss", "positive_dif", "negative_dif", "holdout_r2", "holdout_mae_m")
-        return StageOutput({"checkpoint": "run/checkpoint.pt"}, {k: summary[k] for k in keep if k in summary})
-
-    encoder = st.run("encoder", cfg.encoder, {"images": images}, s_encoder, resumable=True)  # checkpoints every 5 min of wall time
 
     def s_dagger(folder: Path) -> StageOutput:
         w = _writer(out, "dagger")
@@ -258,9 +237,31 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None) ->
         finally:
             w.close()
         torch.save(head.state_dict(), folder / "head.pt")
-        return StageOutput({"head": "head.pt", "curve_csv": "curve.csv", "curve_png": "curve.png"}, got)
+        return StageOutput({"head": "head.pt", "head_last": "head_last.pt", "curve_csv": "curve.csv", "curve_png": "curve.png"}, got)
 
     rl_res = st.run("rl", cfg.rl, {"imitation": imitation}, s_rl)
+
+    def s_images(folder: Path) -> StageOutput:
+        meta = collectlib.collect(collectlib.CollectConfig(out=folder / "images.npy", images=cfg.images.images, seed=cfg.images.seed,
+                                                           keep_every=cfg.images.keep_every, scan_bins=cfg.images.scan_bins))
+        files = {"images": "images.npy"}
+        if cfg.images.scan_bins:
+            files["scans"] = "images.npy.scans.npy"
+        return StageOutput(files, {"episodes": meta["episodes"], "per_family": meta["per_family"]})
+
+    images = st.run("images", cfg.images, {}, s_images)
+
+    def s_encoder(folder: Path) -> StageOutput:
+        e = cfg.encoder
+        summary = train_encoder.train(train_encoder.EncoderConfig(
+            images=images.path("images"), seed=e.seed, steps=e.steps, batch_size=e.batch_size, lr=e.lr, negatives=e.negatives,
+            run_root=folder, run_name="run", checkpoint_every=max(e.steps, 1), resume=True, threads=cfg.threads,
+            aux_weight=e.aux_weight, scans=images.path("scans") if e.aux_weight else None, holdout=e.holdout,
+            aux_cap_m=e.aux_cap_m, precision=e.precision, device=e.device, aux_init_images=min(1000, max(cfg.images.images - e.holdout, 1))))
+        keep = ("steps", "wall_s", "loss", "positive_dif", "negative_dif", "holdout_r2", "holdout_mae_m")
+        return StageOutput({"checkpoint": "run/checkpoint.pt"}, {k: summary[k] for k in keep if k in summary})
+
+    encoder = st.run("encoder", cfg.encoder, {"images": images}, s_encoder, resumable=True)  # checkpoints every 5 min of wall time
 
     def start_encoder() -> networks.Encoder:
         enc = networks.Encoder()
