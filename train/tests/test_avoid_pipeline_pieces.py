@@ -447,3 +447,28 @@ def test_rl_stage_passes_on_the_weights_of_its_best_validation_point(monkeypatch
     last = torch.load(tmp_path / "head_last.pt", weights_only=True)
     assert all(torch.equal(v, snapshots[2][n]) for n, v in last.items())
     assert any(not torch.equal(v, snapshots[1][n]) for n, v in last.items())
+
+
+def test_avoid_compare_flies_both_heads_on_the_same_seeds_and_pairs_them(monkeypatch, tmp_path):
+    from train.avoid_pipeline import compare, flying
+
+    monkeypatch.setattr(flying, "make_env", _ScriptedEnv)
+    monkeypatch.setattr(_ScriptedEnv, "length", 3)
+    run = tmp_path / "run"
+    (run / "x").mkdir(parents=True)
+    for name, action in (("straight.pt", 0), ("turning.pt", 1)):
+        head = scanlib.FrameD3rqn()
+        with torch.no_grad():  # a head whose dueling output always prefers `action`
+            for p in head.q.parameters():
+                p.zero_()
+            head.q.head.advantage.bias[action] = 1.0
+        torch.save(head.state_dict(), run / "x" / name)
+    argv = ["--run", str(run), "--a", "x/straight.pt", "--b", "x/turning.pt", "--seed-start", "10", "--flights", "4", "--workers", "1",
+            "--out", str(tmp_path / "cmp")]
+    assert compare.main(argv) == 0
+    paired = json.loads((tmp_path / "cmp" / "paired.json").read_text())
+    # straight (action 0 throughout) survives every scripted flight, turning collides at decision 3
+    assert paired["flights"] == 4 and paired["only_a"] == 4 and paired["only_b"] == 0 and paired["a_success_rate"] == 1.0
+    assert [f["seed"] for f in json.loads((tmp_path / "cmp" / "b.json").read_text())["flights"]] == [10, 11, 12, 13]
+    with pytest.raises(FileNotFoundError, match="no such head"):
+        compare.main([*argv[:2], "--a", "x/missing.pt", *argv[4:]])

@@ -23,6 +23,7 @@ COMMANDS = {
     "export": ("train.export", "export encoder, avoidance policy and planner to ONNX with cards and references"),
     "bench": ("train.bench", "time encoder, contrastive step and Q-updates on this machine"),
     "avoid-pipeline": ("train.avoid_pipeline.run", "every stage of the shipped avoidance pair from an empty folder (TOML config, resumable)"),
+    "avoid-compare": ("train.avoid_pipeline.compare", "fly two scan heads of a pipeline run (imitation, RL) on the same seeds, paired (McNemar)"),
     "eval-mission": ("train.eval_mission", "fly semi-known missions: planner only, avoidance only and the two fused, on the same missions"),
     "latency": ("train.latency", "flightd (arena, tract) vs onnxruntime vs PyTorch inference latency, one table, one run"),
 }
