@@ -472,3 +472,38 @@ def test_avoid_compare_flies_both_heads_on_the_same_seeds_and_pairs_them(monkeyp
     assert [f["seed"] for f in json.loads((tmp_path / "cmp" / "b.json").read_text())["flights"]] == [10, 11, 12, 13]
     with pytest.raises(FileNotFoundError, match="no such head"):
         compare.main([*argv[:2], "--a", "x/missing.pt", *argv[4:]])
+
+
+def test_a_run_reuses_another_runs_stages_only_where_the_keys_match(tmp_path):
+    calls: list[str] = []
+
+    def stage(name: str):
+        def fn(folder):
+            calls.append(name)
+            (folder / "out.txt").write_text(name)
+            return StageOutput({"out": "out.txt"})
+        return fn
+
+    def pipeline(out, a: int, b: int, reuse=None):
+        st = Stages(out, command=["test"], log=lambda m: None, reuse=reuse)
+        ra = st.run("a", _StageCfg(a), {}, stage("a"))
+        return ra, st.run("b", _StageCfg(b), {"a": ra}, stage("b"))
+
+    pipeline(tmp_path / "d3rqn", 1, 1)
+    ra, rb = pipeline(tmp_path / "dqn", 1, 2, reuse=tmp_path / "d3rqn")
+    assert calls == ["a", "b", "b"] and ra.skipped and not rb.skipped  # a linked, b (another config) run here
+    assert (tmp_path / "dqn" / "a").is_symlink() and (tmp_path / "dqn" / "a" / "out.txt").read_text() == "a"
+    pipeline(tmp_path / "dqn", 3, 2, reuse=tmp_path / "d3rqn")  # a changed: runs here, the other run's folder untouched
+    assert calls[-2:] == ["a", "b"] and not (tmp_path / "dqn" / "a").is_symlink()
+    assert json.loads((tmp_path / "d3rqn" / "a" / "stage.json").read_text())["config"]["n"] == 1
+
+
+def test_config_overrides_set_nested_keys_and_refuse_unknown_ones(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[imitation]\nalgo = \"d3rqn\"\n[rl]\ndecisions = 10\n")
+    cfg = tomlconfig.load(PipelineConfig, path, ["imitation.algo=dqn", "rl.decisions=20", "rl.lr=1e-4"])
+    assert cfg.imitation.algo == "dqn" and cfg.rl.decisions == 20 and cfg.rl.lr == 1e-4
+    with pytest.raises(tomlconfig.ConfigError, match="rl.decisionz"):
+        tomlconfig.load(PipelineConfig, path, ["rl.decisionz=5"])
+    with pytest.raises(tomlconfig.ConfigError, match="table.key=value"):
+        tomlconfig.load(PipelineConfig, path, ["rl"])

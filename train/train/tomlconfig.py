@@ -15,7 +15,7 @@ import json
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Sequence, TypeVar
 
 C = TypeVar("C")
 
@@ -75,8 +75,35 @@ def from_dict(cls: type[C], data: dict[str, Any], where: str = "") -> C:
     return cls(**kwargs)
 
 
-def load(cls: type[C], path: Path) -> C:
-    """Parse the TOML file ``path`` into ``cls``."""
+def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """``data`` with each ``"table.key=VALUE"`` of ``overrides`` set (VALUE read as a TOML value, else
+    as a bare string: ``imitation.algo=dqn``, ``rl.decisions=2000``); the result is checked like the
+    file, so a misspelt key is an error naming it."""
+    import tomllib
+
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        path = [k.strip() for k in key.split(".")]
+        if not sep or not all(path):
+            raise ConfigError(f"override {item!r}: write it as table.key=value (e.g. imitation.algo=dqn)")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        node = out
+        for k in path[:-1]:
+            child = node.get(k, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"override {item!r}: {k} is a value, not a table")
+            node[k] = child = dict(child)
+            node = child
+        node[path[-1]] = value
+    return out
+
+
+def load(cls: type[C], path: Path, overrides: Sequence[str] = ()) -> C:
+    """Parse the TOML file ``path`` into ``cls``, with ``overrides`` (see :func:`apply_overrides`) on top."""
     try:
         import tomllib
     except ModuleNotFoundError as exc:  # Python < 3.11
@@ -89,7 +116,7 @@ def load(cls: type[C], path: Path) -> C:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
     try:
-        return from_dict(cls, data)
+        return from_dict(cls, apply_overrides(data, overrides))
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
 

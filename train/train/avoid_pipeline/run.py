@@ -146,6 +146,11 @@ class PipelineArgs:
     """TOML file of the stages' configs (train/configs/avoid_full.toml, avoid_smoke.toml)"""
     out: Path
     """folder for every stage's outputs; the same folder again continues a cut-off run"""
+    set: str = ""
+    """comma-separated table.key=value overrides of the TOML file (e.g. imitation.algo=dqn for a Table 9 baseline)"""
+    reuse: Path | None = None
+    """a finished run's --out folder: its stages whose key equals this run's are linked here instead of run
+    (a baseline reuses the D3RQN run's dagger, trunk, images and encoder)"""
 
 
 def git_commit() -> dict[str, Any]:
@@ -177,14 +182,14 @@ def _head(algo: str, path: Path) -> scanlib.FrameD3rqn:
     return head.eval()
 
 
-def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None) -> dict[str, Any]:
+def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, reuse: Path | None = None) -> dict[str, Any]:
     """Run (or continue) the pipeline into ``out``; returns the final cards and the stage records."""
     from train import collect as collectlib
     from train import eval_avoid, export, networks, simenv, train_encoder
 
     out = Path(out)
     torch.set_num_threads(cfg.threads)
-    st = Stages(out, list(command) if command is not None else None)
+    st = Stages(out, list(command) if command is not None else None, reuse=reuse)
     t_start = time.perf_counter()
 
     def s_dagger(folder: Path) -> StageOutput:
@@ -372,11 +377,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = cfglib.parse(PipelineArgs, argv, prog="python -m train avoid-pipeline")
     try:
-        cfg = tomlconfig.load(PipelineConfig, args.config)
+        cfg = tomlconfig.load(PipelineConfig, args.config, [o for o in args.set.split(",") if o.strip()])
     except tomlconfig.ConfigError as exc:
         print(f"avoid-pipeline: {exc}", file=sys.stderr)
         return 2
-    got = run(cfg, args.out, ["python", "-m", "train", "avoid-pipeline", *argv])
+    if args.reuse is not None and not Path(args.reuse).is_dir():
+        print(f"avoid-pipeline: --reuse {args.reuse}: no such folder (give a finished run's --out)", file=sys.stderr)
+        return 2
+    got = run(cfg, args.out, ["python", "-m", "train", "avoid-pipeline", *argv], reuse=args.reuse)
     rec = got["record"]
     print(json.dumps({"models": str(Path(args.out) / "models"), "validation_success_rate": got["cards"]["avoid_policy"]["evaluation"]["validation"].get("success_rate"),
                       "stages": {k: {"wall_s": v["wall_s"], "skipped": v["skipped_this_run"]} for k, v in rec["stages"].items()}}))

@@ -68,7 +68,8 @@ class StageOutput:
 class Stages:
     """Runs stages into ``out``, skipping those whose ``stage.json`` carries the same key."""
 
-    def __init__(self, out: Path, command: list[str] | None = None, log: Callable[[str], None] | None = None) -> None:
+    def __init__(self, out: Path, command: list[str] | None = None, log: Callable[[str], None] | None = None, reuse: Path | None = None) -> None:
+        self.reuse = Path(reuse).resolve() if reuse is not None else None
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.command = list(sys.argv if command is None else command)
@@ -96,6 +97,21 @@ class Stages:
                 self.results[name] = res
                 return res
             self.log(f"[avoid-pipeline] {name}: config or inputs changed (key {record.get('key', '?')[:12]} -> {key[:12]}); running again")
+        if self.reuse is not None:
+            theirs = self.reuse / name / "stage.json"
+            if theirs.exists() and json.loads(theirs.read_text()).get("key") == key:
+                if folder.is_symlink():
+                    folder.unlink()
+                elif folder.exists():
+                    shutil.rmtree(folder)
+                folder.symlink_to(self.reuse / name, target_is_directory=True)
+                record = json.loads(theirs.read_text())
+                self.log(f"[avoid-pipeline] {name}: reused from {self.reuse / name} (same key {key[:12]})")
+                res = StageResult(name, folder, key, record, skipped=True)
+                self.results[name] = res
+                return res
+        if folder.is_symlink():
+            folder.unlink()  # a stage once reused from another run, now with another key: run here
         attempts = 1
         partial = json.loads(partial_path.read_text()) if partial_path.exists() and not record_path.exists() else {}
         if resumable and partial.get("key") == key:
