@@ -3,6 +3,9 @@
 #
 #   bash scripts/arm64.sh               # install (apt, idempotent), cross-build, emulated checks
 #   bash scripts/arm64.sh --build-only  # install + cross-build only
+#   bash scripts/arm64.sh --unit-tests  # install, then the inference kernels' unit tests
+#                                       # (gemm, direct_conv, winograd: NEON against the portable
+#                                       # loop and the f64 references) cross-built, run under qemu
 #
 # Route (Debian 12): rustup cannot fetch targets here, so Debian's `rustc-web` (a rustc with
 # the aarch64 target built in) and `libstd-rust-web-dev:arm64` (its aarch64 standard library)
@@ -18,7 +21,8 @@
 # another rustc than the x86 build's, so the two never invalidate each other).
 #
 # Checks (each prints one line, the script exits 1 if any fails):
-#   (a) `flightd verify-model` on every shipped model in onnx-models/, under qemu;
+#   (a) `flightd verify-model` on every shipped model in onnx-models/, under qemu, on tract and
+#       again with FLIGHTD_BACKEND=arena (the default backend, on its NEON kernels);
 #   (b) the same actions: both builds' Q-values lie within verify-model's max |diff| of the
 #       exporter's reference, and on every reference vector the best Q leads the second by more
 #       than the two diffs together, so both pick the reference's action; then a planner
@@ -85,7 +89,23 @@ cross_build() {
   [[ "$(od -An -tx2 -j18 -N2 "$ARM_BIN" | tr -d ' ')" == 00b7 ]] || { log "$ARM_BIN is not an aarch64 executable"; exit 1; }
 }
 
+unit_tests() {
+  log "cross-building the inference unit tests, running them under qemu (-cpu cortex-a76)"
+  RUSTC=/usr/bin/rustc \
+  CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc \
+  CC_aarch64_unknown_linux_gnu=aarch64-linux-gnu-gcc \
+  AR_aarch64_unknown_linux_gnu=aarch64-linux-gnu-ar \
+  CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="${QEMU[*]}" \
+    nice -n "$NICE" cargo test --release -j "$JOBS" -p firmware-runtime --lib \
+      --target "$TARGET" --target-dir "$TARGET_DIR" -- inference::
+}
+
 install_tools
+if [[ "${1:-}" == "--unit-tests" ]]; then
+  unit_tests
+  log "unit tests done in $(( $(date +%s) - start )) s"
+  exit 0
+fi
 cross_build
 log "installed and built in $(( $(date +%s) - start )) s"
 [[ "${1:-}" == "--build-only" ]] && exit 0
@@ -117,6 +137,12 @@ for model in onnx-models/*.onnx; do
     pass "(a) arm64 verify-model $model in $(( ($(date +%s%N) - t0) / 1000000 )) ms under qemu: $(tr '\n' ';' <"$CHECKS/$name.arm64.txt")"
   else
     fail "(a) arm64 verify-model $model: $(tail -3 "$CHECKS/$name.arm64.err" | tr '\n' ' ')"
+  fi
+  t0=$(date +%s%N)
+  if FLIGHTD_BACKEND=arena "${QEMU[@]}" "$ARM_BIN" verify-model "$model" >"$CHECKS/$name.arm64-arena.txt" 2>"$CHECKS/$name.arm64-arena.err"; then
+    pass "(a) arm64 verify-model $model with FLIGHTD_BACKEND=arena in $(( ($(date +%s%N) - t0) / 1000000 )) ms under qemu: $(tr '\n' ';' <"$CHECKS/$name.arm64-arena.txt")"
+  else
+    fail "(a) arm64 verify-model $model with FLIGHTD_BACKEND=arena: $(tail -3 "$CHECKS/$name.arm64-arena.err" | tr '\n' ' ')"
   fi
   "$X86_BIN" verify-model "$model" >"$CHECKS/$name.x86.txt" 2>"$CHECKS/$name.x86.err" || fail "(a) x86 verify-model $model: $(tail -3 "$CHECKS/$name.x86.err" | tr '\n' ' ')"
 done

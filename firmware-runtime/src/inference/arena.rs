@@ -1066,7 +1066,7 @@ impl ArenaModel {
             direct_convs: prepared.direct_convs,
         };
         m.warm_up()?;
-        tracing::debug!(path = %path.display(), arena_bytes = m.arena_bytes(), steps = m.plan.steps.len(), "arena plan");
+        tracing::debug!(path = %path.display(), arena_bytes = m.arena_bytes(), steps = m.plan.steps.len(), gemm_kernel = super::gemm::kernel_name(), direct_convs = m.direct_convs, "arena plan");
         Ok(m)
     }
 
@@ -1089,6 +1089,11 @@ impl ArenaModel {
     /// Convolutions on the direct/Winograd kernels.
     pub fn direct_convs(&self) -> usize {
         self.direct_convs
+    }
+
+    /// Input names, graph order (as tract names them).
+    pub fn input_names(&self) -> &[String] {
+        &self.input_names
     }
 
     /// Index of output `name` (graph order, as tract names them).

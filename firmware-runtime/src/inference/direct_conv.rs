@@ -11,7 +11,9 @@
 //! into a zero-padded buffer, then each step of the inner loop loads the weights of 16 output
 //! channels (two AVX2 vectors), broadcasts one input value for each of 6 consecutive output
 //! points and does 12 FMAs. Output-channel tiles are split across tract's executor
-//! (`multithread-mm`), one contiguous range per thread.
+//! (`multithread-mm`), one contiguous range per thread. On aarch64 the same tiles run on NEON
+//! (16 output channels as four 128-bit vectors, 24 FMLAs by element per step), selected at run
+//! time by [`cpu_supported`].
 //!
 //! Sums are accumulated in a different order than tract's matrix kernel (input-channel block,
 //! kernel row, kernel column, channel in block), so outputs differ from tract's by rounding
@@ -94,21 +96,26 @@ impl ConvGeometry {
 /// Why a convolution cannot run as [`DirectConv`].
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum Unsupported {
-    /// This CPU lacks AVX2 + FMA (or is not x86_64).
-    #[error("the direct convolution needs x86_64 with AVX2 and FMA")]
+    /// This CPU has no kernel: neither x86_64 with AVX2 + FMA nor aarch64 with NEON.
+    #[error("the direct convolution needs x86_64 with AVX2 and FMA, or aarch64 with NEON")]
     Cpu,
     /// The geometry or layout is outside what the kernel handles.
     #[error("unsupported convolution: {0}")]
     Shape(&'static str),
 }
 
-/// Whether this machine can run the kernel.
+/// Whether this machine can run the kernel (and [`WinogradConv`]'s): x86_64 with AVX2 + FMA,
+/// or aarch64 with NEON (the same tiles, each 8-lane vector as two 128-bit ones).
 pub fn cpu_supported() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
     }
-    #[cfg(not(target_arch = "x86_64"))]
+    #[cfg(target_arch = "aarch64")]
+    {
+        std::arch::is_aarch64_feature_detected!("neon")
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
     {
         false
     }
@@ -248,9 +255,11 @@ impl DirectConv {
     }
 
     /// # Safety
-    /// AVX2 + FMA present; `padded` as `pad_input` left it; `out` holds exactly `tiles`.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
+    /// AVX2 + FMA (x86_64) or NEON (aarch64) present; `padded` as `pad_input` left it; `out`
+    /// holds exactly `tiles`.
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2,fma"))]
+    #[cfg_attr(target_arch = "aarch64", target_feature(enable = "neon"))]
     unsafe fn run_tiles(&self, padded: &[f32], out: &mut [f32], tiles: std::ops::Range<usize>) {
         let g = &self.geo;
         let b = self.in_block();
@@ -309,9 +318,9 @@ impl DirectConv {
         });
     }
 
-    #[cfg(not(target_arch = "x86_64"))]
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
     unsafe fn run_tiles(&self, _: &[f32], _: &mut [f32], _: std::ops::Range<usize>) {
-        unreachable!("DirectConv::new refuses non-x86_64 targets")
+        unreachable!("DirectConv::new refuses targets other than x86_64 and aarch64")
     }
 
     /// Plain reference convolution (for tests), NCHW in and out: `[ic, h, w]` -> `[oc, ho, wo]`.
@@ -462,6 +471,86 @@ impl TileCtx {
     }
 }
 
+/// aarch64: one tile of `N` output points over one input-channel block, all kernel taps; the
+/// x86 tile's arithmetic with the 16 output channels of a point in four 128-bit accumulators
+/// (N = 6: 24 accumulators, 4 weight loads and 6 scalar loads per 24 FMLAs by element).
+#[cfg(target_arch = "aarch64")]
+impl TileCtx {
+    /// # Safety
+    /// NEON; points `x ..` of the tile within the row; `ot`, `cb` within the geometry.
+    #[inline]
+    #[target_feature(enable = "neon")]
+    unsafe fn tile_neon<const B: usize, const N: usize>(&self, ot: usize, cb: usize, y: usize, x: usize, kernel_rows: std::ops::Range<usize>) {
+        use std::arch::aarch64::{float32x4_t, vdupq_n_f32, vfmaq_n_f32, vld1q_f32, vst1q_f32};
+        unsafe {
+            let g = &self.geo;
+            let [kh, kw] = g.kernel;
+            let [sy, sx] = g.stride;
+            let px = sx * B;
+            let acc = self.acc.add(x * OC_TILE);
+            let mut s: [[float32x4_t; 4]; N] = [[vdupq_n_f32(0.0); 4]; N];
+            if cb != 0 {
+                for (k, s) in s.iter_mut().enumerate() {
+                    for (l, s) in s.iter_mut().enumerate() {
+                        *s = vld1q_f32(acc.add(k * OC_TILE + 4 * l));
+                    }
+                }
+            }
+            let taps = kh * kw * B;
+            let mut w = self.weights.add(((ot * g.in_channels / B + cb) * taps + kernel_rows.start * kw * B) * OC_TILE);
+            for i in kernel_rows {
+                let row = self.padded.add(((cb * self.rows + y * sy + i) * self.cols + x * sx) * B);
+                for j in 0..kw {
+                    let p = row.add(j * B);
+                    for ci in 0..B {
+                        let wv = [vld1q_f32(w), vld1q_f32(w.add(4)), vld1q_f32(w.add(8)), vld1q_f32(w.add(12))];
+                        for (k, s) in s.iter_mut().enumerate() {
+                            let v = *p.add(k * px + ci);
+                            for (s, wv) in s.iter_mut().zip(wv) {
+                                *s = vfmaq_n_f32(*s, wv, v);
+                            }
+                        }
+                        w = w.add(OC_TILE);
+                    }
+                }
+            }
+            for (k, s) in s.iter().enumerate() {
+                for (l, s) in s.iter().enumerate() {
+                    vst1q_f32(acc.add(k * OC_TILE + 4 * l), *s);
+                }
+            }
+        }
+    }
+
+    /// `n` (1..=6) points from `x` of row `y`, output-channel tile `ot`, input block `cb`,
+    /// kernel rows `rows`.
+    ///
+    /// # Safety
+    /// As [`TileCtx::tile_neon`].
+    #[target_feature(enable = "neon")]
+    unsafe fn tile(&self, n: usize, ot: usize, cb: usize, y: usize, x: usize, rows: std::ops::Range<usize>) {
+        macro_rules! by_width {
+            ($b:literal) => {
+                match n {
+                    6 => self.tile_neon::<$b, 6>(ot, cb, y, x, rows),
+                    5 => self.tile_neon::<$b, 5>(ot, cb, y, x, rows),
+                    4 => self.tile_neon::<$b, 4>(ot, cb, y, x, rows),
+                    3 => self.tile_neon::<$b, 3>(ot, cb, y, x, rows),
+                    2 => self.tile_neon::<$b, 2>(ot, cb, y, x, rows),
+                    _ => self.tile_neon::<$b, 1>(ot, cb, y, x, rows),
+                }
+            };
+        }
+        unsafe {
+            match self.block {
+                8 => by_width!(8),
+                3 => by_width!(3),
+                _ => by_width!(1),
+            }
+        }
+    }
+}
+
 /// Writes a finished row of sums: bias, ReLU, output layout.
 struct RowOut<'a> {
     bias: &'a [f32],
@@ -498,6 +587,43 @@ impl RowOut<'_> {
                     } else {
                         let mut lanes = [0f32; BLOCK];
                         _mm256_storeu_ps(lanes.as_mut_ptr(), v);
+                        for (l, v) in lanes.iter().enumerate() {
+                            *self.out.add((local * OC_TILE + half * BLOCK + l) * ho * wo + y * wo + x) = *v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    /// # Safety
+    /// NEON; as the x86_64 `row`. ReLU is `FMAXNM` with 0 (0 for a NaN sum, as `_mm256_max_ps`
+    /// with the zero second).
+    #[cfg(target_arch = "aarch64")]
+    #[target_feature(enable = "neon")]
+    unsafe fn row(&self, acc: *const f32, ot: usize, y: usize) {
+        use std::arch::aarch64::{vaddq_f32, vdupq_n_f32, vld1q_f32, vmaxnmq_f32, vst1q_f32};
+        let [ho, wo] = self.geo.output_hw;
+        let local = ot - self.first_tile;
+        unsafe {
+            let zero = vdupq_n_f32(0.0);
+            for half in 0..2 {
+                let b = self.bias.as_ptr().add(ot * OC_TILE + half * BLOCK);
+                let bias = [vld1q_f32(b), vld1q_f32(b.add(4))];
+                for x in 0..wo {
+                    let a = acc.add(x * OC_TILE + half * BLOCK);
+                    let mut v = [vaddq_f32(vld1q_f32(a), bias[0]), vaddq_f32(vld1q_f32(a.add(4)), bias[1])];
+                    if self.relu {
+                        v = [vmaxnmq_f32(v[0], zero), vmaxnmq_f32(v[1], zero)];
+                    }
+                    if self.blocked {
+                        // [oc / 8][ho][wo][8], from this thread's first tile.
+                        let d = self.out.add((((local * 2 + half) * ho + y) * wo + x) * BLOCK);
+                        vst1q_f32(d, v[0]);
+                        vst1q_f32(d.add(4), v[1]);
+                    } else {
+                        let mut lanes = [0f32; BLOCK];
+                        vst1q_f32(lanes.as_mut_ptr(), v[0]);
+                        vst1q_f32(lanes.as_mut_ptr().add(4), v[1]);
                         for (l, v) in lanes.iter().enumerate() {
                             *self.out.add((local * OC_TILE + half * BLOCK + l) * ho * wo + y * wo + x) = *v;
                         }

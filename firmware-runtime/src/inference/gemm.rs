@@ -8,10 +8,14 @@
 //! panels hold the halves and the kernel widens them with F16C: the same products, half the
 //! memory traffic (the LSTM's recurrent matrix is 16 MiB in f32 and streams once per step).
 //!
-//! Kernels (picked at run time): AVX2 + FMA (+ F16C for half panels) on x86_64, a tile of up
-//! to 6 rows x 16 columns (12 accumulators, 2 weight loads + 6 broadcasts per 12 FMAs); one
-//! row is a matrix-vector product, unrolled 4 deep in k (8 independent accumulators). Elsewhere
-//! a portable loop (same packing).
+//! Kernels (picked at run time, [`kernel_name`]): AVX2 + FMA (+ F16C for half panels) on
+//! x86_64, a tile of up to 6 rows x 16 columns (12 accumulators, 2 weight loads + 6 broadcasts
+//! per 12 FMAs); one row is a matrix-vector product, unrolled 4 deep in k (8 independent
+//! accumulators). On aarch64 with NEON (`is_aarch64_feature_detected!("neon")`) the same tile
+//! shapes in 128-bit registers: up to 6 rows x 16 columns (24 accumulators, 4 weight loads + 6
+//! scalar loads per 24 FMLAs by element), one row unrolled 4 deep in k (16 accumulators); f32
+//! panels only (no halves off x86). Elsewhere a portable loop (same packing), also the
+//! reference the NEON kernel is tested against.
 
 /// Columns per panel.
 pub const PANEL: usize = 16;
@@ -121,7 +125,39 @@ fn f16c() -> bool {
 
 /// Whether the AVX2 + FMA kernels run here.
 pub fn avx2_fma() -> bool {
-    super::direct_conv::cpu_supported()
+    #[cfg(target_arch = "x86_64")]
+    {
+        super::direct_conv::cpu_supported()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Whether the NEON kernel runs here (aarch64 with Advanced SIMD, which every ARMv8-A Linux
+/// core has; checked at run time all the same).
+pub fn neon() -> bool {
+    #[cfg(target_arch = "aarch64")]
+    {
+        std::arch::is_aarch64_feature_detected!("neon")
+    }
+    #[cfg(not(target_arch = "aarch64"))]
+    {
+        false
+    }
+}
+
+/// The kernel [`PackedB::run`] takes on this machine: `"avx2+fma+f16c"`, `"neon"` or
+/// `"portable"`.
+pub fn kernel_name() -> &'static str {
+    if avx2_fma() && f16c() {
+        "avx2+fma+f16c"
+    } else if neon() {
+        "neon"
+    } else {
+        "portable"
+    }
 }
 
 impl PackedB {
@@ -181,6 +217,12 @@ impl PackedB {
                     x86::run::<false>(self, self.f32s.as_ptr().cast(), m, a, a_strides, c, c_strides, epi);
                 }
             }
+            return;
+        }
+        #[cfg(target_arch = "aarch64")]
+        if neon() {
+            // SAFETY: NEON checked; f32 panels (halves are only packed with F16C, on x86).
+            unsafe { neon::run(self, self.f32s.as_ptr(), m, a, a_strides, c, c_strides, epi) };
             return;
         }
         // SAFETY: forwarded.
@@ -354,6 +396,138 @@ mod x86 {
     }
 }
 
+#[cfg(target_arch = "aarch64")]
+mod neon {
+    use std::arch::aarch64::*;
+
+    use super::{Epilogue, PackedB, Strides, PANEL, ROWS};
+
+    /// Four 4-lane vectors: the 16 columns of one panel row.
+    type Row = [float32x4_t; 4];
+
+    #[inline]
+    #[target_feature(enable = "neon")]
+    unsafe fn load(w: *const f32, at: usize) -> Row {
+        unsafe { [vld1q_f32(w.add(at)), vld1q_f32(w.add(at + 4)), vld1q_f32(w.add(at + 8)), vld1q_f32(w.add(at + 12))] }
+    }
+
+    /// # Safety
+    /// NEON; `w` the f32 panels of `b`; as [`PackedB::run`].
+    #[target_feature(enable = "neon")]
+    pub(super) unsafe fn run(b: &PackedB, w: *const f32, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
+        unsafe {
+            for p in 0..b.n.div_ceil(PANEL) {
+                let panel = p * b.k * PANEL;
+                let mut i = 0;
+                while i < m {
+                    let rows = (m - i).min(ROWS);
+                    let acc = match rows {
+                        1 => {
+                            let mut t = [[vdupq_n_f32(0.0); 4]; ROWS];
+                            t[0] = row1(w, panel, b.k, a.add(i * a_st.row), a_st.col);
+                            t
+                        }
+                        2 => tile::<2>(w, panel, b.k, a.add(i * a_st.row), a_st),
+                        3 => tile::<3>(w, panel, b.k, a.add(i * a_st.row), a_st),
+                        4 => tile::<4>(w, panel, b.k, a.add(i * a_st.row), a_st),
+                        5 => tile::<5>(w, panel, b.k, a.add(i * a_st.row), a_st),
+                        _ => tile::<6>(w, panel, b.k, a.add(i * a_st.row), a_st),
+                    };
+                    store(b.n, p, &acc[..rows], i, c, c_st, epi);
+                    i += rows;
+                }
+            }
+        }
+    }
+
+    /// One row: 16 columns, k unrolled by 4 into 16 accumulators.
+    #[inline]
+    #[target_feature(enable = "neon")]
+    unsafe fn row1(w: *const f32, panel: usize, k: usize, a: *const f32, a_col: usize) -> Row {
+        unsafe {
+            let mut s = [[vdupq_n_f32(0.0); 4]; 4];
+            let mut kk = 0;
+            while kk + 4 <= k {
+                for (u, su) in s.iter_mut().enumerate() {
+                    let x = *a.add((kk + u) * a_col);
+                    let wv = load(w, panel + (kk + u) * PANEL);
+                    for (acc, wv) in su.iter_mut().zip(wv) {
+                        *acc = vfmaq_n_f32(*acc, wv, x);
+                    }
+                }
+                kk += 4;
+            }
+            while kk < k {
+                let x = *a.add(kk * a_col);
+                let wv = load(w, panel + kk * PANEL);
+                for (acc, wv) in s[0].iter_mut().zip(wv) {
+                    *acc = vfmaq_n_f32(*acc, wv, x);
+                }
+                kk += 1;
+            }
+            std::array::from_fn(|l| vaddq_f32(vaddq_f32(s[0][l], s[1][l]), vaddq_f32(s[2][l], s[3][l])))
+        }
+    }
+
+    /// R rows x 16 columns: 4 weight loads and R scalar loads per 4R FMLAs.
+    #[inline]
+    #[target_feature(enable = "neon")]
+    unsafe fn tile<const R: usize>(w: *const f32, panel: usize, k: usize, a: *const f32, a_st: Strides) -> [Row; ROWS] {
+        unsafe {
+            let mut s = [[vdupq_n_f32(0.0); 4]; ROWS];
+            for kk in 0..k {
+                let wv = load(w, panel + kk * PANEL);
+                for (r, s) in s.iter_mut().enumerate().take(R) {
+                    let x = *a.add(r * a_st.row + kk * a_st.col);
+                    for (acc, wv) in s.iter_mut().zip(wv) {
+                        *acc = vfmaq_n_f32(*acc, wv, x);
+                    }
+                }
+            }
+            s
+        }
+    }
+
+    /// Bias, ReLU (`max(x, 0)` with `FMAXNM`: 0 for a NaN sum, as the portable `f32::max`)
+    /// and the store of the panel's `cols` columns.
+    #[inline]
+    #[target_feature(enable = "neon")]
+    unsafe fn store(n: usize, p: usize, acc: &[Row], i0: usize, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
+        unsafe {
+            let j0 = p * PANEL;
+            let cols = (n - j0).min(PANEL);
+            let mut bias = [0f32; PANEL];
+            if let Some(b) = epi.bias {
+                bias[..cols].copy_from_slice(&b[j0..j0 + cols]);
+            }
+            let bv = load(bias.as_ptr(), 0);
+            let zero = vdupq_n_f32(0.0);
+            for (r, s) in acc.iter().enumerate() {
+                let mut v: Row = std::array::from_fn(|l| vaddq_f32(s[l], bv[l]));
+                if epi.relu {
+                    for v in &mut v {
+                        *v = vmaxnmq_f32(*v, zero);
+                    }
+                }
+                let dst = c.add((i0 + r) * c_st.row + j0 * c_st.col);
+                if c_st.col == 1 && cols == PANEL {
+                    for (l, v) in v.iter().enumerate() {
+                        vst1q_f32(dst.add(4 * l), *v);
+                    }
+                } else {
+                    let mut lanes = [0f32; PANEL];
+                    for (l, v) in v.iter().enumerate() {
+                        vst1q_f32(lanes.as_mut_ptr().add(4 * l), *v);
+                    }
+                    for (l, v) in lanes.iter().take(cols).enumerate() {
+                        *dst.add(l * c_st.col) = *v;
+                    }
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -365,6 +539,62 @@ mod tests {
         }
         assert_eq!(half_exact(0.1), None);
         assert_eq!(half_exact(1.0 + 1.0 / 4096.0), None);
+    }
+
+    /// The kernel [`PackedB::run`] picks (NEON on aarch64) against the portable loop, on
+    /// pseudo-random sizes (every row count of the tile, k with and without a 4-deep
+    /// remainder, n with partial panels), row-major and strided A and C (as the arena's im2col
+    /// convolution writes NCHW), with and without bias and ReLU. The sums differ by rounding
+    /// only (fused multiply-adds, another order in the one-row kernel): within 1e-5 relative
+    /// to the sum of |a b| terms. On aarch64 the test also checks the NEON kernel was the one
+    /// taken.
+    #[test]
+    fn picked_kernel_matches_portable_on_random_sizes() {
+        #[cfg(target_arch = "aarch64")]
+        assert_eq!(kernel_name(), "neon");
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for case in 0..40 {
+            let m = 1 + (next() % 20) as usize;
+            let k = 1 + (next() % 300) as usize;
+            let n = 1 + (next() % 70) as usize;
+            let unit = |x: u64| ((x >> 11) as f32 / (1u64 << 53) as f32) * 2.0 - 1.0;
+            let a: Vec<f32> = (0..m * k).map(|_| unit(next())).collect();
+            let b: Vec<f32> = (0..k * n).map(|_| unit(next())).collect();
+            let bias: Vec<f32> = (0..n).map(|_| unit(next())).collect();
+            // Odd cases: A column-major (a_st.col = m), C column-major (c_st.col = m).
+            let strided = case % 2 == 1;
+            let a_st = if strided { Strides { row: 1, col: m } } else { Strides { row: k, col: 1 } };
+            let c_st = if strided { Strides { row: 1, col: m } } else { Strides { row: n, col: 1 } };
+            let a_at = |i: usize, kk: usize| a[i * a_st.row + kk * a_st.col];
+            let packed = PackedB::pack(&b, k, n, Strides { row: n, col: 1 });
+            assert!(!packed.is_half() || avx2_fma());
+            for (with_bias, relu) in [(false, false), (true, false), (true, true)] {
+                let epi = Epilogue { bias: with_bias.then_some(bias.as_slice()), relu };
+                let mut got = vec![f32::NAN; m * n];
+                let mut want = vec![f32::NAN; m * n];
+                unsafe {
+                    packed.run(m, a.as_ptr(), a_st, got.as_mut_ptr(), c_st, epi);
+                    packed.run_portable(m, a.as_ptr(), a_st, want.as_mut_ptr(), c_st, epi);
+                }
+                for i in 0..m {
+                    for j in 0..n {
+                        let at = i * c_st.row + j * c_st.col;
+                        let mass: f32 = (0..k).map(|kk| (a_at(i, kk) * b[kk * n + j]).abs()).sum::<f32>() + if with_bias { bias[j].abs() } else { 0.0 };
+                        let (g, w) = (got[at], want[at]);
+                        assert!(g.is_finite() && (g - w).abs() <= 1e-5 * (1.0 + mass), "case {case} m{m} k{k} n{n} strided {strided} bias {with_bias} relu {relu} ({i},{j}): {g} vs portable {w}");
+                        if relu {
+                            assert!(g >= 0.0);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Every row count of the tile (1..=6 and a remainder), odd k and n, against f64.

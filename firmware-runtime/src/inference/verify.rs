@@ -1,12 +1,15 @@
-//! `flightd verify-model`: run a model's reference inputs through tract and compare with the
-//! exporter's reference outputs (max abs diff <= [`TOLERANCE`]).
+//! `flightd verify-model`: run a model's reference inputs through tract (or, with
+//! `FLIGHTD_BACKEND=arena`, the arena backend) and compare with the exporter's reference
+//! outputs (max abs diff <= [`TOLERANCE`]).
 
 use std::path::{Path, PathBuf};
 
+use super::arena::ArenaModel;
 use super::backend::ModelError;
 use super::card::{self, ModelKind};
 use super::npy;
 use super::tract::TractModel;
+use crate::config::BackendKind;
 
 /// Largest allowed absolute difference between tract and the exporter's reference outputs.
 pub const TOLERANCE: f32 = 1e-4;
@@ -29,13 +32,36 @@ pub struct VerifyReport {
     pub model: PathBuf,
     /// Its kind (from the card).
     pub kind: ModelKind,
+    /// The backend that ran the reference inputs.
+    pub backend: BackendKind,
     /// Every compared output, all within [`TOLERANCE`].
     pub outputs: Vec<OutputCheck>,
 }
 
-/// Verify `model` (a `.onnx` with `<name>.card.json` and `<name>.ref/` beside it). The card is
-/// also checked against the runtime (encoder and avoidance policy).
+/// Verify `model` (a `.onnx` with `<name>.card.json` and `<name>.ref/` beside it) on tract, or
+/// on the backend `$FLIGHTD_BACKEND` names when it is set (`arena` | `tract`; another value is
+/// an error). The card is also checked against the runtime (encoder and avoidance policy).
 pub fn verify_model(model: &Path) -> Result<VerifyReport, ModelError> {
+    let backend = match std::env::var_os("FLIGHTD_BACKEND") {
+        None => BackendKind::Tract,
+        Some(_) => BackendKind::effective(BackendKind::Tract).map_err(|e| ModelError::Run { path: model.to_path_buf(), detail: e.to_string() })?,
+    };
+    verify_model_on(model, backend)
+}
+
+/// The graph inputs in `names` order, from the reference arrays.
+fn ordered<'a>(names: &[String], inputs: &'a [(&str, npy::NpyArray)], ref_dir: &Path) -> Result<Vec<&'a [f32]>, ModelError> {
+    names
+        .iter()
+        .map(|name| match inputs.iter().find(|(n, _)| n == name) {
+            Some((_, array)) => Ok(array.data.as_slice()),
+            None => Err(ModelError::Reference { path: ref_dir.to_path_buf(), detail: format!("no reference for graph input `{name}`") }),
+        })
+        .collect()
+}
+
+/// [`verify_model`] on `backend`.
+pub fn verify_model_on(model: &Path, backend: BackendKind) -> Result<VerifyReport, ModelError> {
     let card = card::load(model)?;
     match card.kind {
         ModelKind::Encoder => {
@@ -59,23 +85,27 @@ pub fn verify_model(model: &Path) -> Result<VerifyReport, ModelError> {
     }
     let input_shapes: Vec<(&str, Vec<usize>)> = inputs.iter().map(|(n, a)| (*n, a.shape.clone())).collect();
     let output_shapes: Vec<(&str, Vec<usize>)> = card.outputs.iter().map(|s| (s.name.as_str(), s.shape.clone())).collect();
-    let mut tract = TractModel::load(model, &input_shapes, &output_shapes)?;
-    let mut ordered: Vec<&[f32]> = Vec::new();
-    for name in tract.input_names() {
-        let Some((_, array)) = inputs.iter().find(|(n, _)| n == name) else {
-            return Err(ModelError::Reference { path: ref_dir.clone(), detail: format!("no reference for graph input `{name}`") });
-        };
-        ordered.push(&array.data);
-    }
-    let outputs = tract.run(&ordered)?;
+    let (outputs, index): (Vec<Vec<f32>>, Vec<Option<usize>>) = match backend {
+        BackendKind::Tract => {
+            let mut m = TractModel::load(model, &input_shapes, &output_shapes)?;
+            let outputs = m.run(&ordered(m.input_names(), &inputs, &ref_dir)?)?;
+            (outputs, card.outputs.iter().map(|s| m.output_index(&s.name)).collect())
+        }
+        BackendKind::Arena => {
+            let mut m = ArenaModel::load(model, &input_shapes, &output_shapes)?;
+            let names = m.input_names().to_vec();
+            let outputs = m.run(&ordered(&names, &inputs, &ref_dir)?)?;
+            (outputs, card.outputs.iter().map(|s| m.output_index(&s.name)).collect())
+        }
+    };
     let mut checks = Vec::new();
-    for spec in &card.outputs {
+    for (spec, ix) in card.outputs.iter().zip(index) {
         let file = ref_dir.join(format!("output_{}.npy", spec.name));
         if !file.exists() {
             continue;
         }
         let want = npy::read(&file)?;
-        let Some(ix) = tract.output_index(&spec.name) else { continue };
+        let Some(ix) = ix else { continue };
         let got = &outputs[ix];
         if got.len() != want.data.len() {
             return Err(ModelError::Shape { path: model.to_path_buf(), role: "output", name: spec.name.clone(), got: vec![got.len()], want: want.shape });
@@ -89,5 +119,5 @@ pub fn verify_model(model: &Path) -> Result<VerifyReport, ModelError> {
     if checks.is_empty() {
         return Err(ModelError::Reference { path: ref_dir, detail: "no output_<name>.npy for any card output".into() });
     }
-    Ok(VerifyReport { model: model.to_path_buf(), kind: card.kind, outputs: checks })
+    Ok(VerifyReport { model: model.to_path_buf(), kind: card.kind, backend, outputs: checks })
 }

@@ -6,7 +6,9 @@
 //! instead of 4 r² (r = 7: 64 instead of 196, 3.1x fewer; r = 5: 2.8x; r = 3: 2.25x). The
 //! element-wise products over channels are n² independent matrix products
 //! `M[ξ] = U[ξ] · V[ξ]` (output x input channels times input channels x tiles), run by the
-//! same 16-channel x 6-point FMA kernel shape as the direct convolution. Tiles are processed in
+//! same 16-channel x 6-point FMA kernel shape as the direct convolution (AVX2 + FMA on x86_64;
+//! on aarch64 NEON, each 8-channel vector as two 128-bit ones, selected at run time by
+//! [`super::direct_conv::cpu_supported`]). Tiles are processed in
 //! chunks whose transformed inputs and products fit in L2/L3; chunks are split across tract's
 //! executor.
 //!
@@ -278,9 +280,11 @@ impl WinogradConv {
     /// Transform, multiply and transform back the tiles `tiles`.
     ///
     /// # Safety
-    /// AVX2 + FMA; `padded` as `pad_input` left it; no other thread writes these tiles' outputs.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
+    /// AVX2 + FMA (x86_64) or NEON (aarch64); `padded` as `pad_input` left it; no other thread
+    /// writes these tiles' outputs.
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2,fma"))]
+    #[cfg_attr(target_arch = "aarch64", target_feature(enable = "neon"))]
     unsafe fn run_chunk(&self, padded: &[f32], out: &SharedOut, tiles: std::ops::Range<usize>, scratch: &mut Scratch) {
         let g = &self.geo;
         let n = self.n;
@@ -346,9 +350,56 @@ impl WinogradConv {
         }
     }
 
-    #[cfg(not(target_arch = "x86_64"))]
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
     unsafe fn run_chunk(&self, _: &[f32], _: &SharedOut, _: std::ops::Range<usize>, _: &mut Scratch) {
-        unreachable!("WinogradConv::new refuses non-x86_64 targets")
+        unreachable!("WinogradConv::new refuses targets other than x86_64 and aarch64")
+    }
+
+    /// Bias, ReLU (`FMAXNM` with 0: 0 for a NaN sum, as x86's `_mm256_max_ps` with the zero
+    /// second) and the outputs of one 2x2 block that exist.
+    ///
+    /// # Safety
+    /// NEON; the block's outputs belong to the calling chunk.
+    #[cfg(target_arch = "aarch64")]
+    #[target_feature(enable = "neon")]
+    unsafe fn store(&self, out: &SharedOut, y: &[[V8; M]; M], ob: usize, at: [usize; 2], [ho, wo]: [usize; 2]) {
+        use std::arch::aarch64::{vaddq_f32, vdupq_n_f32, vld1q_f32, vmaxnmq_f32, vst1q_f32};
+        unsafe {
+            let bp = self.bias.as_ptr().add(ob * BLOCK);
+            let bias = [vld1q_f32(bp), vld1q_f32(bp.add(4))];
+            let zero = vdupq_n_f32(0.0);
+            for (a, row) in y.iter().enumerate() {
+                let oy = at[0] + a;
+                if oy >= ho {
+                    continue;
+                }
+                for (b, v) in row.iter().enumerate() {
+                    let ox = at[1] + b;
+                    if ox >= wo {
+                        continue;
+                    }
+                    let mut s = [vaddq_f32(v[0], bias[0]), vaddq_f32(v[1], bias[1])];
+                    if self.relu {
+                        s = [vmaxnmq_f32(s[0], zero), vmaxnmq_f32(s[1], zero)];
+                    }
+                    match self.output {
+                        Layout::Blocked => {
+                            let d = out.0.add(((ob * ho + oy) * wo + ox) * BLOCK);
+                            vst1q_f32(d, s[0]);
+                            vst1q_f32(d.add(4), s[1]);
+                        }
+                        Layout::Nchw => {
+                            let mut lanes = [0f32; BLOCK];
+                            vst1q_f32(lanes.as_mut_ptr(), s[0]);
+                            vst1q_f32(lanes.as_mut_ptr().add(4), s[1]);
+                            for (l, v) in lanes.iter().enumerate() {
+                                *out.0.add((ob * BLOCK + l) * ho * wo + oy * wo + ox) = *v;
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Bias, ReLU and the outputs of one 2x2 block that exist.
@@ -589,6 +640,167 @@ unsafe fn gemm(k: usize, u: *const f32, v: *const f32, v_cb: usize, m: *mut f32,
             3 => gemm3(u, v, v_cb, m, cbs),
             2 => gemm2(u, v, v_cb, m, cbs),
             _ => gemm1(u, v, v_cb, m, cbs),
+        }
+    }
+}
+
+/// aarch64: eight channels (one x86 AVX2 vector of the blocked layout) as two NEON vectors.
+#[cfg(target_arch = "aarch64")]
+type V8 = [std::arch::aarch64::float32x4_t; 2];
+
+/// aarch64: `out[i] = sum_k c[i][k] x[k]` over [`V8`]s, skipping zero entries of the constant
+/// `c` (1 and -1 as adds and subtracts; the others as fused multiply-adds, as on x86).
+#[cfg(target_arch = "aarch64")]
+macro_rules! combine {
+    ($c:expr, $x:expr, $rows:expr, $cols:expr) => {{
+        use std::arch::aarch64::{vaddq_f32, vdupq_n_f32, vfmaq_n_f32, vsubq_f32};
+        let x = $x;
+        let mut out = [[vdupq_n_f32(0.0); 2]; $rows];
+        for i in 0..$rows {
+            let mut acc = [vdupq_n_f32(0.0); 2];
+            for k in 0..$cols {
+                let c: f32 = $c[i][k];
+                for h in 0..2 {
+                    if c == 1.0 {
+                        acc[h] = vaddq_f32(acc[h], x[k][h]);
+                    } else if c == -1.0 {
+                        acc[h] = vsubq_f32(acc[h], x[k][h]);
+                    } else if c != 0.0 {
+                        acc[h] = vfmaq_n_f32(acc[h], x[k][h], c);
+                    }
+                }
+            }
+            out[i] = acc;
+        }
+        out
+    }};
+}
+
+/// aarch64: the input and output transforms for one tile size (as the x86 ones).
+#[cfg(target_arch = "aarch64")]
+macro_rules! tile_transforms {
+    ($input:ident, $output:ident, $n:literal, $bt:ident, $at:ident) => {
+        /// `V[ξ] = Bᵀ d B` for one tile, 8 channels per [`V8`]. `src` is the tile's top-left
+        /// in the padded input (`row` floats per row, 8 per point), `dst` the tile's slot of
+        /// V[0] (`xi_stride` floats between consecutive ξ).
+        ///
+        /// # Safety
+        /// NEON; `src` has N rows of N points, `dst` N² slots.
+        #[target_feature(enable = "neon")]
+        unsafe fn $input(src: *const f32, row: usize, dst: *mut f32, xi_stride: usize) {
+            use std::arch::aarch64::{vdupq_n_f32, vld1q_f32, vst1q_f32};
+            unsafe {
+                // e[k] = row k of d times B: e[k][l] = sum_j Bᵀ[l][j] d[k][j].
+                let mut e = [[[vdupq_n_f32(0.0); 2]; $n]; $n];
+                for (k, ek) in e.iter_mut().enumerate() {
+                    let d: [V8; $n] = std::array::from_fn(|j| {
+                        let p = src.add(k * row + j * BLOCK);
+                        [vld1q_f32(p), vld1q_f32(p.add(4))]
+                    });
+                    *ek = combine!($bt, d, $n, $n);
+                }
+                // V[i][l] = sum_k Bᵀ[i][k] e[k][l].
+                for l in 0..$n {
+                    let col: [V8; $n] = std::array::from_fn(|k| e[k][l]);
+                    let v = combine!($bt, col, $n, $n);
+                    for (i, v) in v.iter().enumerate() {
+                        let p = dst.add((i * $n + l) * xi_stride);
+                        vst1q_f32(p, v[0]);
+                        vst1q_f32(p.add(4), v[1]);
+                    }
+                }
+            }
+        }
+
+        /// `Y = Aᵀ M A` for one tile and 8 output channels: `src` points at M[0] of the tile
+        /// (`xi_stride` floats between consecutive ξ).
+        ///
+        /// # Safety
+        /// NEON; `src` has N² slots.
+        #[target_feature(enable = "neon")]
+        unsafe fn $output(src: *const f32, xi_stride: usize) -> [[V8; M]; M] {
+            use std::arch::aarch64::{vdupq_n_f32, vld1q_f32};
+            unsafe {
+                // r[i] = row i of M times A: r[i][b] = sum_j Aᵀ[b][j] M[i][j].
+                let mut r = [[[vdupq_n_f32(0.0); 2]; M]; $n];
+                for (i, ri) in r.iter_mut().enumerate() {
+                    let m: [V8; $n] = std::array::from_fn(|j| {
+                        let p = src.add((i * $n + j) * xi_stride);
+                        [vld1q_f32(p), vld1q_f32(p.add(4))]
+                    });
+                    *ri = combine!($at, m, M, $n);
+                }
+                // Y[a][b] = sum_i Aᵀ[a][i] r[i][b].
+                let mut y = [[[vdupq_n_f32(0.0); 2]; M]; M];
+                for b in 0..M {
+                    let col: [V8; $n] = std::array::from_fn(|i| r[i][b]);
+                    let v = combine!($at, col, M, $n);
+                    for a in 0..M {
+                        y[a][b] = v[a];
+                    }
+                }
+                y
+            }
+        }
+    };
+}
+
+#[cfg(target_arch = "aarch64")]
+tile_transforms!(input_tile4, output_tile4, 4, BT4, AT4);
+#[cfg(target_arch = "aarch64")]
+tile_transforms!(input_tile6, output_tile6, 6, BT6, AT6);
+#[cfg(target_arch = "aarch64")]
+tile_transforms!(input_tile8, output_tile8, 8, BT8, AT8);
+
+/// aarch64: one GEMM tile, 16 output channels (four vectors) x `K` tiles, over all input
+/// channels: 4 weight loads and K scalar loads per 4K FMLAs by element.
+///
+/// # Safety
+/// NEON; `u` is `[ic][16]`, `v` `[ic/8][..][8]` with `v_cb` floats per block, `m` has room for
+/// the tile's `[K][16]` sums.
+#[cfg(target_arch = "aarch64")]
+#[inline]
+#[target_feature(enable = "neon")]
+unsafe fn gemm_k<const K: usize>(mut u: *const f32, v: *const f32, v_cb: usize, m: *mut f32, cbs: usize) {
+    use std::arch::aarch64::{float32x4_t, vdupq_n_f32, vfmaq_n_f32, vld1q_f32, vst1q_f32};
+    unsafe {
+        let mut s: [[float32x4_t; 4]; K] = [[vdupq_n_f32(0.0); 4]; K];
+        for cb in 0..cbs {
+            let p = v.add(cb * v_cb);
+            for ci in 0..BLOCK {
+                let w = [vld1q_f32(u), vld1q_f32(u.add(4)), vld1q_f32(u.add(8)), vld1q_f32(u.add(12))];
+                for (t, s) in s.iter_mut().enumerate() {
+                    let x = *p.add(t * BLOCK + ci);
+                    for (s, w) in s.iter_mut().zip(w) {
+                        *s = vfmaq_n_f32(*s, w, x);
+                    }
+                }
+                u = u.add(OC_TILE);
+            }
+        }
+        for (t, s) in s.iter().enumerate() {
+            for (l, s) in s.iter().enumerate() {
+                vst1q_f32(m.add(t * OC_TILE + 4 * l), *s);
+            }
+        }
+    }
+}
+
+/// `k` (1..=6) tiles of one GEMM.
+///
+/// # Safety
+/// As [`gemm_k`].
+#[cfg(target_arch = "aarch64")]
+#[target_feature(enable = "neon")]
+unsafe fn gemm(k: usize, u: *const f32, v: *const f32, v_cb: usize, m: *mut f32, cbs: usize) {
+    unsafe {
+        match k {
+            6 => gemm_k::<6>(u, v, v_cb, m, cbs),
+            5 => gemm_k::<5>(u, v, v_cb, m, cbs),
+            4 => gemm_k::<4>(u, v, v_cb, m, cbs),
+            3 => gemm_k::<3>(u, v, v_cb, m, cbs),
+            2 => gemm_k::<2>(u, v, v_cb, m, cbs),
+            _ => gemm_k::<1>(u, v, v_cb, m, cbs),
         }
     }
 }
