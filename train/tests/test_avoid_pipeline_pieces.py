@@ -507,3 +507,35 @@ def test_config_overrides_set_nested_keys_and_refuse_unknown_ones(tmp_path):
         tomlconfig.load(PipelineConfig, path, ["rl.decisionz=5"])
     with pytest.raises(tomlconfig.ConfigError, match="table.key=value"):
         tomlconfig.load(PipelineConfig, path, ["rl"])
+
+
+def test_rl_calibration_scales_q_to_the_returns_and_keeps_every_greedy_choice():
+    from train.avoid_pipeline import rl
+
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    head = scanlib.FrameD3rqn()
+    with torch.no_grad():  # imitation-like scores: far larger than any return
+        for layer in rl.output_layers(head.q):
+            layer.weight.mul_(50.0)
+            layer.bias.add_(40.0)
+    flights = []
+    for k in range(3):
+        f = rl._Flight(k, rng.random(scanlib.BINS).astype(np.float32))
+        for t in range(40):
+            f.obs.append(rng.random(scanlib.BINS).astype(np.float32))
+            f.actions.append(int(rng.integers(spec.AVOID_N_ACTIONS)))
+            f.rewards.append(0.5)
+            f.terminated.append(k == 0 and t == 39)  # flight 0 collides; 1 and 2 are cut at 40 decisions
+        flights.append(f)
+    probe = torch.from_numpy(rng.random((64, scanlib.WINDOW, scanlib.BINS)).astype(np.float32))
+    before = head(probe)
+    got = rl.calibrate(head, flights, gamma=0.9, horizon=30)
+    assert got["applied"] and got["steps"] == 40 + 10 + 10  # every step of the collision, the first 10 of the others
+    after = head(probe)
+    assert torch.allclose(after, before * got["scale"], rtol=1e-4, atol=1e-4)
+    assert torch.equal(after.argmax(-1), before.argmax(-1))
+    assert 0 < got["scale"] < 0.5 and abs(got["q_mean_after"] - got["return_mean"]) < abs(got["q_mean_before"] - got["return_mean"])
+    g = rl.discounted_returns([1.0, 1.0, 1.0], 0.5)
+    assert np.allclose(g, [1.75, 1.5, 1.0])
+    assert rl.calibrate(head, [], 0.9, 30) == {"scale": 1.0, "steps": 0, "applied": False}

@@ -24,7 +24,8 @@ physics plus the band's depth), with one batched forward pass and one batched te
 decision. Every
 ``val_every`` updates the greedy policy flies the validation seeds: ``curve.csv`` and
 ``curve.png`` are that success rate against gradient steps (the first row is the imitation start).
-The stage passes on the weights of the best validation point (``select``; the imitation start
+With ``calibrate`` the head's output layer is first scaled so its Q values are on the scale of
+the returns (the imitation scores are not). The stage passes on the weights of the best validation point (``select``; the imitation start
 unless RL beat it), and keeps the last ones in ``head_last.pt``.
 """
 
@@ -93,6 +94,15 @@ class RlConfig:
     """teacher's lookahead clearance margin, m"""
     teacher_seen_frames: int = 1
     """the visible-only teacher (0: every obstacle)"""
+    calibrate: bool = True
+    """before the first update, scale the head's output layer so that its Q of the actions flown
+    matches their discounted returns (least squares through 0 over the steps whose return is known:
+    those of flights that collided, or at least ``calibrate_horizon`` decisions before a
+    truncation). The imitation fit's scores are no returns (session 40: Q ~85 against returns
+    under 10, and 1,000 updates moved them ~10 %), so TD learning would spend its budget shrinking
+    them. Scaling keeps every greedy choice. A stated addition to Algorithm 2."""
+    calibrate_horizon: int = 30
+    """decisions before a truncation from which the unbootstrapped return counts as known (0.9^30 = 4 %)"""
     select: Literal["best_validation", "last"] = "best_validation"
     """which weights the stage passes on: those of the curve point with the highest validation
     success rate (the earliest on a tie, so the imitation start when RL never beat it), or the last"""
@@ -124,6 +134,56 @@ class _Flight:
     def window(self) -> np.ndarray:
         obs = self.obs[-scanlib.WINDOW:]
         return np.stack([obs[0]] * (scanlib.WINDOW - len(obs)) + obs)
+
+
+def discounted_returns(rewards: list[float], gamma: float) -> np.ndarray:
+    """G_t = r_t + gamma G_{t+1} over one flight, with G after its last step 0."""
+    g = np.zeros(len(rewards))
+    acc = 0.0
+    for t in range(len(rewards) - 1, -1, -1):
+        acc = rewards[t] + gamma * acc
+        g[t] = acc
+    return g
+
+
+def output_layers(qnet: torch.nn.Module) -> list[torch.nn.Linear]:
+    """The linear layers whose outputs sum to the net's Q (the dueling head's value and
+    advantage, or the plain head): scaling them all by s scales Q by s."""
+    head = qnet.head
+    if isinstance(head, torch.nn.Linear):
+        return [head]
+    layers = [m for m in (getattr(head, "value", None), getattr(head, "advantage", None)) if isinstance(m, torch.nn.Linear)]
+    if len(layers) != 2:
+        raise TypeError(f"{type(head).__name__}: not a dueling head or a Linear; cannot scale its Q")
+    return layers
+
+
+@torch.no_grad()
+def calibrate(policy: scanlib.FrameD3rqn, flights: list["_Flight"], gamma: float, horizon: int) -> dict[str, Any]:
+    """Scale ``policy``'s output layers so that Q(window_t, a_t) fits the flights' discounted returns
+    (see ``RlConfig.calibrate``); returns what was fitted. No known return, or a non-positive fit:
+    nothing is scaled."""
+    wins, acts, rets = [], [], []
+    for f in flights:
+        g = discounted_returns(f.rewards, gamma)
+        end = len(f.actions) if (f.terminated and f.terminated[-1]) else len(f.actions) - horizon
+        for t in range(max(end, 0)):
+            obs = f.obs[max(0, t + 1 - scanlib.WINDOW):t + 1]
+            wins.append(np.stack([obs[0]] * (scanlib.WINDOW - len(obs)) + obs))
+            acts.append(f.actions[t])
+            rets.append(g[t])
+    if not rets:
+        return {"scale": 1.0, "steps": 0, "applied": False}
+    q = policy(torch.from_numpy(np.stack(wins))).gather(1, torch.tensor(acts)[:, None]).squeeze(1).double().numpy()
+    g = np.asarray(rets)
+    scale = float((q * g).sum() / max((q * q).sum(), 1e-12))
+    applied = bool(np.isfinite(scale) and scale > 0)
+    if applied:
+        for layer in output_layers(policy.q):
+            layer.weight.mul_(scale)
+            layer.bias.mul_(scale)
+    return {"scale": scale, "steps": len(g), "applied": applied, "q_mean_before": float(q.mean()), "return_mean": float(g.mean()),
+            "q_mean_after": float(q.mean() * scale) if applied else float(q.mean())}
 
 
 def _curve_png(rows: list[dict], path: Path) -> None:
@@ -172,6 +232,8 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
     flights = [_Flight(cfg.seed_start + j, first[j]) for j in range(n)]
     t_env = t_upd = t_teacher = 0.0
     episodes = successes = 0
+    finished: list[_Flight] = []  # flights flown before the first update (for the calibration)
+    calibration: dict[str, Any] = {"applied": False, "skipped": "calibrate = false"}
     decisions = 0
     last_val = 0
     torch.set_num_threads(cfg.threads)
@@ -201,6 +263,8 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
             f.obs.append(scans[j])
             if term[j] or trunc[j]:
                 replay.push(np.stack(f.obs), f.actions, f.rewards, f.terminated, np.stack(f.expert) if f.expert else None)
+                if agent.updates == 0:
+                    finished.append(f)
                 episodes += 1
                 successes += int(trunc[j] and not term[j])
                 done.append(j)
@@ -216,6 +280,10 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
         t_env += t1 - t0
         due = max(0, (decisions - cfg.learning_starts) // cfg.train_every)  # one update per train_every decisions after the start
         if agent.updates < due and len(replay) >= cfg.batch_size:
+            if agent.updates == 0 and cfg.calibrate:
+                calibration = calibrate(policy, finished, cfg.gamma, cfg.calibrate_horizon)
+                agent.sync_target()
+                finished.clear()
             while agent.updates < due:
                 st = agent.update(replay.sample(cfg.batch_size, rng))
                 if writer is not None and agent.updates % 100 == 0:
@@ -244,6 +312,7 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
         raise ValueError(f"rl.select = {cfg.select!r}: choose best_validation or last")
     policy.eval()
     return policy, {
+        "calibration": calibration,
         "select": cfg.select, "selected_updates": best["updates"] if cfg.select == "best_validation" else agent.updates,
         "val_selected": best["val_success_rate"] if cfg.select == "best_validation" else rows[-1]["val_success_rate"],
         "decisions": decisions, "updates": agent.updates, "episodes": episodes,
