@@ -186,6 +186,16 @@ def calibrate(policy: scanlib.FrameD3rqn, flights: list["_Flight"], gamma: float
             "q_mean_after": float(q.mean() * scale) if applied else float(q.mean())}
 
 
+def _write_curve(rows: list[dict], folder: Path) -> None:
+    """``curve.csv`` and ``curve.png`` of the validation points so far."""
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    with open(folder / "curve.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    _curve_png(rows, folder / "curve.png")
+
+
 def _curve_png(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -223,6 +233,7 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
             best.update(updates=agent.updates, val_success_rate=v["success_rate"], state=copy.deepcopy(policy.state_dict()))
         if writer is not None:
             writer.add_scalar("rl/val_success_rate", v["success_rate"], agent.updates)
+        _write_curve(rows, folder)  # after every point, so a run in progress (or cut off) shows its curve
 
     validate_point(0)
     n = max(1, min(cfg.n_envs, cfg.decisions or 1))
@@ -299,12 +310,6 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
     bar.close()
     if not rows or rows[-1]["updates"] != agent.updates:
         validate_point(decisions)
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    with open(folder / "curve.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    _curve_png(rows, folder / "curve.png")
     torch.save(policy.state_dict(), folder / "head_last.pt")
     if cfg.select == "best_validation":
         policy.load_state_dict(best["state"])
