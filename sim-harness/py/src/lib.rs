@@ -47,22 +47,29 @@ struct AvoidEnv {
 }
 
 impl AvoidEnv {
-    /// The expert's settings for this env: the defaults the shipped models were trained with,
-    /// with each given option overriding one (clamped to what the lookahead supports).
+    /// The expert's settings for this env ([`expert_config`] at its decision interval).
     #[allow(clippy::too_many_arguments)]
     fn expert_config(&self, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, clearance_cap_m: Option<f32>, openness_weight: Option<f32>, second_stage: Option<u32>, shift_closed: bool) -> ExpertConfig {
-        let d = ExpertConfig::default();
-        ExpertConfig {
-            decision_interval_s: self.env.config().decision_interval_s,
-            horizon_decisions: horizon_decisions.unwrap_or(d.horizon_decisions).clamp(1, 100),
-            middle_decisions: middle_decisions.unwrap_or(d.middle_decisions).min(99),
-            margin_m: margin_m.unwrap_or(d.margin_m).max(0.0),
-            clearance_cap_m: clearance_cap_m.unwrap_or(d.clearance_cap_m).max(0.0),
-            openness_weight: openness_weight.unwrap_or(d.openness_weight).clamp(0.0, 1.0),
-            second_stage: second_stage.unwrap_or(d.second_stage).min(sim_harness::avoid_expert::MAX_SECOND_STAGE as u32),
-            shift_closed,
-            ..d
-        }
+        expert_config(self.env.config().decision_interval_s, horizon_decisions, middle_decisions, margin_m, clearance_cap_m, openness_weight, second_stage, shift_closed)
+    }
+}
+
+/// The expert's settings at decision interval `decision_interval_s`: the defaults the shipped
+/// models were trained with, with each given option overriding one (clamped to what the
+/// lookahead supports). Shared by `AvoidEnv` and `AvoidBatch`.
+#[allow(clippy::too_many_arguments)]
+fn expert_config(decision_interval_s: f32, horizon_decisions: Option<u32>, middle_decisions: Option<u32>, margin_m: Option<f32>, clearance_cap_m: Option<f32>, openness_weight: Option<f32>, second_stage: Option<u32>, shift_closed: bool) -> ExpertConfig {
+    let d = ExpertConfig::default();
+    ExpertConfig {
+        decision_interval_s,
+        horizon_decisions: horizon_decisions.unwrap_or(d.horizon_decisions).clamp(1, 100),
+        middle_decisions: middle_decisions.unwrap_or(d.middle_decisions).min(99),
+        margin_m: margin_m.unwrap_or(d.margin_m).max(0.0),
+        clearance_cap_m: clearance_cap_m.unwrap_or(d.clearance_cap_m).max(0.0),
+        openness_weight: openness_weight.unwrap_or(d.openness_weight).clamp(0.0, 1.0),
+        second_stage: second_stage.unwrap_or(d.second_stage).min(sim_harness::avoid_expert::MAX_SECOND_STAGE as u32),
+        shift_closed,
+        ..d
     }
 }
 
@@ -312,8 +319,7 @@ impl AvoidBatch {
     /// `AvoidEnv.expert_values(margin_m=..., seen_frames=...)` gives it (defaults otherwise).
     #[pyo3(signature = (margin_m=None, seen_frames=None))]
     fn expert_values<'py>(&mut self, py: Python<'py>, margin_m: Option<f32>, seen_frames: Option<u32>) -> PyResult<Bound<'py, PyAny>> {
-        let d = ExpertConfig::default();
-        let cfg = ExpertConfig { decision_interval_s: self.interval_s, margin_m: margin_m.unwrap_or(d.margin_m).max(0.0), ..d };
+        let cfg = expert_config(self.interval_s, None, None, margin_m, None, None, None, false);
         let mut out = vec![0f32; self.batch.len() * AVOID_ACTIONS_N];
         let b = &mut self.batch;
         py.detach(|| b.expert_values(&cfg, seen_frames, &mut out)).map_err(|e| PyValueError::new_err(e.to_string()))?;
