@@ -142,7 +142,8 @@ def main(args: Args) -> dict:
         q_o, hh, cc = sess_s.run(None, {"obs": st_in["obs"], "h": hh, "c": cc})
     with torch.no_grad():
         out = {
-            "cpu": platform.processor() or platform.machine(),
+            "machine": platform.machine(),
+            "capability": torch.backends.cpu.get_cpu_capability(),
             "threads": args.threads,
             "steps_compared": args.steps,
             "max_abs_q_diff_torch": worst,
