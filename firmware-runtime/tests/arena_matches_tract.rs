@@ -72,15 +72,15 @@ fn check(model: &Path) -> usize {
 }
 
 fn models_in(dir: &Path) -> Vec<PathBuf> {
-    ["encoder.onnx", "avoid_policy.onnx", "planner.onnx"].iter().map(|f| dir.join(f)).filter(|p| p.exists()).collect()
+    ["encoder.onnx", "avoid_policy.onnx", "planner.onnx", "planner_stream.onnx"].iter().map(|f| dir.join(f)).filter(|p| p.exists()).collect()
 }
 
 #[test]
 fn arena_matches_tract_on_shipped_reference_vectors() {
     let models = models_in(&workspace_root().join("onnx-models"));
-    assert_eq!(models.len(), 3, "onnx-models/ should ship encoder, avoid_policy and planner");
+    assert_eq!(models.len(), 4, "onnx-models/ should ship encoder, avoid_policy, planner and planner_stream");
     let outputs: usize = models.iter().map(|m| check(m)).sum();
-    assert!(outputs >= 3 + 3);
+    assert!(outputs >= 3 + 3 + 3);
 }
 
 #[test]

@@ -227,6 +227,75 @@ fn plan_network_runs_on_a_window_of_five_maps() {
     assert!(wrong.is_err(), "a wrong-sized window is an error, not a panic");
 }
 
+/// Records the Q-values of every decision of the network it wraps.
+struct Recorded<'a> {
+    net: &'a mut PlannerNet,
+    qs: Vec<[f32; HEADINGS]>,
+}
+
+impl HeadingQ for Recorded<'_> {
+    fn q(&mut self, window: &[f32], step: usize) -> Result<[f32; HEADINGS], PlanCmdError> {
+        let q = self.net.q(window, step)?;
+        self.qs.push(q);
+        Ok(q)
+    }
+    fn model(&self) -> &Path {
+        self.net.model()
+    }
+}
+
+/// Flies `window` and `stream` (the two forms of one planner) over the same map; asserts the
+/// same path and the same Q at every decision, and returns the path's outcome.
+fn same_rollout(window: &Path, stream: &Path, max_steps: usize) -> Outcome {
+    let dir = scratch(&format!("stream-{}", window.parent().and_then(|p| p.file_name()).and_then(|n| n.to_str()).unwrap_or("x")));
+    let map = write_map(&dir, "map.png", &wall_with_gap());
+    let problem = prepare(&parse_args(&["--map", map.to_str().unwrap(), "--start", "0", "-30", "--goal", "0", "30"])).unwrap();
+    let mut w = PlannerNet::load(window).unwrap_or_else(|e| panic!("{e}"));
+    let mut s = PlannerNet::load(stream).unwrap_or_else(|e| panic!("{e}"));
+    assert!(!w.is_stream() && s.is_stream());
+    let mut rw = Recorded { net: &mut w, qs: vec![] };
+    let a = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, max_steps, PlanRules::ALL, &mut rw).unwrap();
+    let qw = rw.qs;
+    let mut rs = Recorded { net: &mut s, qs: vec![] };
+    let b = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, max_steps, PlanRules::ALL, &mut rs).unwrap();
+    assert_eq!((&a.headings, a.outcome), (&b.headings, b.outcome), "window and stream planners flew different paths");
+    assert_eq!(qw.len(), rs.qs.len());
+    assert!(qw.len() >= 8, "too short a rollout to compare ({} decisions)", qw.len());
+    for (k, (x, y)) in qw.iter().zip(&rs.qs).enumerate() {
+        let d = x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0f32, f32::max);
+        assert!(d <= 1e-4, "decision {k}: window Q {x:?}, stream Q {y:?} (max |diff| {d:e})");
+    }
+    // and a second rollout on the same net starts afresh (step 0 resets the carried state)
+    let again = greedy_rollout(&problem.map.grid, problem.start_px, problem.goal_px, max_steps, PlanRules::ALL, &mut s).unwrap();
+    assert_eq!(again.headings, b.headings);
+    b.outcome
+}
+
+/// `planner_stream.onnx` carries the LSTM state of the windows in flight instead of re-running
+/// the window: it must score every decision as `planner.onnx` does, on the test models (a
+/// path of untrained choices) and on the shipped ones.
+#[test]
+fn streaming_planner_gives_the_window_planners_q_at_every_decision() {
+    same_rollout(&planner_model(), &planner_stream_model(), 24);
+    let shipped = firmware_runtime::config::workspace_root().join("onnx-models");
+    let outcome = same_rollout(&shipped.join("planner.onnx"), &shipped.join("planner_stream.onnx"), 100);
+    assert_eq!(outcome, Outcome::Reached, "the shipped planner reaches the goal round the wall");
+}
+
+/// The streaming planner's state belongs to one rollout: a call that does not continue it is
+/// an error naming both steps, never a silently wrong Q.
+#[test]
+fn streaming_planner_refuses_a_step_that_skips_its_rollout() {
+    let mut s = PlannerNet::load(&planner_stream_model()).unwrap_or_else(|e| panic!("{e}"));
+    let w = vec![0.0; PLAN_WINDOW * OBS_LEN];
+    s.q(&w, 0).unwrap();
+    s.q(&w, 1).unwrap();
+    let err = s.q(&w, 3).unwrap_err().to_string();
+    assert!(err.contains("step 3") && err.contains("step 2") && err.contains("planner_stream.onnx"), "{err}");
+    assert!(s.q(&w, 0).is_ok(), "step 0 starts a new rollout");
+    assert!(s.q(&vec![0.0; OBS_LEN], 1).is_err(), "a wrong-sized window is an error, not a panic");
+}
+
 /// The shipped planner (onnx-models/planner.onnx) flies round a wall to the goal.
 #[test]
 fn plan_trained_model_reaches_goal_on_a_simple_map() {

@@ -3,8 +3,9 @@
 //! window), heap traffic and jitter for the life of a flight. Every activation is planned into
 //! one arena at load; this test proves the runs allocate nothing. A counting global allocator
 //! (all threads, not just this one) counts 1,000 runs each of the encoder, the avoidance
-//! policy (through the `Backend` trait the inference thread uses) and the planner, after the
-//! load and the warm-up run. Any allocation added to a run fails it.
+//! policy (through the `Backend` trait the inference thread uses), the planner and its streaming
+//! form (through `PlannerNet`, as `flightd plan` and a mission run it), after the load and the
+//! warm-up run. Any allocation added to a run fails it.
 //!
 //! One test in this binary, so that no other test's thread allocates during the count. The
 //! count is taken in chunks of 100 runs: libtest's own thread prints a notice (allocating) once
@@ -19,6 +20,8 @@ use firmware_runtime::config::workspace_root;
 use firmware_runtime::control::window::{Features, WindowTensor};
 use firmware_runtime::inference::arena::{ArenaBackend, ArenaModel};
 use firmware_runtime::inference::backend::Backend;
+use firmware_runtime::plan::model::PlannerNet;
+use firmware_runtime::plan::rollout::{HeadingQ, OBS_LEN, PLAN_WINDOW};
 
 static COUNTING: AtomicBool = AtomicBool::new(false);
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
@@ -94,6 +97,24 @@ fn zero_alloc_arena_runs() {
         planner.run_in_place().unwrap();
         checksum += f64::from(planner.output(q_ix)[i % 12]);
     });
+    // the streaming planner through PlannerNet (the arena is the default backend): rollouts of
+    // 50 decisions, each starting afresh, its state carried between calls in buffers of its own
+    let mut stream = PlannerNet::load(&dir.join("planner_stream.onnx")).unwrap();
+    assert!(stream.is_stream());
+    let mut maps = vec![0f32; PLAN_WINDOW * OBS_LEN];
+    let mut calls = 0usize;
+    stream.q(&maps, 0).unwrap();
+    let stream_plan = count("planner_stream", |i| {
+        let n = maps.len();
+        maps[(i * 7919) % n] = (i % 2) as f32;
+        let q = stream.q(&maps, calls % 50).unwrap();
+        calls += 1;
+        checksum += f64::from(q[i % 12]);
+    });
     assert!(checksum.is_finite(), "outputs not finite: {checksum}");
-    assert_eq!((encoder, policy, plan), (0, 0, 0), "allocations in {RUNS} runs: encoder {encoder}, policy {policy}, planner {plan}");
+    assert_eq!(
+        (encoder, policy, plan, stream_plan),
+        (0, 0, 0, 0),
+        "allocations in {RUNS} runs: encoder {encoder}, policy {policy}, planner {plan}, streaming planner {stream_plan}"
+    );
 }

@@ -1,5 +1,5 @@
-"""`python -m train export --init random` writes what the runtime consumes: three static-shape
-ONNX models (opset >= 17), cards with the agreed keys, and torch reference vectors that
+"""`python -m train export --init random` writes what the runtime consumes: four static-shape
+ONNX models (opset >= 17; the planner in its window and its streaming form), cards with the agreed keys, and torch reference vectors that
 onnxruntime reproduces to 1e-4. Recurrent models expose h_n/c_n as outputs and hold no state
 between runs (the same input twice gives the same q), and the whole set fits in 80 MB."""
 
@@ -19,6 +19,7 @@ EXPECTED_IO = {
     "encoder": ({"image": [1, 3, 240, 320]}, {"features": [1, 256]}),
     "avoid_policy": ({"features": [1, 5, 256]}, {"q": [1, 5], "h_n": [1, 1, 1024], "c_n": [1, 1, 1024]}),
     "planner": ({"maps": [1, 5, 3, 120, 160]}, {"q": [1, 12], "h_n": [1, 1, 1152], "c_n": [1, 1, 1152]}),
+    "planner_stream": ({"obs": [1, 3, 120, 160], "h": [4, 4, 1152], "c": [4, 4, 1152]}, {"q": [1, 12], "h_out": [4, 4, 1152], "c_out": [4, 4, 1152]}),
 }
 CARD_KEYS = {
     "name", "kind", "architecture", "parameters", "inputs", "outputs",
@@ -39,7 +40,7 @@ def _session(path: Path) -> ort.InferenceSession:
     return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 
 
-@pytest.mark.parametrize("name", export.MODEL_NAMES)
+@pytest.mark.parametrize("name", export.EXPORTED)
 def test_files_shapes_and_opset(exported, name):
     model = onnx.load(exported / f"{name}.onnx")
     onnx.checker.check_model(model)
@@ -55,7 +56,7 @@ def test_files_shapes_and_opset(exported, name):
         assert v.type.tensor_type.elem_type == onnx.TensorProto.FLOAT
 
 
-@pytest.mark.parametrize("name", export.MODEL_NAMES)
+@pytest.mark.parametrize("name", export.EXPORTED)
 def test_onnxruntime_matches_torch_reference(exported, name):
     ref = exported / f"{name}.ref"
     sess = _session(exported / f"{name}.onnx")
@@ -85,7 +86,7 @@ def test_recurrent_models_hold_no_state_between_runs(exported, name):
 
 def test_large_weights_are_fp16_restored_to_fp32_and_total_under_80_mb(exported):
     total = 0
-    for name in export.MODEL_NAMES:
+    for name in export.EXPORTED:
         path = exported / f"{name}.onnx"
         total += path.stat().st_size
         model = onnx.load(path)
@@ -96,7 +97,7 @@ def test_large_weights_are_fp16_restored_to_fp32_and_total_under_80_mb(exported)
     assert total < 80 * 1024 * 1024
 
 
-@pytest.mark.parametrize("name", export.MODEL_NAMES)
+@pytest.mark.parametrize("name", export.EXPORTED)
 def test_cards_carry_the_runtime_contract(exported, name):
     card = json.loads((exported / f"{name}.card.json").read_text())
     assert CARD_KEYS <= set(card)
@@ -148,3 +149,64 @@ def test_planner_graph_mirrors_by_gather_not_by_reversed_slices(exported):
     assert all((s > 0).all() for s in steps), steps
     assert sum(n.op_type == "Gather" for n in model.graph.node) >= 3
     assert json.loads((exported / "planner.card.json").read_text())["mirror_average"] is True
+
+
+def _stream_rollout(sess: ort.InferenceSession, maps: list[np.ndarray]) -> list[np.ndarray]:
+    """The streaming planner's Q at each decision of a rollout over ``maps`` (the first map fed
+    5 times from the zero state, as flightd does)."""
+    h = np.zeros((4, 4, 1152), np.float32)
+    c = np.zeros_like(h)
+    qs = []
+    for t, obs in enumerate(maps):
+        for _ in range(5 if t == 0 else 1):
+            q, h, c = sess.run(["q", "h_out", "c_out"], {"obs": obs, "h": h, "c": c})
+        qs.append(q)
+    return qs
+
+
+def test_planner_stream_gives_the_window_planners_q_at_every_decision(exported):
+    """The streaming graph exists to be the window graph at a third of the cost: over a rollout
+    of changing maps, its Q at each decision equals planner.onnx's on that decision's window
+    (the first decision's window being 5 copies of the first map)."""
+    rng = np.random.default_rng(3)
+    maps = [export.reference_maps(rng)[0, k : k + 1] for k in range(5)] + [export.reference_maps(rng)[0, k : k + 1] for k in range(3)]
+    window_sess, stream_sess = _session(exported / "planner.onnx"), _session(exported / "planner_stream.onnx")
+    stream_q = _stream_rollout(stream_sess, maps)
+    window = [maps[0]] * 5
+    for t, obs in enumerate(maps):
+        if t:
+            window = window[1:] + [obs]
+        q = window_sess.run(["q"], {"maps": np.stack(window, axis=1)})[0]
+        assert np.abs(q - stream_q[t]).max() <= 1e-4, t
+    card = json.loads((exported / "planner_stream.card.json").read_text())
+    assert card["window_q_max_abs_diff"] <= 1e-4
+    assert card["made_by"]["command"][:4] == ["python", "-m", "train", "export"] and "commit" in card["made_by"]["git"]
+
+
+def test_planner_stream_made_from_planner_onnx_equals_the_one_from_its_weights(exported, tmp_path):
+    """``--planner-onnx`` reads an exported planner back (for the shipped one, whose checkpoint is
+    gone): the stream it makes computes what the stream made from the weights themselves does."""
+    assert export.main(["--models", "planner_stream", "--planner-onnx", str(exported / "planner.onnx"), "--out", str(tmp_path)]) == 0
+    for n in ("q", "h_out", "c_out"):
+        a = np.load(exported / "planner_stream.ref" / f"output_{n}.npy")
+        b = np.load(tmp_path / "planner_stream.ref" / f"output_{n}.npy")
+        assert np.abs(a - b).max() <= 1e-5, n
+    card = json.loads((tmp_path / "planner_stream.card.json").read_text())
+    assert card["made_by"]["input"] == {"file": "planner.onnx", "sha256": json.loads((exported / "planner.card.json").read_text())["onnx"]["sha256"]}
+
+
+def test_planner_onnx_whose_weights_do_not_give_its_reference_is_refused(exported, tmp_path):
+    from train import plan_stream
+
+    for f in ("planner.onnx", "planner.card.json"):
+        (tmp_path / f).write_bytes((exported / f).read_bytes())
+    (tmp_path / "planner.ref").mkdir()
+    (tmp_path / "planner.ref" / "input_maps.npy").write_bytes((exported / "planner.ref" / "input_maps.npy").read_bytes())
+    np.save(tmp_path / "planner.ref" / "output_q.npy", np.load(exported / "planner.ref" / "output_q.npy") + 0.01)
+    with pytest.raises(plan_stream.PlannerOnnxError, match="output_q.npy"):
+        plan_stream.load_planner_onnx(tmp_path / "planner.onnx")
+
+
+def test_planner_onnx_with_other_models_names_the_fix(exported, tmp_path):
+    with pytest.raises(ValueError, match="--models planner_stream"):
+        export.main(["--planner-onnx", str(exported / "planner.onnx"), "--out", str(tmp_path)])

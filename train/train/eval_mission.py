@@ -490,7 +490,7 @@ def evaluate(cfg: EvalMissionConfig) -> dict:
     header = {"seed_start": seed_start, "episodes": cfg.episodes, "systems": systems, "harness": "sitl" if cfg.sitl else "in-process", "q_tolerance": cfg.q_tolerance,
               "clear_decisions": cfg.clear_decisions, "lookahead_m": cfg.lookahead_m, "turn_in_place_rad": cfg.turn_in_place_rad, "replan_on_clear": cfg.replan_on_clear, "turn_window": cfg.turn_window, "max_decisions": cfg.max_decisions,
               "models": str(Path(cfg.onnx or SHIPPED_MODELS).name)}
-    from train.avoid_pipeline.run import git_commit
+    from train.common import git_commit
 
     started = git_commit()  # the code this run flies: recorded at its start (a long run outlives commits)
     partial = out / "missions.partial.jsonl"

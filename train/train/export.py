@@ -7,6 +7,13 @@ For each model ``<name>`` in ``--out``::
     <name>.card.json     what the runtime needs to drive and check the model
     <name>.ref/          input_<tensor>.npy and output_<tensor>.npy (float32), computed by torch
 
+The planner is written twice from the same weights: ``planner.onnx`` (the window graph below) and
+``planner_stream.onnx`` (``train.plan_stream``: one decision from the newest map and the LSTM
+states of the windows in flight, the same Q at about a third of the cost; its card records the
+largest difference from the window graph's Q). ``--planner-onnx FILE`` makes the stream from an
+exported ``planner.onnx`` whose checkpoint is gone (its weights are read back and checked against
+its reference output).
+
 Large initialisers are stored as float16 and restored to float32 by Cast nodes at the top of the
 graph (all three in float32 would be ~103 MB, over the 80 MB budget; in float16 ~51 MB). The
 torch model's weights are rounded to float16 precision *before* the reference outputs are
@@ -24,21 +31,26 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import sys
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Sequence
+from typing import Any, Callable, Literal, Sequence
 
 import numpy as np
 import torch
 from torch import nn
 
 from train import config as cfglib
-from train import networks, plan_fly, spec
-from train.common import load_checkpoint, seed_everything, write_json
+from train import networks, plan_fly, plan_stream, spec
+from train.common import git_commit, load_checkpoint, seed_everything, write_json
 
 OPSET = 17
 MODEL_NAMES = ("encoder", "avoid_policy", "planner")
+"""Model kinds a checkpoint provides."""
+EXPORTED = MODEL_NAMES + ("planner_stream",)
+"""Files ``export`` writes: the planner's streaming form is made from the planner's weights."""
 SIZE_BUDGET_BYTES = 80 * 1024 * 1024
 """All shipped models together must stay below this (the flight computer's model partition)."""
 
@@ -56,8 +68,11 @@ class ExportConfig:
     checkpoint: str | None = None
     """comma-separated checkpoint files or run folders; each one's kind (encoder, avoid_policy,
     planner) says which model it provides (--init checkpoint)"""
-    models: str = "encoder,avoid_policy,planner"
-    """comma-separated subset of encoder, avoid_policy, planner to export"""
+    models: str = "encoder,avoid_policy,planner,planner_stream"
+    """comma-separated subset of encoder, avoid_policy, planner, planner_stream to export"""
+    planner_onnx: Path | None = None
+    """make planner_stream from this exported planner.onnx (its card and reference I/O beside it)
+    instead of a checkpoint or random weights; only with --models planner_stream"""
     avoid_algo: Literal["dqn", "d3qn", "drqn", "d3rqn"] = "d3rqn"
     """architecture of a randomly initialised avoidance policy (checkpoints carry their own)"""
     plan_algo: Literal["dqn", "d3qn", "d3rqn"] = "d3rqn"
@@ -140,6 +155,11 @@ class ModelSpec:
     training: dict[str, Any]
     evaluation: dict[str, Any]
     extra_card: dict[str, Any]
+    feeds: Callable[[np.random.Generator], dict[str, np.ndarray]] | None = None
+    """reference inputs by name; None: one ``_REFERENCE_INPUTS`` entry per input"""
+    post_check: Callable[[], dict[str, Any]] | None = None
+    """run on the exported (fp16-rounded) torch graph; its entries join the card, and it raises
+    when the graph is wrong"""
 
 
 # ----------------------------------------------------------------------------- reference inputs
@@ -426,6 +446,60 @@ def build_planner(ckpt: dict[str, Any] | None, seed: int, algo: str, mirror: boo
     )
 
 
+def build_planner_stream(mirror: networks.MirrorAveraged, training: dict[str, Any], evaluation: dict[str, Any], tolerance: float) -> ModelSpec:
+    """``planner_stream``: ``plan_stream.StreamPlanner`` around ``mirror``. Its reference input is
+    the planner's reference maps: the state after maps 0..3 from zero and map 4 as ``obs``, so
+    its reference ``q`` is the window graph's on the planner's reference window."""
+    stream = plan_stream.StreamPlanner(mirror)
+    f = mirror.hidden_size
+    state = plan_stream.IN_FLIGHT, mirror.VIEWS, f
+    obs_shape = (1, spec.MAP_CHANNELS, spec.MAP_HEIGHT, spec.MAP_WIDTH)
+
+    def feeds(rng: np.random.Generator) -> dict[str, np.ndarray]:
+        maps = torch.from_numpy(reference_maps(rng)[0])
+        with torch.no_grad():
+            _, h, c = plan_stream.stream_states(stream, maps[:-1])
+        return {"obs": maps[-1:].numpy(), "h": h.numpy(), "c": c.numpy()}
+
+    def post_check() -> dict[str, Any]:
+        # the property the stream exists for: its Q after 5 maps from zero is the window graph's
+        maps = torch.from_numpy(reference_maps(np.random.default_rng(12345)))
+        with torch.no_grad():
+            q_window = mirror(maps)
+            q_stream, _, _ = plan_stream.stream_states(stream, maps[0])
+        err = float((q_window - q_stream).abs().max())
+        if not err <= tolerance:
+            raise RuntimeError(f"planner_stream: Q differs from the window graph's by {err:.3g} > {tolerance:g}")
+        return {"window_q_max_abs_diff": err}
+
+    return ModelSpec(
+        name="planner_stream",
+        kind="planner_stream",
+        graph=stream,
+        core=mirror.net,
+        architecture=_PLAN_ARCH["d3rqn"] + MIRROR_ARCH + "; streaming form: one decision from the newest map and the LSTM state of the 4 windows in flight",
+        inputs=[("obs", obs_shape), ("h", state), ("c", state)],
+        outputs=["q", "h_out", "c_out"],
+        training=training,
+        evaluation=evaluation,
+        extra_card={
+            "algo": "d3rqn",
+            "recurrent": True,
+            "mirror_average": True,
+            "headings": [dict(index=i, **h) for i, h in enumerate(spec.plan_headings())],
+            "action_frame": "heading 0 = north (-row), clockwise in 30-degree steps (3 = east), step 7 px",
+            "map_channels": ["obstacles", "goal", "position"],
+            "decision_interval_s": spec.DECISION_INTERVAL_S,
+            "window": spec.WINDOW,
+            "state": ("h, c [windows in flight, views, LSTM width]: row 0 is the window that has consumed 4 maps (oldest "
+                      "first), the views as in the window graph; h_out/c_out are the next decision's h/c"),
+            "first_decision": "start from zero h, c and feed the first map 5 times; the fifth call's q is the decision (the window form's 5 copies)",
+        },
+        feeds=feeds,
+        post_check=post_check,
+    )
+
+
 _REFERENCE_INPUTS = {"image": reference_image, "features": reference_features, "maps": reference_maps}
 
 
@@ -435,7 +509,7 @@ def export_one(model_spec: ModelSpec, cfg: ExportConfig, out: Path) -> dict[str,
 
     graph = model_spec.graph.eval()
     rng = np.random.default_rng(cfg.seed)
-    feeds = {name: _REFERENCE_INPUTS[name](rng) for name, _ in model_spec.inputs}
+    feeds = model_spec.feeds(rng) if model_spec.feeds else {name: _REFERENCE_INPUTS[name](rng) for name, _ in model_spec.inputs}
 
     def run_torch() -> dict[str, np.ndarray]:
         with torch.no_grad():
@@ -449,6 +523,8 @@ def export_one(model_spec: ModelSpec, cfg: ExportConfig, out: Path) -> dict[str,
         round_to_fp16(graph)
         after = run_torch()
         rounding_change = max(float(np.max(np.abs(after[n] - before[n]))) for n in model_spec.outputs)
+        if model_spec.feeds:  # inputs made by the model itself (the stream's state): from the weights in the file
+            feeds = model_spec.feeds(np.random.default_rng(cfg.seed))
     model, converted = to_onnx(graph, model_spec.inputs, model_spec.outputs, cfg)
     path = out / f"{model_spec.name}.onnx"
     onnx.save(model, path)
@@ -466,6 +542,7 @@ def export_one(model_spec: ModelSpec, cfg: ExportConfig, out: Path) -> dict[str,
     if not err <= cfg.tolerance:
         raise RuntimeError(f"{path}: onnxruntime differs from torch by {err:.3g} > {cfg.tolerance:g}")
 
+    checked = model_spec.post_check() if model_spec.post_check else {}
     inputs, outputs = value_info(model)
     card = {
         "name": model_spec.name,
@@ -475,6 +552,7 @@ def export_one(model_spec: ModelSpec, cfg: ExportConfig, out: Path) -> dict[str,
         "inputs": inputs,
         "outputs": outputs,
         **model_spec.extra_card,
+        **checked,
         "training": model_spec.training,
         "evaluation": model_spec.evaluation,
         "onnx": {
@@ -512,14 +590,32 @@ def _checkpoints_by_kind(arg: str | None) -> dict[str, dict[str, Any]]:
     return found
 
 
-def export_all(cfg: ExportConfig) -> dict[str, dict[str, Any]]:
+def _stream_spec(cfg: ExportConfig, ckpt: dict[str, Any] | None) -> ModelSpec:
+    """planner_stream from --planner-onnx, or from the planner's checkpoint / random weights."""
+    if cfg.planner_onnx is not None:
+        source = Path(cfg.planner_onnx)
+        mirror, card = plan_stream.load_planner_onnx(source, cfg.tolerance)
+        spec_ = build_planner_stream(mirror, dict(card.get("training") or {}), dict(card.get("evaluation") or {}), cfg.tolerance)
+        spec_.extra_card["made_by"] = {"input": {"file": source.name, "sha256": hashlib.sha256(source.read_bytes()).hexdigest()}}
+        return spec_
+    if not cfg.plan_mirror:
+        raise ValueError("planner_stream is the mirror-averaged planner's streaming form; with --no-plan-mirror drop planner_stream from --models")
+    window = build_planner(ckpt, cfg.seed, cfg.plan_algo, mirror=True)
+    if window.training["algo"] != "d3rqn":
+        raise ValueError(f"planner_stream: the {window.training['algo']} planner has no LSTM state to stream; drop planner_stream from --models")
+    return build_planner_stream(window.graph.avg, window.training, window.evaluation, cfg.tolerance)
+
+
+def export_all(cfg: ExportConfig, command: list[str] | None = None) -> dict[str, dict[str, Any]]:
     wanted = [m.strip() for m in cfg.models.split(",") if m.strip()]
-    unknown = sorted(set(wanted) - set(MODEL_NAMES))
+    unknown = sorted(set(wanted) - set(EXPORTED))
     if unknown:
-        raise ValueError(f"--models: unknown {', '.join(unknown)}; choose from {', '.join(MODEL_NAMES)}")
+        raise ValueError(f"--models: unknown {', '.join(unknown)}; choose from {', '.join(EXPORTED)}")
+    if cfg.planner_onnx is not None and wanted != ["planner_stream"]:
+        raise ValueError("--planner-onnx makes planner_stream only: pass --models planner_stream")
     ckpts = _checkpoints_by_kind(cfg.checkpoint)
-    if cfg.init == "checkpoint":
-        missing = [m for m in wanted if m not in ckpts]
+    if cfg.init == "checkpoint" and cfg.planner_onnx is None:
+        missing = [m for m in wanted if m.removesuffix("_stream") not in ckpts]
         if missing:
             raise ValueError(
                 f"--init checkpoint: no checkpoint for {', '.join(missing)}; pass --checkpoint runs/<run>/checkpoint.pt "
@@ -531,14 +627,19 @@ def export_all(cfg: ExportConfig) -> dict[str, dict[str, Any]]:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     builders = {
-        "encoder": lambda c: build_encoder(c, cfg.seed),
-        "avoid_policy": lambda c: build_avoid(c, cfg.seed, cfg.avoid_algo),
-        "planner": lambda c: build_planner(c, cfg.seed, cfg.plan_algo, cfg.plan_mirror),
+        "encoder": lambda: build_encoder(ckpts.get("encoder"), cfg.seed),
+        "avoid_policy": lambda: build_avoid(ckpts.get("avoid_policy"), cfg.seed, cfg.avoid_algo),
+        "planner": lambda: build_planner(ckpts.get("planner"), cfg.seed, cfg.plan_algo, cfg.plan_mirror),
+        "planner_stream": lambda: _stream_spec(cfg, ckpts.get("planner")),
     }
     cards = {}
     for name in wanted:
-        cards[name] = export_one(builders[name](ckpts.get(name)), cfg, out)
-    total = sum((out / f"{n}.onnx").stat().st_size for n in MODEL_NAMES if (out / f"{n}.onnx").exists())
+        started = time.perf_counter()
+        cards[name] = export_one(builders[name](), cfg, out)
+        if name == "planner_stream":  # made by this command from its inputs: say which, and how long it took
+            cards[name]["made_by"] = {"command": command, "git": git_commit(), "wall_s": round(time.perf_counter() - started, 1), **cards[name].get("made_by", {})}
+            write_json(out / f"{name}.card.json", cards[name])
+    total = sum((out / f"{n}.onnx").stat().st_size for n in EXPORTED if (out / f"{n}.onnx").exists())
     if total >= SIZE_BUDGET_BYTES:
         raise RuntimeError(f"{out}: models total {total / 2**20:.1f} MiB, over the {SIZE_BUDGET_BYTES / 2**20:.0f} MiB budget")
     return cards
@@ -546,7 +647,7 @@ def export_all(cfg: ExportConfig) -> dict[str, dict[str, Any]]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     cfg = cfglib.parse(ExportConfig, argv, prog="python -m train export")
-    cards = export_all(cfg)
+    cards = export_all(cfg, ["python", "-m", "train", "export", *(sys.argv[1:] if argv is None else argv)])
     for name, card in cards.items():
         print(
             f"{cfg.out}/{name}.onnx: {card['parameters']:,} parameters, {card['onnx']['bytes'] / 2**20:.1f} MiB, "

@@ -235,7 +235,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         "--mission {}: a mission is flown once; control.after_flight must be \"exit\" (nothing was armed)",
                         path.display()
                     );
-                    let model = config.models_dir().join("planner.onnx");
+                    let model = config.models_dir().join(firmware_runtime::plan::DEFAULT_PLANNER);
                     let run = firmware_runtime::mission::MissionRun::prepare(path, &model).with_context(|| format!("mission {} refused (nothing was armed)", path.display()))?;
                     Some(run)
                 }

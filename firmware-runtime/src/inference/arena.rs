@@ -1234,6 +1234,58 @@ impl AnyModel {
         }
     }
 
+    /// Index of input `name` (graph order).
+    pub fn input_index(&self, name: &str) -> Option<usize> {
+        match self {
+            AnyModel::Tract(m) => m.input_names().iter().position(|n| n == name),
+            AnyModel::Arena(m) => m.input_names().iter().position(|n| n == name),
+        }
+    }
+
+    /// Run a graph on `inputs` (one buffer per graph input, graph order) and copy the outputs
+    /// `outputs` names by index into their buffers (each its output's size). On the arena this
+    /// allocates nothing.
+    pub fn run_many(&mut self, inputs: &[&[f32]], outputs: &mut [(usize, &mut [f32])]) -> Result<(), ModelError> {
+        match self {
+            AnyModel::Tract(m) => {
+                let got = m.run(inputs)?;
+                for (ix, out) in outputs.iter_mut() {
+                    let Some(v) = got.get(*ix) else {
+                        return Err(ModelError::Run { path: PathBuf::new(), detail: format!("no output #{ix}") });
+                    };
+                    if v.len() != out.len() {
+                        return Err(ModelError::Shape { path: PathBuf::new(), role: "output", name: format!("#{ix}"), got: vec![v.len()], want: vec![out.len()] });
+                    }
+                    out.copy_from_slice(v);
+                }
+            }
+            AnyModel::Arena(m) => {
+                if inputs.len() != m.plan.inputs.len() {
+                    return Err(ModelError::Run { path: m.path.clone(), detail: format!("{} inputs given, the graph has {}", inputs.len(), m.plan.inputs.len()) });
+                }
+                for (ix, data) in inputs.iter().enumerate() {
+                    let dst = m.input_mut(ix);
+                    if dst.len() != data.len() {
+                        return Err(ModelError::Shape { path: m.path.clone(), role: "input", name: m.input_names[ix].clone(), got: vec![data.len()], want: m.input_shapes[ix].clone() });
+                    }
+                    dst.copy_from_slice(data);
+                }
+                m.run_in_place()?;
+                for (ix, out) in outputs.iter_mut() {
+                    if *ix >= m.plan.outputs.len() {
+                        return Err(ModelError::Run { path: m.path.clone(), detail: format!("no output #{ix}") });
+                    }
+                    let n = m.output(*ix).len();
+                    if n != out.len() {
+                        return Err(ModelError::Shape { path: m.path.clone(), role: "output", name: format!("#{ix}"), got: vec![n], want: vec![out.len()] });
+                    }
+                    out.copy_from_slice(m.output(*ix));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Run a one-input graph on `input` and copy output `output` into `out` (its size). On the
     /// arena this allocates nothing.
     pub fn run_into(&mut self, input: &[f32], output: usize, out: &mut [f32]) -> Result<(), ModelError> {

@@ -20,6 +20,9 @@ pub enum ModelKind {
     AvoidPolicy,
     /// Global planner D3RQN: window of maps -> 12 Q-values.
     Planner,
+    /// The same planner in its streaming form: newest map + LSTM states of the windows in
+    /// flight -> 12 Q-values + the next states.
+    PlannerStream,
 }
 
 /// One tensor in a card.

@@ -68,7 +68,7 @@ pub fn verify_model_on(model: &Path, backend: BackendKind) -> Result<VerifyRepor
             card::check_encoder(model, &card)?;
         }
         ModelKind::AvoidPolicy => card::check_avoid_policy(model, &card)?,
-        ModelKind::Planner => {}
+        ModelKind::Planner | ModelKind::PlannerStream => {}
     }
     card::check_file_hash(model, &card)?;
     let ref_dir = card::reference_dir(model);

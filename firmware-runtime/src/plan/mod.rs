@@ -56,8 +56,9 @@ pub struct PlanArgs {
     /// Goal, local NED (north, east), m. Default: the scenario's `goal_ned_m`.
     #[arg(long, num_args = 2, value_names = ["NORTH_M", "EAST_M"], allow_negative_numbers = true)]
     pub goal: Option<Vec<f32>>,
-    /// Planner ONNX with its `.card.json` beside it. Default: `planner.onnx` in the model
-    /// folder (`$FLIGHTD_MODELS`, else `<workspace>/onnx-models`).
+    /// Planner ONNX with its `.card.json` beside it: the streaming graph (kind `planner_stream`)
+    /// or the window graph (`planner`). Default: `planner_stream.onnx` in the model folder
+    /// (`$FLIGHTD_MODELS`, else `<workspace>/onnx-models`).
     #[arg(long, value_name = "PATH")]
     pub model: Option<PathBuf>,
     /// Most planner steps (7 px each) before giving up; the paper's evaluation uses 100.
@@ -178,7 +179,7 @@ pub enum PlanCmdError {
         goal_ned_m: [f32; 2],
     },
     /// No planner model at the path.
-    #[error("{path}: planner model not found (trained models ship as <workspace>/onnx-models/planner.onnx; pass --model PATH, e.g. an untrained test model from `.venv/bin/python -m train export --init random --seed 0 --out target/test-models`)")]
+    #[error("{path}: planner model not found (trained models ship as <workspace>/onnx-models/planner_stream.onnx and planner.onnx; pass --model PATH, e.g. an untrained test model from `.venv/bin/python -m train export --init random --seed 0 --out target/test-models`)")]
     ModelMissing {
         /// The path looked for.
         path: PathBuf,
@@ -187,6 +188,16 @@ pub enum PlanCmdError {
     /// not also reported as the error's source).
     #[error("planner model: {0}")]
     Model(ModelError),
+    /// A streaming planner was asked for a step that does not continue its rollout.
+    #[error("{path}: the streaming planner was asked for step {step} but its rollout is at step {expected}; a rollout starts at step 0 and asks for every step in order (a caller bug: report it)")]
+    StreamOrder {
+        /// The model.
+        path: PathBuf,
+        /// The step asked for.
+        step: usize,
+        /// The step that continues the rollout.
+        expected: usize,
+    },
     /// The network produced NaN or infinite Q-values.
     #[error("{path}: planner Q-values at step {step} are not finite ({q:?}); the model is broken (re-export it with `train export`)")]
     NonFiniteQ {
@@ -199,7 +210,7 @@ pub enum PlanCmdError {
     },
     /// The network ran but did not reach the goal; the partial path was printed and drawn.
     #[error(
-        "planner did not reach the goal ({outcome} after {steps} steps; A* needs {astar_steps}); the partial path was printed with \"reached\": false{png} (an untrained model rarely reaches it: use a trained onnx-models/planner.onnx, or raise --max-steps)"
+        "planner did not reach the goal ({outcome} after {steps} steps; A* needs {astar_steps}); the partial path was printed with \"reached\": false{png} (an untrained model rarely reaches it: use a trained onnx-models/planner_stream.onnx, or raise --max-steps)"
     )]
     NotReached {
         /// How the rollout ended.
@@ -263,9 +274,13 @@ pub struct PlanReport {
     pub png: Option<String>,
 }
 
-/// Planner model path: `--model`, else `planner.onnx` in the model folder.
+/// The planner file flightd flies by default, in the model folder: the streaming form of the
+/// shipped planner (the same Q as `planner.onnx`'s window graph at about a third of the cost).
+pub const DEFAULT_PLANNER: &str = "planner_stream.onnx";
+
+/// Planner model path: `--model`, else [`DEFAULT_PLANNER`] in the model folder.
 pub fn model_path(args: &PlanArgs) -> PathBuf {
-    args.model.clone().unwrap_or_else(|| crate::config::Config::default().models_dir().join("planner.onnx"))
+    args.model.clone().unwrap_or_else(|| crate::config::Config::default().models_dir().join(DEFAULT_PLANNER))
 }
 
 fn pair(flag: &'static str, v: &Option<Vec<f32>>) -> Result<Option<[f32; 2]>, PlanCmdError> {

@@ -26,20 +26,29 @@ pub fn ned_args(px: (f32, f32)) -> [String; 2] {
 /// The exported planner test model: `$FLIGHTD_TEST_MODELS/planner.onnx`, default
 /// `<workspace>/target/test-models`. Panics with the export command when missing.
 pub fn planner_model() -> PathBuf {
+    test_model("planner")
+}
+
+/// The same test planner's streaming form, `planner_stream.onnx` beside it.
+pub fn planner_stream_model() -> PathBuf {
+    test_model("planner_stream")
+}
+
+fn test_model(name: &str) -> PathBuf {
     let dir = std::env::var_os("FLIGHTD_TEST_MODELS")
         .map(PathBuf::from)
         .unwrap_or_else(|| firmware_runtime::config::workspace_root().join("target/test-models"));
-    for f in ["planner.onnx", "planner.card.json"] {
-        if !dir.join(f).exists() {
+    for f in [format!("{name}.onnx"), format!("{name}.card.json")] {
+        if !dir.join(&f).exists() {
             panic!(
                 "planner test model missing: {} not found.\nExport it first (scripts/test.sh does this):\n  \
                  .venv/bin/python -m train export --init random --seed 0 --out {}\nor point FLIGHTD_TEST_MODELS at such a folder.",
-                dir.join(f).display(),
+                dir.join(&f).display(),
                 dir.display()
             );
         }
     }
-    dir.join("planner.onnx")
+    dir.join(format!("{name}.onnx"))
 }
 
 /// A fresh folder for one test under the cargo target tmpdir.

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -40,7 +39,7 @@ from train import spec, tomlconfig
 from train.avoid_pipeline import dagger, distill, fits, rl
 from train.avoid_pipeline import scan as scanlib
 from train.avoid_pipeline.stages import StageOutput, StageResult, Stages, file_sha256
-from train.common import load_checkpoint, save_checkpoint, write_json
+from train.common import git_commit, load_checkpoint, save_checkpoint, write_json
 
 
 @dataclass
@@ -151,17 +150,6 @@ class PipelineArgs:
     reuse: Path | None = None
     """a finished run's --out folder: its stages whose key equals this run's are linked here instead of run
     (a baseline reuses the D3RQN run's dagger, trunk, images and encoder)"""
-
-
-def git_commit() -> dict[str, Any]:
-    """The commit of the checkout this package runs from, and whether its tracked files differ from it."""
-    root = Path(__file__).resolve().parents[3]
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True, text=True, check=True).stdout.strip())
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": None, "dirty": None}
-    return {"commit": head, "dirty": dirty}
 
 
 def _writer(out: Path, stage: str):
