@@ -92,6 +92,28 @@ fn arena_matches_tract_on_untrained_test_models() {
     }
 }
 
+/// `ArenaModel::profile` times the plan it runs: one entry per top-level step, each named by
+/// its kernel, and a profiled model still computes the reference outputs afterwards.
+#[test]
+fn arena_profile_names_and_times_every_step() {
+    let model = common::test_models().join("planner_stream.onnx");
+    let card = card::load(&model).unwrap();
+    let shapes: Vec<(&str, Vec<usize>)> = card.inputs.iter().map(|s| (s.name.as_str(), s.shape.clone())).collect();
+    let outs: Vec<(&str, Vec<usize>)> = card.outputs.iter().map(|s| (s.name.as_str(), s.shape.clone())).collect();
+    let mut arena = ArenaModel::load(&model, &shapes, &outs).unwrap();
+    let prof = arena.profile(3).unwrap();
+    assert_eq!(prof.len(), arena.steps());
+    assert!(prof.iter().all(|s| s.ms >= 0.0 && s.ms.is_finite() && !s.step.is_empty()));
+    let gemms: Vec<_> = prof.iter().filter(|s| s.step.starts_with("gemm")).collect();
+    assert!(gemms.iter().any(|s| s.step.contains("16x1152")), "the 16-row recurrent product is not among {gemms:?}");
+    let refs = card::reference_dir(&model);
+    let inputs: Vec<npy::NpyArray> = arena.input_names().to_vec().iter().map(|n| npy::read(&refs.join(format!("input_{n}.npy"))).unwrap()).collect();
+    let got = arena.run(&inputs.iter().map(|a| a.data.as_slice()).collect::<Vec<_>>()).unwrap();
+    let want = npy::read(&refs.join("output_q.npy")).unwrap();
+    let d = max_diff(&got[arena.output_index("q").unwrap()], &want.data);
+    assert!(d <= TOLERANCE, "after profiling, q differs from the reference by {d:e}");
+}
+
 /// Held-out camera frames: `$FLIGHTD_HELDOUT_FRAMES`, else rendered by the workspace's
 /// `sitl render` for seeds 1,000,000..1,000,039 into a temporary folder.
 fn held_out_frames() -> Vec<PathBuf> {

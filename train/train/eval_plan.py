@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections import Counter
+import os
 import subprocess
 import tempfile
 import time
@@ -38,6 +39,11 @@ MIRROR_LABEL = ", mirror average"
 """what a network row's policy name says when its scores are averaged over the map's mirror images"""
 
 
+def flightd_backend() -> str:
+    """The inference backend `flightd plan` runs on: `$FLIGHTD_BACKEND`, else flightd's default, the arena."""
+    return os.environ.get("FLIGHTD_BACKEND") or "arena"
+
+
 @dataclass
 class EvalPlanConfig:
     """Evaluate a planner (or the random/A*/RRT baselines) on held-out maps."""
@@ -47,8 +53,9 @@ class EvalPlanConfig:
     policy: Literal["checkpoint", "flightd", "random", "astar", "rrt"] = "checkpoint"
     """what plans: the trained network (torch), the exported one in Rust (`flightd plan`, tract,
     on each map written as a PNG; its headings are replayed in the env), or a Table 6 baseline"""
-    model: Path = SHIPPED_MODELS / "planner.onnx"
-    """planner ONNX (card beside it) for --policy flightd"""
+    model: Path = SHIPPED_MODELS / "planner_stream.onnx"
+    """planner ONNX (card beside it) for --policy flightd: the streaming form (flightd's default) or
+    the window graph planner.onnx, the same Q"""
     flightd: Path = RELEASE_BIN / "flightd"
     """flightd binary for --policy flightd (`cargo build --release -p firmware-runtime`)"""
     episodes: int = 1000
@@ -154,7 +161,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
                 raise FileNotFoundError(f"{f}: not found ({fix})")
         card = json.loads(Path(cfg.model).with_suffix(".card.json").read_text())
         mirror = bool(card.get("mirror_average", False))
-        label = f"{str(card.get('algo', 'planner')).upper()} (flightd plan, tract)"
+        label = f"{str(card.get('algo', 'planner')).upper()} (flightd plan, {flightd_backend()}{', streaming' if card.get('kind') == 'planner_stream' else ''})"
     else:
         label = ckpt["algo"].upper() if ckpt else {"random": "Random", "astar": "A*", "rrt": "RRT"}[cfg.policy]
     if mirror:
@@ -221,7 +228,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         "avg_steps": float(np.mean(ok)) if ok else None,
         "astar_ratio": float(np.mean(ratios)) if ratios else None,
         "plan_ms_median": float(1000.0 * np.median(plan_s)) if cfg.policy != "random" else None,
-        "plan_ms_backend": {"checkpoint": f"torch ({cfg.threads} thread(s), {cfg.batch} maps per forward pass, per-map share)", "flightd": "tract (flightd plan)", "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
+        "plan_ms_backend": {"checkpoint": f"torch ({cfg.threads} thread(s), {cfg.batch} maps per forward pass, per-map share)", "flightd": f"{flightd_backend()} (flightd plan)", "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
         "checkpoint": str(cfg.checkpoint) if ckpt else None,
         "training_steps": ckpt.get("step") if ckpt else None,
         "rules": cfg.rules if cfg.policy in ("checkpoint", "flightd") else None,

@@ -1013,6 +1013,30 @@ fn lstm_funcs() -> (&'static dyn ElementWise<f32>, &'static dyn ElementWise<f32>
     (f.0.as_ref(), f.1.as_ref())
 }
 
+/// One step's share of a run ([`ArenaModel::profile`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StepProfile {
+    /// What the step is: kernel and shapes (e.g. `gemm 16x1152 . 1152x4608 (f16 panels)`).
+    pub step: String,
+    /// Mean wall time per run, ms.
+    pub ms: f64,
+}
+
+fn describe(plan: &Plan, step: &Step) -> String {
+    let shape = |v: V| format!("{:?}", plan.values[v].shape);
+    match step {
+        Step::Gemm { batch, m, b, relu, .. } => format!("gemm {batch}x {m}x{} . {}x{} ({} panels{})", b.k(), b.k(), b.n(), if b.is_half() { "f16" } else { "f32" }, if *relu { ", relu" } else { "" }),
+        Step::DirectConv { input, out, .. } => format!("direct conv {} -> {}", shape(*input), shape(*out)),
+        Step::Conv { input, out, .. } => format!("im2col conv {} -> {}", shape(*input), shape(*out)),
+        Step::Binary { op, out, .. } => format!("{op:?} -> {}", shape(*out)),
+        Step::Unary { f, out, .. } => format!("{} -> {}", f.name(), shape(*out)),
+        Step::Copy(c) => format!("copy {}", shape(c.dst)),
+        Step::Reduce { reducer, out, .. } => format!("reduce {reducer:?} -> {}", shape(*out)),
+        Step::Lstm { rows, hidden, .. } => format!("lstm cell {rows}x{hidden}"),
+        Step::Scan(s) => format!("scan x{} ({} steps)", s.iters, s.body.steps.len()),
+    }
+}
+
 /// One graph compiled onto an arena.
 pub struct ArenaModel {
     path: PathBuf,
@@ -1129,6 +1153,23 @@ impl ArenaModel {
         let base = self.base();
         // SAFETY: the arena holds arena_len f32s from base; see Plan::run.
         unsafe { self.plan.run(base, &mut self.padded) }.map_err(|detail| ModelError::Run { path: self.path.clone(), detail })
+    }
+
+    /// Mean wall time of each top-level step over `runs` runs on the current inputs, in plan
+    /// order: where the time of a run goes (for benchmarks and tools; it allocates its report).
+    pub fn profile(&mut self, runs: usize) -> Result<Vec<StepProfile>, ModelError> {
+        let runs = runs.max(1);
+        let mut total = vec![0f64; self.plan.steps.len()];
+        let base = self.base();
+        for _ in 0..runs {
+            for (i, step) in self.plan.steps.iter().enumerate() {
+                let t = std::time::Instant::now();
+                // SAFETY: as run_in_place, one step at a time in plan order.
+                unsafe { self.plan.run_step(step, base, &mut self.padded) }.map_err(|detail| ModelError::Run { path: self.path.clone(), detail })?;
+                total[i] += t.elapsed().as_secs_f64();
+            }
+        }
+        Ok(self.plan.steps.iter().zip(total).map(|(step, t)| StepProfile { step: describe(&self.plan, step), ms: t * 1e3 / runs as f64 }).collect())
     }
 
     /// Run with one f32 buffer per input (graph order, C order); returns every output (this
