@@ -72,3 +72,23 @@ def test_avoid_pipeline_smoke_runs_every_stage_writes_measured_cards_and_resumes
     card = json.loads((models / "avoid_policy.card.json").read_text())
     assert all(s["skipped_this_run"] for s in card["training"]["pipeline"]["stages"].values())
     assert card["training"]["pipeline"]["stages"]["rl"]["wall_s"] == cards["avoid_policy"]["training"]["pipeline"]["stages"]["rl"]["wall_s"]
+
+
+def test_avoid_pipeline_until_rl_stops_there_and_rl_refills_slots_from_hard_seeds(tmp_path, capsys, quadsim_required):
+    """``--until rl`` runs the policy half only (a research run), and ``rl.hard_flights`` makes the
+    RL stage search for the seeds its imitation start fails on and re-fly them (share 1: every
+    refill is one of them when any exist)."""
+    from train.__main__ import main
+
+    out = tmp_path / "run"
+    argv = ["avoid-pipeline", "--config", str(CONFIG), "--out", str(out), "--until", "rl", "--set", "rl.hard_flights=4,rl.hard_share=1.0"]
+    assert main(argv) == 0
+    got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert got["stopped_after"] == "rl" and list(got["stages"]) == STAGES[:4]
+    assert not (out / "images").exists() and not (out / "models").exists()
+    rl = got["stages"]["rl"]["metrics"]
+    assert rl["hard_search_flights"] == 4 and 0 <= rl["hard_seeds"] <= 4 and rl["hard_search_s"] > 0
+    if rl["hard_seeds"]:
+        assert rl["hard_resets"] >= 2, rl  # both slots finish at least once within 104 decisions
+    else:
+        assert rl["hard_resets"] == 0, rl

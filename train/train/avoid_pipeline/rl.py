@@ -106,6 +106,16 @@ class RlConfig:
     select: Literal["best_validation", "last"] = "best_validation"
     """which weights the stage passes on: those of the curve point with the highest validation
     success rate (the earliest on a tie, so the imitation start when RL never beat it), or the last"""
+    hard_flights: int = 0
+    """before RL, the imitation policy flies seeds ``hard_seed_start ..`` greedily, this many; the
+    seeds it fails on are the hard seeds (0: none). A stated addition to Algorithm 2: collisions
+    are rare under a good start policy (session 41: ~37 in 40,000 decisions), so eq. 9's -1 is
+    rarely seen; re-flying the failures (with exploration) shows it where the policy goes wrong"""
+    hard_seed_start: int = 600_000
+    """first seed of the hard-seed search (a training range, disjoint from the others)"""
+    hard_share: float = 0.5
+    """probability that a finished flight's slot is refilled by a hard seed (drawn at random,
+    with replacement) rather than the next fresh one"""
     val_every: int = 2_000
     """gradient steps between validation flights (and once at the start and at the end)"""
     val_flights: int = 300
@@ -236,6 +246,15 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
         _write_curve(rows, folder)  # after every point, so a run in progress (or cut off) shows its curve
 
     validate_point(0)
+    hard: list[int] = []
+    t_hard = 0.0
+    if cfg.hard_flights > 0:
+        th = time.perf_counter()
+        policy.eval()
+        _, _, recs = flying.fly(range(cfg.hard_seed_start, cfg.hard_seed_start + cfg.hard_flights), policy, teacher, cfg.workers, label=False)
+        hard = [r["seed"] for r in recs if not r["success"]]
+        t_hard = time.perf_counter() - th
+    hard_resets = 0
     n = max(1, min(cfg.n_envs, cfg.decisions or 1))
     batch = flying.make_batch(n, cfg.threads)  # the flights, stepped in Rust threads, no RGB
     next_seed = cfg.seed_start + n
@@ -280,8 +299,14 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
                 successes += int(trunc[j] and not term[j])
                 done.append(j)
         if done:
-            seeds = list(range(next_seed, next_seed + len(done)))
-            next_seed += len(done)
+            seeds = []
+            for _ in done:
+                if hard and rng.random() < cfg.hard_share:
+                    seeds.append(int(hard[rng.integers(len(hard))]))
+                    hard_resets += 1
+                else:
+                    seeds.append(next_seed)
+                    next_seed += 1
             fresh = batch.reset(seeds, done)
             for j, s in zip(done, seeds):
                 flights[j] = _Flight(s, fresh[j])
@@ -327,6 +352,7 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
         "env_decisions_per_s_without_teacher": decisions / (t_env - t_teacher) if t_env > t_teacher else None,
         "env_s": round(t_env, 2), "teacher_s": round(t_teacher, 2), "update_s": round(t_upd, 2),
         "teacher_labels": cfg.margin_weight > 0,
+        "hard_seeds": len(hard), "hard_search_flights": cfg.hard_flights, "hard_search_s": round(t_hard, 2), "hard_resets": hard_resets,
         "val_start": rows[0]["val_success_rate"], "val_end": rows[-1]["val_success_rate"],
         "curve": rows,
     }

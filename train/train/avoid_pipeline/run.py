@@ -150,6 +150,8 @@ class PipelineArgs:
     reuse: Path | None = None
     """a finished run's --out folder: its stages whose key equals this run's are linked here instead of run
     (a baseline reuses the D3RQN run's dagger, trunk, images and encoder)"""
+    until: Literal["dagger", "trunk", "imitation", "rl", "images", "encoder", "distill_collect", "distill_fit", "export", "validate"] | None = None
+    """stop after this stage (a research run of the policy half: --until rl); no models are written"""
 
 
 def _writer(out: Path, stage: str):
@@ -170,8 +172,22 @@ def _head(algo: str, path: Path) -> scanlib.FrameD3rqn:
     return head.eval()
 
 
-def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, reuse: Path | None = None) -> dict[str, Any]:
-    """Run (or continue) the pipeline into ``out``; returns the final cards and the stage records."""
+class StoppedAfter(Exception):
+    """``run(until=...)`` reached its last stage."""
+
+
+def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, reuse: Path | None = None, until: str | None = None) -> dict[str, Any]:
+    """Run (or continue) the pipeline into ``out``; returns the final cards and the stage records
+    (with ``until``: ``{"stopped_after": until, "stages": ...}`` once that stage is done)."""
+    try:
+        return _run(cfg, out, command, reuse, until)
+    except StoppedAfter as stop:
+        st = stop.args[0]
+        return {"stopped_after": until, "stages": {name: {"wall_s": r.record["wall_s"], "skipped": r.skipped, "metrics": _brief(r.record["metrics"])}
+                                                   for name, r in st.results.items()}}
+
+
+def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: Path | None, until: str | None) -> dict[str, Any]:
     from train import collect as collectlib
     from train import eval_avoid, export, networks, simenv, train_encoder
 
@@ -180,6 +196,12 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
     st = Stages(out, list(command) if command is not None else None, reuse=reuse)
     t_start = time.perf_counter()
 
+    def run_stage(name: str, *a, **kw) -> StageResult:
+        r = st.run(name, *a, **kw)
+        if name == until:
+            raise StoppedAfter(st)
+        return r
+
     def s_dagger(folder: Path) -> StageOutput:
         w = _writer(out, "dagger")
         try:
@@ -187,7 +209,7 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
         finally:
             w.close()
 
-    states = st.run("dagger", cfg.dagger, {}, s_dagger)
+    states = run_stage("dagger", cfg.dagger, {}, s_dagger)
 
     def load_states() -> tuple[np.ndarray, np.ndarray]:
         d = np.load(states.path("states"))
@@ -205,7 +227,7 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
         torch.save(net.state_dict(), folder / "frameconv.pt")
         return StageOutput({"frameconv": "frameconv.pt"}, got)
 
-    trunk = st.run("trunk", cfg.trunk, {"dagger": states}, s_trunk)
+    trunk = run_stage("trunk", cfg.trunk, {"dagger": states}, s_trunk)
 
     def s_imitation(folder: Path) -> StageOutput:
         X, Y = load_states()
@@ -220,7 +242,7 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
         torch.save(head.state_dict(), folder / "head.pt")
         return StageOutput({"head": "head.pt"}, got)
 
-    imitation = st.run("imitation", cfg.imitation, {"dagger": states, "trunk": trunk}, s_imitation)
+    imitation = run_stage("imitation", cfg.imitation, {"dagger": states, "trunk": trunk}, s_imitation)
 
     def s_rl(folder: Path) -> StageOutput:
         head = _head(cfg.imitation.algo, imitation.path("head"))
@@ -232,7 +254,7 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
         torch.save(head.state_dict(), folder / "head.pt")
         return StageOutput({"head": "head.pt", "head_last": "head_last.pt", "curve_csv": "curve.csv", "curve_png": "curve.png"}, got)
 
-    rl_res = st.run("rl", cfg.rl, {"imitation": imitation}, s_rl)
+    rl_res = run_stage("rl", cfg.rl, {"imitation": imitation}, s_rl)
 
     def s_images(folder: Path) -> StageOutput:
         meta = collectlib.collect(collectlib.CollectConfig(out=folder / "images.npy", images=cfg.images.images, seed=cfg.images.seed,
@@ -242,7 +264,7 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
             files["scans"] = "images.npy.scans.npy"
         return StageOutput(files, {"episodes": meta["episodes"], "per_family": meta["per_family"]})
 
-    images = st.run("images", cfg.images, {}, s_images)
+    images = run_stage("images", cfg.images, {}, s_images)
 
     def s_encoder(folder: Path) -> StageOutput:
         e = cfg.encoder
@@ -254,7 +276,7 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
         keep = ("steps", "wall_s", "loss", "positive_dif", "negative_dif", "holdout_r2", "holdout_mae_m")
         return StageOutput({"checkpoint": "run/checkpoint.pt"}, {k: summary[k] for k in keep if k in summary})
 
-    encoder = st.run("encoder", cfg.encoder, {"images": images}, s_encoder, resumable=True)  # checkpoints every 5 min of wall time
+    encoder = run_stage("encoder", cfg.encoder, {"images": images}, s_encoder, resumable=True)  # checkpoints every 5 min of wall time
 
     def start_encoder() -> networks.Encoder:
         enc = networks.Encoder()
@@ -265,7 +287,7 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
         got = distill.collect(cfg.distill_collect, start_encoder(), _head(cfg.imitation.algo, rl_res.path("head")), folder)
         return StageOutput({"conv": "conv.npy", "frames": "frames.npz"}, got)
 
-    dcollect = st.run("distill_collect", cfg.distill_collect, {"encoder": encoder, "rl": rl_res}, s_dcollect)
+    dcollect = run_stage("distill_collect", cfg.distill_collect, {"encoder": encoder, "rl": rl_res}, s_dcollect)
 
     def s_dfit(folder: Path) -> StageOutput:
         torch.set_num_threads(cfg.distill_fit.threads)
@@ -279,7 +301,7 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
         torch.save(enc.state_dict(), folder / "encoder.pt")
         return StageOutput({"encoder": "encoder.pt"}, got)
 
-    dfit = st.run("distill_fit", cfg.distill_fit, {"distill_collect": dcollect, "encoder": encoder, "rl": rl_res}, s_dfit)
+    dfit = run_stage("distill_fit", cfg.distill_fit, {"distill_collect": dcollect, "encoder": encoder, "rl": rl_res}, s_dfit)
 
     def s_export(folder: Path) -> StageOutput:
         enc = networks.Encoder()
@@ -308,7 +330,7 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
         files.update({f"{m}_card": f"onnx/{m}.card.json" for m in ("encoder", "avoid_policy")})
         return StageOutput(files)
 
-    exported = st.run("export", cfg.export, {"distill_fit": dfit, "rl": rl_res}, s_export)
+    exported = run_stage("export", cfg.export, {"distill_fit": dfit, "rl": rl_res}, s_export)
 
     fam_env = simenv.quadsim().AvoidEnv(None)
     families = ",".join(scanlib.family(fam_env, cfg.validate.seed_start + k) for k in range(3))  # quadsim's seed rule
@@ -320,7 +342,7 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
         keep = ("success_rate", "success_rate_pooled", "episodes", "per_family", "execution_hz", "decision_ms")
         return StageOutput({"results": "results.json"}, {**{k: res[k] for k in keep if k in res}, "seed_start": v.seed_start, "families": families})
 
-    validated = st.run("validate", cfg.validate, {"export": exported}, s_validate)
+    validated = run_stage("validate", cfg.validate, {"export": exported}, s_validate)
     return write_models(cfg, out, st, exported, validated, time.perf_counter() - t_start)
 
 
@@ -372,7 +394,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.reuse is not None and not Path(args.reuse).is_dir():
         print(f"avoid-pipeline: --reuse {args.reuse}: no such folder (give a finished run's --out)", file=sys.stderr)
         return 2
-    got = run(cfg, args.out, ["python", "-m", "train", "avoid-pipeline", *argv], reuse=args.reuse)
+    got = run(cfg, args.out, ["python", "-m", "train", "avoid-pipeline", *argv], reuse=args.reuse, until=args.until)
+    if "stopped_after" in got:
+        print(json.dumps(got, default=str))
+        return 0
     rec = got["record"]
     print(json.dumps({"models": str(Path(args.out) / "models"), "validation_success_rate": got["cards"]["avoid_policy"]["evaluation"]["validation"].get("success_rate"),
                       "stages": {k: {"wall_s": v["wall_s"], "skipped": v["skipped_this_run"]} for k, v in rec["stages"].items()}}))
