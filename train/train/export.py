@@ -413,6 +413,21 @@ def build_avoid(ckpt: dict[str, Any] | None, seed: int, algo: str) -> ModelSpec:
     )
 
 
+def _planner_card(algo: str, recurrent: bool, mirror: bool) -> dict[str, Any]:
+    """The card fields both planner forms carry: what the runtime checks (headings, window) and what the map is."""
+    return {
+        "algo": algo,
+        "recurrent": recurrent,
+        "mirror_average": mirror,
+        # Not "action_table": the runtime reads that key as avoidance actions (forward_mps, yaw_rate_rps).
+        "headings": [dict(index=i, **h) for i, h in enumerate(spec.plan_headings())],
+        "action_frame": "heading 0 = north (-row), clockwise in 30-degree steps (3 = east), step 7 px",
+        "map_channels": ["obstacles", "goal", "position"],
+        "decision_interval_s": spec.DECISION_INTERVAL_S,
+        "window": spec.WINDOW,
+    }
+
+
 def build_planner(ckpt: dict[str, Any] | None, seed: int, algo: str, mirror: bool = True) -> ModelSpec:
     algo = ckpt.get("algo", algo) if ckpt else algo
     torch.manual_seed(seed + 2)
@@ -430,15 +445,7 @@ def build_planner(ckpt: dict[str, Any] | None, seed: int, algo: str, mirror: boo
         training={"algo": algo, **_training_info(ckpt, seed)},
         evaluation=_evaluation(ckpt, mirror),
         extra_card={
-            "algo": algo,
-            "recurrent": net.recurrent,
-            "mirror_average": mirror,
-            # Not "action_table": the runtime reads that key as avoidance actions (forward_mps, yaw_rate_rps).
-            "headings": [dict(index=i, **h) for i, h in enumerate(spec.plan_headings())],
-            "action_frame": "heading 0 = north (-row), clockwise in 30-degree steps (3 = east), step 7 px",
-            "map_channels": ["obstacles", "goal", "position"],
-            "decision_interval_s": spec.DECISION_INTERVAL_S,
-            "window": spec.WINDOW,
+            **_planner_card(algo, net.recurrent, mirror),
             "window_order": "oldest first",
             "window_fill": "until five maps exist, the window holds copies of the first one (as in training)",
             "initial_state": "zero, inside the graph; h_n/c_n are outputs only",
@@ -483,14 +490,7 @@ def build_planner_stream(mirror: networks.MirrorAveraged, training: dict[str, An
         training=training,
         evaluation=evaluation,
         extra_card={
-            "algo": "d3rqn",
-            "recurrent": True,
-            "mirror_average": True,
-            "headings": [dict(index=i, **h) for i, h in enumerate(spec.plan_headings())],
-            "action_frame": "heading 0 = north (-row), clockwise in 30-degree steps (3 = east), step 7 px",
-            "map_channels": ["obstacles", "goal", "position"],
-            "decision_interval_s": spec.DECISION_INTERVAL_S,
-            "window": spec.WINDOW,
+            **_planner_card("d3rqn", True, True),
             "state": ("h, c [windows in flight, views, LSTM width]: row 0 is the window that has consumed 4 maps (oldest "
                       "first), the views as in the window graph; h_out/c_out are the next decision's h/c"),
             "first_decision": "start from zero h, c and feed the first map 5 times; the fifth call's q is the decision (the window form's 5 copies)",
