@@ -105,7 +105,7 @@ enum Command {
         /// im2col + matrix product, the path before both), for same-run comparisons.
         #[arg(long, value_enum, default_value_t = ConvPath::Winograd)]
         conv: ConvPath,
-        /// Also print where each run's time goes, per graph node, to stderr.
+        /// Also print where each run's time goes to stderr: per graph node (tract) or per arena step (arena).
         #[arg(long)]
         profile: bool,
         /// Print the JSON object as the last line.
@@ -365,6 +365,18 @@ fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             eprintln!("{name}: {total:.3} ms per run in nodes, slowest first");
             for n in nodes.iter().take(16) {
                 eprintln!("  {:8.3} ms {:5.1}%  {:18} {}", n.ms, 100.0 * n.ms / total.max(1e-9), n.op, n.name);
+            }
+        }
+    }
+    if let (true, Some(backend)) = (profile, arena.as_mut()) {
+        let (enc_model, pol_model) = backend.models_mut();
+        for (name, model) in [("encoder", enc_model), ("policy", pol_model)] {
+            let mut steps = model.profile(iterations.clamp(1, 10))?;
+            let total: f64 = steps.iter().map(|s| s.ms).sum();
+            steps.sort_by(|a, b| b.ms.total_cmp(&a.ms));
+            eprintln!("{name}: {total:.3} ms per run in arena steps, slowest first");
+            for s in steps.iter().take(16) {
+                eprintln!("  {:8.3} ms {:5.1}%  {}", s.ms, 100.0 * s.ms / total.max(1e-9), s.step);
             }
         }
     }

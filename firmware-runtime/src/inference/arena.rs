@@ -1026,7 +1026,13 @@ fn describe(plan: &Plan, step: &Step) -> String {
     let shape = |v: V| format!("{:?}", plan.values[v].shape);
     match step {
         Step::Gemm { batch, m, b, relu, .. } => format!("gemm {batch}x {m}x{} . {}x{} ({} panels{})", b.k(), b.k(), b.n(), if b.is_half() { "f16" } else { "f32" }, if *relu { ", relu" } else { "" }),
-        Step::DirectConv { input, out, .. } => format!("direct conv {} -> {}", shape(*input), shape(*out)),
+        Step::DirectConv { input, out, kernel } => {
+            let name = match kernel.as_ref() {
+                ConvKernel::Direct(_) => "direct conv",
+                ConvKernel::Winograd(_) => "winograd conv",
+            };
+            format!("{name} {} -> {}", shape(*input), shape(*out))
+        }
         Step::Conv { input, out, .. } => format!("im2col conv {} -> {}", shape(*input), shape(*out)),
         Step::Binary { op, out, .. } => format!("{op:?} -> {}", shape(*out)),
         Step::Unary { f, out, .. } => format!("{} -> {}", f.name(), shape(*out)),

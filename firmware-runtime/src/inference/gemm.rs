@@ -11,7 +11,11 @@
 //! Kernels (picked at run time, [`kernel_name`]): AVX2 + FMA (+ F16C for half panels) on
 //! x86_64, a tile of up to 6 rows x 16 columns (12 accumulators, 2 weight loads + 6 broadcasts
 //! per 12 FMAs); one row is a matrix-vector product, unrolled 4 deep in k (8 independent
-//! accumulators). On aarch64 with NEON (`is_aarch64_feature_detected!("neon")`) the same tile
+//! accumulators). Products of [`AVX512_MIN_ROWS`] rows or more take AVX-512F where the CPU has
+//! it: a tile of up to 16 rows x 16 columns (one 512-bit accumulator a row, one weight load and
+//! widening per 16 FMAs), so a panel is read, and its halves widened, once per 16 rows instead of
+//! once per 6 (the streaming planner's 16-row recurrent product). Its sums run in the same order as
+//! the 6-row tile's, k ascending into one accumulator per element. On aarch64 with NEON (`is_aarch64_feature_detected!("neon")`) the same tile
 //! shapes in 128-bit registers: up to 6 rows x 16 columns (24 accumulators, 4 weight loads + 6
 //! scalar loads per 24 FMLAs by element), one row unrolled 4 deep in k (16 accumulators); f32
 //! panels only (no halves off x86). Elsewhere a portable loop (same packing), also the
@@ -21,6 +25,13 @@
 pub const PANEL: usize = 16;
 /// Rows per register tile.
 const ROWS: usize = 6;
+/// Rows per AVX-512 register tile.
+const ROWS512: usize = 16;
+/// Fewest rows for which a product takes the AVX-512 tile. Measured on a 2-vCPU AMD EPYC guest
+/// (session 42), `m x 1152 . 1152 x 4608` on half panels, otherwise idle: 4 rows 0.37 ms against
+/// 0.47 ms on the 6-row AVX2 tile, 6 rows 0.38 against 0.52, 16 rows 0.79-0.83 ms (~210 GFLOP/s);
+/// 2 rows the same on both, and one row stays on the one-row kernel.
+pub const AVX512_MIN_ROWS: usize = 4;
 
 /// `B` (`k x n`) packed for [`PackedB::run`].
 #[derive(Debug, Clone)]
@@ -148,10 +159,24 @@ pub fn neon() -> bool {
     }
 }
 
-/// The kernel [`PackedB::run`] takes on this machine: `"avx2+fma+f16c"`, `"neon"` or
-/// `"portable"`.
+/// Whether the AVX-512F tile runs here (x86_64 with AVX-512F, AVX2, FMA and F16C).
+pub fn avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        avx2_fma() && f16c() && std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The kernel [`PackedB::run`] takes on this machine: `"avx2+fma+f16c+avx512f"` (AVX-512F for
+/// products of [`AVX512_MIN_ROWS`] rows or more), `"avx2+fma+f16c"`, `"neon"` or `"portable"`.
 pub fn kernel_name() -> &'static str {
-    if avx2_fma() && f16c() {
+    if avx512() {
+        "avx2+fma+f16c+avx512f"
+    } else if avx2_fma() && f16c() {
         "avx2+fma+f16c"
     } else if neon() {
         "neon"
@@ -211,7 +236,13 @@ impl PackedB {
         if avx2_fma() && f16c() {
             // SAFETY: features checked (halves are only packed when F16C is present).
             unsafe {
-                if self.is_half() {
+                if m >= AVX512_MIN_ROWS && avx512() {
+                    if self.is_half() {
+                        x86_512::run::<true>(self, self.halves.as_ptr().cast(), m, a, a_strides, c, c_strides, epi);
+                    } else {
+                        x86_512::run::<false>(self, self.f32s.as_ptr().cast(), m, a, a_strides, c, c_strides, epi);
+                    }
+                } else if self.is_half() {
                     x86::run::<true>(self, self.halves.as_ptr().cast(), m, a, a_strides, c, c_strides, epi);
                 } else {
                     x86::run::<false>(self, self.f32s.as_ptr().cast(), m, a, a_strides, c, c_strides, epi);
@@ -396,6 +427,108 @@ mod x86 {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod x86_512 {
+    use std::arch::x86_64::*;
+
+    use super::{Epilogue, PackedB, Strides, PANEL, ROWS512};
+
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn load<const HALF: bool>(w: *const u8, at: usize) -> __m512 {
+        unsafe {
+            if HALF {
+                _mm512_cvtph_ps(_mm256_loadu_si256(w.cast::<u16>().add(at).cast()))
+            } else {
+                _mm512_loadu_ps(w.cast::<f32>().add(at))
+            }
+        }
+    }
+
+    /// # Safety
+    /// AVX-512F (and the panels of `b` in `w`: halves when HALF); as [`PackedB::run`].
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn run<const HALF: bool>(b: &PackedB, w: *const u8, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
+        unsafe {
+            for p in 0..b.n.div_ceil(PANEL) {
+                let panel = p * b.k * PANEL;
+                let mut i = 0;
+                while i < m {
+                    let rows = (m - i).min(ROWS512);
+                    let a0 = a.add(i * a_st.row);
+                    let acc = match rows {
+                        1 => tile::<HALF, 1>(w, panel, b.k, a0, a_st),
+                        2 => tile::<HALF, 2>(w, panel, b.k, a0, a_st),
+                        3 => tile::<HALF, 3>(w, panel, b.k, a0, a_st),
+                        4 => tile::<HALF, 4>(w, panel, b.k, a0, a_st),
+                        5 => tile::<HALF, 5>(w, panel, b.k, a0, a_st),
+                        6 => tile::<HALF, 6>(w, panel, b.k, a0, a_st),
+                        7 => tile::<HALF, 7>(w, panel, b.k, a0, a_st),
+                        8 => tile::<HALF, 8>(w, panel, b.k, a0, a_st),
+                        9 => tile::<HALF, 9>(w, panel, b.k, a0, a_st),
+                        10 => tile::<HALF, 10>(w, panel, b.k, a0, a_st),
+                        11 => tile::<HALF, 11>(w, panel, b.k, a0, a_st),
+                        12 => tile::<HALF, 12>(w, panel, b.k, a0, a_st),
+                        13 => tile::<HALF, 13>(w, panel, b.k, a0, a_st),
+                        14 => tile::<HALF, 14>(w, panel, b.k, a0, a_st),
+                        15 => tile::<HALF, 15>(w, panel, b.k, a0, a_st),
+                        _ => tile::<HALF, 16>(w, panel, b.k, a0, a_st),
+                    };
+                    store(b.n, p, &acc[..rows], i, c, c_st, epi);
+                    i += rows;
+                }
+            }
+        }
+    }
+
+    /// R rows x 16 columns: one weight load (widened from halves when HALF) and R broadcasts
+    /// per R FMAs, k ascending into one accumulator per row.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn tile<const HALF: bool, const R: usize>(w: *const u8, panel: usize, k: usize, a: *const f32, a_st: Strides) -> [__m512; ROWS512] {
+        unsafe {
+            let mut s = [_mm512_setzero_ps(); ROWS512];
+            for kk in 0..k {
+                let wv = load::<HALF>(w, panel + kk * PANEL);
+                for (r, s) in s.iter_mut().enumerate().take(R) {
+                    *s = _mm512_fmadd_ps(_mm512_set1_ps(*a.add(r * a_st.row + kk * a_st.col)), wv, *s);
+                }
+            }
+            s
+        }
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn store(n: usize, p: usize, acc: &[__m512], i0: usize, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
+        unsafe {
+            let j0 = p * PANEL;
+            let cols = (n - j0).min(PANEL);
+            let mut bias = [0f32; PANEL];
+            if let Some(b) = epi.bias {
+                bias[..cols].copy_from_slice(&b[j0..j0 + cols]);
+            }
+            let bv = _mm512_loadu_ps(bias.as_ptr());
+            for (r, s) in acc.iter().enumerate() {
+                let mut v = _mm512_add_ps(*s, bv);
+                if epi.relu {
+                    v = _mm512_max_ps(v, _mm512_setzero_ps());
+                }
+                let dst = c.add((i0 + r) * c_st.row + j0 * c_st.col);
+                if c_st.col == 1 && cols == PANEL {
+                    _mm512_storeu_ps(dst, v);
+                } else {
+                    let mut lanes = [0f32; PANEL];
+                    _mm512_storeu_ps(lanes.as_mut_ptr(), v);
+                    for (l, v) in lanes.iter().take(cols).enumerate() {
+                        *dst.add(l * c_st.col) = *v;
+                    }
+                }
+            }
+        }
+    }
+}
+
 #[cfg(target_arch = "aarch64")]
 mod neon {
     use std::arch::aarch64::*;
@@ -559,8 +692,8 @@ mod tests {
             state ^= state << 17;
             state
         };
-        for case in 0..40 {
-            let m = 1 + (next() % 20) as usize;
+        for case in 0..60 {
+            let m = 1 + (next() % 40) as usize; // 7 rows and up take the AVX-512 tile where the CPU has it
             let k = 1 + (next() % 300) as usize;
             let n = 1 + (next() % 70) as usize;
             let unit = |x: u64| ((x >> 11) as f32 / (1u64 << 53) as f32) * 2.0 - 1.0;
@@ -597,11 +730,48 @@ mod tests {
         }
     }
 
-    /// Every row count of the tile (1..=6 and a remainder), odd k and n, against f64.
+    /// The AVX-512 tile sums in the 6-row AVX2 tile's order (k ascending, one fused
+    /// multiply-add at a time), so switching between them changes no output bit (the one-row
+    /// kernel's 4-deep unroll is another order and is not compared).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx512_tile_gives_the_avx2_tiles_bits() {
+        if !avx512() {
+            eprintln!("no AVX-512F here: nothing to compare");
+            return;
+        }
+        let (m, k, n) = (16, 300, 40);
+        let a: Vec<f32> = (0..m * k).map(|i| ((i * 7919 % 1000) as f32 / 500.0) - 1.0).collect();
+        for halves in [false, true] {
+            let b: Vec<f32> = (0..k * n).map(|i| { let v = ((i * 104729 % 1000) as f32 / 500.0) - 1.0; if halves { (v * 512.0).round() / 512.0 } else { v + 1e-7 } }).collect();
+            let packed = PackedB::pack(&b, k, n, Strides { row: n, col: 1 });
+            assert_eq!(packed.is_half(), halves);
+            let bias: Vec<f32> = (0..n).map(|j| j as f32 * 0.01).collect();
+            let epi = Epilogue { bias: Some(&bias), relu: false };
+            let st_a = Strides { row: k, col: 1 };
+            let st_c = Strides { row: n, col: 1 };
+            let (mut wide, mut narrow) = (vec![0f32; m * n], vec![0f32; m * n]);
+            let w: *const u8 = if halves { packed.halves.as_ptr().cast() } else { packed.f32s.as_ptr().cast() };
+            // SAFETY: features checked above; buffers of m x k and m x n.
+            unsafe {
+                if halves {
+                    x86_512::run::<true>(&packed, w, m, a.as_ptr(), st_a, wide.as_mut_ptr(), st_c, epi);
+                    x86::run::<true>(&packed, w, m, a.as_ptr(), st_a, narrow.as_mut_ptr(), st_c, epi);
+                } else {
+                    x86_512::run::<false>(&packed, w, m, a.as_ptr(), st_a, wide.as_mut_ptr(), st_c, epi);
+                    x86::run::<false>(&packed, w, m, a.as_ptr(), st_a, narrow.as_mut_ptr(), st_c, epi);
+                }
+            }
+            assert!(wide.iter().zip(&narrow).all(|(x, y)| x.to_bits() == y.to_bits()), "halves {halves}: the two tiles disagree");
+        }
+    }
+
+    /// Every row count of the tiles (1..=6 and a remainder; 7, 16, 17 and 35 rows for the
+    /// AVX-512 tile), odd k and n, against f64.
     #[test]
     fn packed_product_matches_f64_reference() {
         let seeded = |n: usize, s: u64| -> Vec<f32> { (0..n).map(|i| (((i as u64 * 2654435761 + s * 97) % 1000) as f32 / 500.0) - 1.0).collect() };
-        for (m, k, n) in [(1, 37, 21), (2, 5, 16), (5, 256, 40), (6, 3, 17), (13, 64, 33), (1, 1024, 48)] {
+        for (m, k, n) in [(1, 37, 21), (2, 5, 16), (5, 256, 40), (6, 3, 17), (13, 64, 33), (1, 1024, 48), (7, 19, 16), (16, 1152, 48), (17, 40, 35), (35, 9, 5)] {
             let a = seeded(m * k, 1);
             // Halves: values on a 1/512 grid are exact halves, so the f16 path runs when it can.
             let b: Vec<f32> = seeded(k * n, 2).iter().map(|v| (v * 512.0).round() / 512.0).collect();
