@@ -820,9 +820,17 @@ impl Plan {
                             for ox in 0..wo {
                                 let row = col.add((oy * wo + ox) * kk);
                                 let mut at = 0;
+                                let ix0 = (ox * geo.stride[1]).wrapping_sub(geo.pad[1]);
+                                let inside_x = ox * geo.stride[1] >= geo.pad[1] && ix0 + kw <= w;
                                 for c in 0..geo.ic {
                                     for i in 0..kh {
                                         let iy = (oy * geo.stride[0] + i).wrapping_sub(geo.pad[0]);
+                                        if iy < h && inside_x {
+                                            // the kernel row lies inside the image: kw contiguous values
+                                            std::ptr::copy_nonoverlapping(x.add((c * h + iy) * w + ix0), row.add(at), kw);
+                                            at += kw;
+                                            continue;
+                                        }
                                         for j in 0..kw {
                                             let ix = (ox * geo.stride[1] + j).wrapping_sub(geo.pad[1]);
                                             *row.add(at) = if iy < h && ix < w { *x.add((c * h + iy) * w + ix) } else { 0.0 };
