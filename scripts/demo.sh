@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job: a semi-known mission flown by `flightd fly --mission` with the shipped models
 # against the SITL autopilot, in lockstep. The map knows the buildings and walls; the trees, poles
-# and billboards are seen only by the camera. flightd plans on the known map (planner.onnx),
+# and billboards are seen only by the camera. flightd plans on the known map (planner_stream.onnx),
 # follows the path, lets the avoidance policy (encoder.onnx + avoid_policy.onnx) take over where the
 # camera sees what the map lacks, re-plans from where it is, and lands at the goal.
 #
