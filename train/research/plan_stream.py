@@ -13,7 +13,8 @@ weights), the window that has now consumed 5 maps gives Q, and a new window star
 decision feeds its map 5 times (the window starts as 5 copies of it), like the window form's
 ``window_fill``.
 
-This script builds both from the same (random, seeded) Table 1 weights, checks that a rollout of
+The streaming form is ``train.plan_stream.StreamPlanner`` (shipped as ``planner_stream.onnx`` since
+session 42). This script builds both from the same (random, seeded) Table 1 weights, checks that a rollout of
 random maps gets the same Q-values from both, exports both to ONNX and times one decision of each
 in onnxruntime, one JSON line:
 
@@ -34,6 +35,7 @@ import torch.nn as nn
 
 from train import config as cfglib
 from train import networks, spec
+from train.plan_stream import StreamPlanner  # the form python -m train export ships as planner_stream.onnx
 
 WINDOW = 5
 
@@ -50,34 +52,6 @@ class Args:
     """timed decisions per form"""
     seed: int = 1
     """weights and maps"""
-
-
-class StreamPlanner(nn.Module):
-    """One decision of ``networks.MirrorAveraged(PlannerQNet d3rqn)`` from the newest map and the
-    states of the 4 windows in flight: ``(obs [1, 3, H, W], h [4, 4, F], c [4, 4, F]) -> (q [1, 12],
-    h_out, c_out)``. Window axis oldest first; view axis as ``MirrorAveraged`` orders its views."""
-
-    def __init__(self, mirror: networks.MirrorAveraged) -> None:
-        super().__init__()
-        self.m = mirror
-        lstm = mirror.net.lstm
-        self.w_ih, self.w_hh = lstm.weight_ih_l0, lstm.weight_hh_l0
-        self.bias = nn.Parameter((lstm.bias_ih_l0 + lstm.bias_hh_l0).detach())
-
-    def forward(self, obs, h, c):
-        m = self.m
-        rows = obs.index_select(-2, m.rev_rows)
-        views = torch.cat([obs, rows, obs.index_select(-1, m.rev_cols), rows.index_select(-1, m.rev_cols)])
-        x = torch.flatten(m.net.convs(views), 1)  # [4 views, F]
-        xw = x @ self.w_ih.t() + self.bias  # [4, 4F], shared by every window
-        gates = torch.cat([xw.unsqueeze(0) + h @ self.w_hh.t(), xw.unsqueeze(0)])  # [5, 4, 4F]; the new window from 0
-        c_prev = torch.cat([c, torch.zeros_like(c[:1])])
-        i, f, g, o = gates.chunk(4, dim=-1)
-        c_new = torch.sigmoid(f) * c_prev + torch.sigmoid(i) * torch.tanh(g)
-        h_new = torch.sigmoid(o) * torch.tanh(c_new)
-        q = m.net.head(h_new[0])  # the window that has consumed 5 maps, [4 views, 12]
-        back = torch.stack([q[v][m.perms[v]] for v in range(m.VIEWS)])
-        return back.mean(0, keepdim=True), h_new[1:], c_new[1:]
 
 
 def onnx_session(module: nn.Module, dummy: tuple, names: list[str], outputs: list[str], threads: int):
