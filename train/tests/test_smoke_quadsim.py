@@ -162,7 +162,7 @@ def test_plan_imitate_labels_windows_trains_resumes_and_feeds_eval_and_export(si
     assert export.main(["--init", "checkpoint", "--models", "planner", "--checkpoint", str(runs / "pi-ft" / "checkpoint.pt"), "--out", str(sim / "exp-ft")]) == 0
     assert json.loads((sim / "exp-ft" / "planner.card.json").read_text())["training"]["fine_tuned_from"]["steps"] == 12
 
-    # The same network in Rust (flightd plan, tract) makes the same decisions on the same maps.
+    # The same network in Rust (flightd plan, on its default backend) makes the same decisions on the same maps.
     flightd = Path(__file__).resolve().parents[2] / "target" / "release" / "flightd"
     if not flightd.exists():
         pytest.fail(f"needs {flightd}: run `bash scripts/test.sh` (it builds it)")
@@ -171,7 +171,7 @@ def test_plan_imitate_labels_windows_trains_resumes_and_feeds_eval_and_export(si
                            "--episodes", "2", "--out", str(sim / "eval-pi-rust")]) == 0
     rust_run = json.loads((sim / "eval-pi-rust" / "results.json").read_text())
     assert rust_run["final_px_per_map"] == torch_run["final_px_per_map"]
-    assert rust_run["steps_per_map"] == torch_run["steps_per_map"] and rust_run["plan_ms_backend"] == "tract (flightd plan)"
+    assert rust_run["steps_per_map"] == torch_run["steps_per_map"] and rust_run["plan_ms_backend"] == f"{eval_plan.flightd_backend()} (flightd plan)"
     assert eval_plan.main(["--policy", "rrt", "--episodes", "2", "--out", str(sim / "eval-rrt"), "--vs", str(sim / "eval-pi" / "results.json")]) == 0
     assert (sim / "eval-rrt" / "vs.png").stat().st_size > 1000
 
