@@ -92,6 +92,38 @@ fn arena_matches_tract_on_untrained_test_models() {
     }
 }
 
+/// Splitting the large products (and the first convolution) across threads
+/// (`ArenaModel::set_threads`, `inference::split`) cuts each into disjoint columns or pixels,
+/// each summed by the one-thread kernel in its order: every output bit of every shipped model
+/// is the one-thread run's, on 2 and 3 threads, run after run.
+#[test]
+fn arena_threads_give_the_one_thread_bits_on_shipped_models() {
+    let models = models_in(&workspace_root().join("onnx-models"));
+    assert_eq!(models.len(), 4);
+    for model in &models {
+        let card = card::load(model).unwrap();
+        let refs = card::reference_dir(model);
+        let shapes: Vec<(&str, Vec<usize>)> = card.inputs.iter().map(|s| (s.name.as_str(), s.shape.clone())).collect();
+        let outs: Vec<(&str, Vec<usize>)> = card.outputs.iter().map(|s| (s.name.as_str(), s.shape.clone())).collect();
+        let mut one = ArenaModel::load(model, &shapes, &outs).unwrap();
+        let inputs: Vec<npy::NpyArray> = one.input_names().to_vec().iter().map(|n| npy::read(&refs.join(format!("input_{n}.npy"))).unwrap()).collect();
+        let ins: Vec<&[f32]> = inputs.iter().map(|a| a.data.as_slice()).collect();
+        let want = one.run(&ins).unwrap();
+        for threads in [2, 3] {
+            let mut many = ArenaModel::load(model, &shapes, &outs).unwrap();
+            many.set_threads(threads).unwrap();
+            assert_eq!(many.threads(), threads);
+            for round in 0..3 {
+                let got = many.run(&ins).unwrap();
+                for (o, (g, w)) in got.iter().zip(&want).enumerate() {
+                    let same = g.len() == w.len() && g.iter().zip(w).all(|(x, y)| x.to_bits() == y.to_bits());
+                    assert!(same, "{} output {o} on {threads} threads (run {round}): not the one-thread bits (max diff {:e})", model.display(), max_diff(g, w));
+                }
+            }
+        }
+    }
+}
+
 /// `ArenaModel::profile` times the plan it runs: one entry per top-level step, each named by
 /// its kernel, and a profiled model still computes the reference outputs afterwards.
 #[test]

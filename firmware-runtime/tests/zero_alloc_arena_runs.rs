@@ -111,10 +111,22 @@ fn zero_alloc_arena_runs() {
         calls += 1;
         checksum += f64::from(q[i % 12]);
     });
+    // the same on 2 threads (`flightd plan`'s default): posting a split product to the
+    // helper allocates nothing on either thread
+    let mut stream2 = PlannerNet::load_threads(&dir.join("planner_stream.onnx"), 2).unwrap();
+    let mut calls2 = 0usize;
+    stream2.q(&maps, 0).unwrap();
+    let stream_plan2 = count("planner_stream on 2 threads", |i| {
+        let n = maps.len();
+        maps[(i * 7919) % n] = (i % 2) as f32;
+        let q = stream2.q(&maps, calls2 % 50).unwrap();
+        calls2 += 1;
+        checksum += f64::from(q[i % 12]);
+    });
     assert!(checksum.is_finite(), "outputs not finite: {checksum}");
     assert_eq!(
-        (encoder, policy, plan, stream_plan),
-        (0, 0, 0, 0),
-        "allocations in {RUNS} runs: encoder {encoder}, policy {policy}, planner {plan}, streaming planner {stream_plan}"
+        (encoder, policy, plan, stream_plan, stream_plan2),
+        (0, 0, 0, 0, 0),
+        "allocations in {RUNS} runs: encoder {encoder}, policy {policy}, planner {plan}, streaming planner {stream_plan}, on 2 threads {stream_plan2}"
     );
 }

@@ -171,7 +171,7 @@ def test_plan_imitate_labels_windows_trains_resumes_and_feeds_eval_and_export(si
                            "--episodes", "2", "--out", str(sim / "eval-pi-rust")]) == 0
     rust_run = json.loads((sim / "eval-pi-rust" / "results.json").read_text())
     assert rust_run["final_px_per_map"] == torch_run["final_px_per_map"]
-    assert rust_run["steps_per_map"] == torch_run["steps_per_map"] and rust_run["plan_ms_backend"] == f"{eval_plan.flightd_backend()} (flightd plan)"
+    assert rust_run["steps_per_map"] == torch_run["steps_per_map"] and rust_run["plan_ms_backend"] == eval_plan.flightd_plan_label(1)
     assert eval_plan.main(["--policy", "rrt", "--episodes", "2", "--out", str(sim / "eval-rrt"), "--vs", str(sim / "eval-pi" / "results.json")]) == 0
     assert (sim / "eval-rrt" / "vs.png").stat().st_size > 1000
 

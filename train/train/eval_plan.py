@@ -44,6 +44,11 @@ def flightd_backend() -> str:
     return os.environ.get("FLIGHTD_BACKEND") or "arena"
 
 
+def flightd_plan_label(threads: int) -> str:
+    """How `plan_ms_backend` names a `--policy flightd` row's plan times: backend and `flightd plan --threads`."""
+    return f"{flightd_backend()}, {threads} thread(s) (flightd plan)"
+
+
 @dataclass
 class EvalPlanConfig:
     """Evaluate a planner (or the random/A*/RRT baselines) on held-out maps."""
@@ -75,7 +80,7 @@ class EvalPlanConfig:
     json: bool = False
     """print {"sr30","sr50","sr100","avg_steps","astar_ratio"} as JSON on the last line"""
     threads: int = 1
-    """torch CPU threads"""
+    """torch CPU threads; with `--policy flightd`, `flightd plan --threads` (the planner network's threads)"""
     rules: Literal["all", "mask-goal", "mask", "none"] = "all"
     """network policies' known-map rules, as `flightd plan --rules`: all (default) = never step
     into a known obstacle, take a step that reaches the goal, leave a loop for a position not
@@ -129,7 +134,8 @@ def _flightd_plan(cfg: EvalPlanConfig, env, obs, info, scratch: Path) -> tuple[l
     Image.fromarray(np.where(occ > 0, 0, 255).astype(np.uint8), mode="L").save(png)
     ned = lambda p: [format(-float(np.float32(p[0])), ".9g"), format(float(np.float32(p[1])), ".9g")]  # noqa: E731
     cmd = [str(cfg.flightd), "plan", "--map", str(png), "--m-per-px", "1", "--centre", "-60", "80", "--start", *ned(info["position_px"]),
-           "--goal", *ned(info["goal_px"]), "--model", str(cfg.model), "--max-steps", str(MAX_STEPS), "--png", str(scratch / "path.png"), "--rules", cfg.rules]
+           "--goal", *ned(info["goal_px"]), "--model", str(cfg.model), "--max-steps", str(MAX_STEPS), "--png", str(scratch / "path.png"), "--rules", cfg.rules,
+           "--threads", str(cfg.threads)]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     lines = [ln for ln in run.stdout.splitlines() if ln.startswith("{")]
     if not lines:
@@ -228,7 +234,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
         "avg_steps": float(np.mean(ok)) if ok else None,
         "astar_ratio": float(np.mean(ratios)) if ratios else None,
         "plan_ms_median": float(1000.0 * np.median(plan_s)) if cfg.policy != "random" else None,
-        "plan_ms_backend": {"checkpoint": f"torch ({cfg.threads} thread(s), {cfg.batch} maps per forward pass, per-map share)", "flightd": f"{flightd_backend()} (flightd plan)", "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
+        "plan_ms_backend": {"checkpoint": f"torch ({cfg.threads} thread(s), {cfg.batch} maps per forward pass, per-map share)", "flightd": flightd_plan_label(cfg.threads), "astar": "Rust", "rrt": "Rust", "random": None}[cfg.policy],
         "checkpoint": str(cfg.checkpoint) if ckpt else None,
         "training_steps": ckpt.get("step") if ckpt else None,
         "rules": cfg.rules if cfg.policy in ("checkpoint", "flightd") else None,

@@ -42,6 +42,7 @@ use tract_onnx::tract_core::tract_linalg::routines::Func;
 use super::backend::ModelError;
 use super::direct_conv::{ConvKernel, DirectConvOp};
 use super::gemm::{Epilogue, PackedB, Strides};
+use super::split::{share, SharedPtr, SplitError, SplitPool};
 use super::tract::{prepare, TractOptions};
 
 /// f32s per alignment unit of the arena (64 bytes).
@@ -345,18 +346,39 @@ impl<'a> Builder<'a> {
             let outer_len: usize = outer.iter().product();
             let inner_len: usize = inner.iter().product();
             let out_outer_st = idx.len() * inner_len;
-            for (j, &i) in idx.iter().enumerate() {
-                let i = if i < 0 { i + n } else { i };
-                if !(0..n).contains(&i) {
+            let mut idx = idx;
+            for i in idx.iter_mut() {
+                if *i < 0 {
+                    *i += n;
+                }
+                if !(0..n).contains(i) {
                     return Err(unsupported(path, node, format!("index {i} out of 0..{n}")));
                 }
+            }
+            let outer_st = if g.axis == 0 { 0 } else { st[g.axis - 1] };
+            // Indices in an even step (a slice, or a mirror's reversal): one strided copy, with
+            // the step as a two's-complement stride, instead of one copy per index.
+            if let [first, second, ..] = idx[..] {
+                let step = second - first;
+                if idx.windows(2).all(|w| w[1] - w[0] == step) {
+                    let st_axis = (step * st[g.axis] as i64) as usize;
+                    let (dims, src_st, dst_st) = if inner_len == 1 {
+                        (vec![outer_len, idx.len()], vec![outer_st, st_axis], vec![out_outer_st, 1])
+                    } else {
+                        (vec![outer_len, idx.len(), inner_len], vec![outer_st, st_axis, 1], vec![out_outer_st, inner_len, 1])
+                    };
+                    self.copy_step(Copy { src: ins[0], dst: out, src_off: first as usize * st[g.axis], dst_off: 0, dims, src_st, dst_st });
+                    return Ok(vec![out]);
+                }
+            }
+            for (j, &i) in idx.iter().enumerate() {
                 self.copy_step(Copy {
                     src: ins[0],
                     dst: out,
                     src_off: i as usize * st[g.axis],
                     dst_off: j * inner_len,
                     dims: vec![outer_len, inner_len],
-                    src_st: vec![if g.axis == 0 { 0 } else { st[g.axis - 1] }, 1],
+                    src_st: vec![outer_st, 1],
                     dst_st: vec![out_outer_st, 1],
                 });
             }
@@ -736,6 +758,47 @@ fn step_values(step: &Step) -> Vec<V> {
 
 /// Visit every index of `dims` with the offsets along each stride set; the innermost
 /// dimension is passed whole to `f(offsets, inner_len)`.
+/// `out = f(a, b)` element-wise over `dims` at the three strides (innermost contiguous or
+/// broadcast runs get their own loops).
+///
+/// # Safety
+/// The pointers hold every element the strides reach over `dims`; `out` overlaps neither input
+/// except element for element.
+#[inline(always)]
+unsafe fn binary(args: (*mut f32, *mut f32, *mut f32, &[usize], [&[usize]; 3]), f: impl Fn(f32, f32) -> f32) {
+    let (pa, pb, po, dims, st) = args;
+    let inner = dims.len().saturating_sub(1);
+    let (sa, sb) = (st[0].get(inner).copied().unwrap_or(0), st[1].get(inner).copied().unwrap_or(0));
+    for_each_run(dims, st, |[oa, ob, oo], n| unsafe {
+        let o = std::slice::from_raw_parts_mut(po.add(oo), n);
+        match (sa, sb) {
+            (1, 1) => {
+                let (x, y) = (std::slice::from_raw_parts(pa.add(oa), n), std::slice::from_raw_parts(pb.add(ob), n));
+                for ((o, x), y) in o.iter_mut().zip(x).zip(y) {
+                    *o = f(*x, *y);
+                }
+            }
+            (1, 0) => {
+                let (x, y) = (std::slice::from_raw_parts(pa.add(oa), n), *pb.add(ob));
+                for (o, x) in o.iter_mut().zip(x) {
+                    *o = f(*x, y);
+                }
+            }
+            (0, 1) => {
+                let (x, y) = (*pa.add(oa), std::slice::from_raw_parts(pb.add(ob), n));
+                for (o, y) in o.iter_mut().zip(y) {
+                    *o = f(x, *y);
+                }
+            }
+            _ => {
+                for (i, o) in o.iter_mut().enumerate() {
+                    *o = f(*pa.add(oa + i * sa), *pb.add(ob + i * sb));
+                }
+            }
+        }
+    });
+}
+
 fn for_each_run<const N: usize>(dims: &[usize], strides: [&[usize]; N], mut f: impl FnMut([usize; N], usize)) {
     if dims.is_empty() {
         f([0; N], 1);
@@ -759,13 +822,14 @@ fn for_each_run<const N: usize>(dims: &[usize], strides: [&[usize]; N], mut f: i
             d -= 1;
             idx[d] += 1;
             for (o, st) in offs.iter_mut().zip(strides.iter()) {
-                *o += st[d];
+                // wrapping: a copy's stride may be negative in two's complement (a reversed gather)
+                *o = o.wrapping_add(st[d]);
             }
             if idx[d] < outer[d] {
                 break;
             }
             for (o, st) in offs.iter_mut().zip(strides.iter()) {
-                *o -= st[d] * outer[d];
+                *o = o.wrapping_sub(st[d].wrapping_mul(outer[d]));
             }
             idx[d] = 0;
         }
@@ -786,21 +850,21 @@ impl Plan {
     /// # Safety
     /// `base` holds `arena_len` f32s; inputs are filled. Steps write only arena values, and
     /// the planner gave every value alive at a step its own region.
-    unsafe fn run(&self, base: *mut f32, padded: &mut Vec<f32>) -> Result<(), String> {
+    unsafe fn run(&self, base: *mut f32, padded: &mut Vec<f32>, pool: Option<&SplitPool>) -> Result<(), String> {
         for step in &self.steps {
-            unsafe { self.run_step(step, base, padded)? };
+            unsafe { self.run_step(step, base, padded, pool)? };
         }
         Ok(())
     }
 
-    unsafe fn run_step(&self, step: &Step, base: *mut f32, padded: &mut Vec<f32>) -> Result<(), String> {
+    unsafe fn run_step(&self, step: &Step, base: *mut f32, padded: &mut Vec<f32>, pool: Option<&SplitPool>) -> Result<(), String> {
         let p = |v: V| self.ptr(base, v);
         let len = |v: V| self.values[v].len();
         unsafe {
             match step {
                 Step::Gemm { a, out, batch, a_batch, c_batch, m, a_st, c_st, b, bias, relu } => {
                     for bi in 0..*batch {
-                        b.run(*m, p(*a).add(bi * a_batch), *a_st, p(*out).add(bi * c_batch), *c_st, Epilogue { bias: bias.as_deref(), relu: *relu });
+                        gemm(pool, b, *m, p(*a).add(bi * a_batch), *a_st, p(*out).add(bi * c_batch), *c_st, Epilogue { bias: bias.as_deref(), relu: *relu });
                     }
                 }
                 Step::DirectConv { input, out, kernel } => {
@@ -809,81 +873,34 @@ impl Plan {
                     kernel.run(x, y, padded);
                 }
                 Step::Conv { input, out, cols, batch, geo, b, bias } => {
+                    let pixels = geo.output_hw[0] * geo.output_hw[1];
+                    let (col, x0, y0) = (SharedPtr(p(*cols)), SharedPtr(p(*input)), SharedPtr(p(*out)));
                     let [h, w] = geo.input_hw;
-                    let [ho, wo] = geo.output_hw;
-                    let [kh, kw] = geo.kernel;
-                    let kk = geo.ic * kh * kw;
-                    let col = p(*cols);
                     for n in 0..*batch {
-                        let x = p(*input).add(n * geo.ic * h * w);
-                        for oy in 0..ho {
-                            for ox in 0..wo {
-                                let row = col.add((oy * wo + ox) * kk);
-                                let mut at = 0;
-                                let ix0 = (ox * geo.stride[1]).wrapping_sub(geo.pad[1]);
-                                let inside_x = ox * geo.stride[1] >= geo.pad[1] && ix0 + kw <= w;
-                                for c in 0..geo.ic {
-                                    for i in 0..kh {
-                                        let iy = (oy * geo.stride[0] + i).wrapping_sub(geo.pad[0]);
-                                        if iy < h && inside_x {
-                                            // the kernel row lies inside the image: kw contiguous values
-                                            std::ptr::copy_nonoverlapping(x.add((c * h + iy) * w + ix0), row.add(at), kw);
-                                            at += kw;
-                                            continue;
-                                        }
-                                        for j in 0..kw {
-                                            let ix = (ox * geo.stride[1] + j).wrapping_sub(geo.pad[1]);
-                                            *row.add(at) = if iy < h && ix < w { *x.add((c * h + iy) * w + ix) } else { 0.0 };
-                                            at += 1;
-                                        }
-                                    }
-                                }
+                        let (xn, yn) = (x0.get().add(n * geo.ic * h * w), y0.get().add(n * geo.oc * pixels));
+                        match pool {
+                            // each thread gathers and multiplies its own output pixels (the rows of
+                            // the im2col matrix it wrote stay in its cache)
+                            Some(pool) if pixels >= CONV_SPLIT_MIN_PIXELS * pool.threads() => {
+                                let (xn, yn) = (SharedPtr(xn), SharedPtr(yn));
+                                // SAFETY: the parts take disjoint pixels.
+                                pool.run_parts(&|t, parts| conv_pixels(geo, b, bias, xn.get(), col.get(), yn.get(), share(pixels, parts, t)));
                             }
+                            _ => conv_pixels(geo, b, bias, xn, col.get(), yn, 0..pixels),
                         }
-                        let y = p(*out).add(n * geo.oc * ho * wo);
-                        b.run(ho * wo, col, Strides { row: kk, col: 1 }, y, Strides { row: 1, col: ho * wo }, Epilogue { bias: Some(bias), relu: false });
                     }
                 }
                 Step::Binary { op, a, b, out, dims, a_st, b_st, o_st } => {
-                    let (pa, pb, po) = (p(*a), p(*b), p(*out));
-                    let f: fn(f32, f32) -> f32 = match op {
-                        Bin::Add => |x, y| x + y,
-                        Bin::Sub => |x, y| x - y,
-                        Bin::Mul => |x, y| x * y,
-                        Bin::Div => |x, y| x / y,
-                        Bin::Max => f32::max,
-                        Bin::Min => f32::min,
-                    };
-                    let inner = dims.len().saturating_sub(1);
-                    let (sa, sb) = (a_st.get(inner).copied().unwrap_or(0), b_st.get(inner).copied().unwrap_or(0));
-                    for_each_run(dims, [a_st.as_slice(), b_st.as_slice(), o_st.as_slice()], |[oa, ob, oo], n| {
-                        let o = std::slice::from_raw_parts_mut(po.add(oo), n);
-                        match (sa, sb) {
-                            (1, 1) => {
-                                let (x, y) = (std::slice::from_raw_parts(pa.add(oa), n), std::slice::from_raw_parts(pb.add(ob), n));
-                                for ((o, x), y) in o.iter_mut().zip(x).zip(y) {
-                                    *o = f(*x, *y);
-                                }
-                            }
-                            (1, 0) => {
-                                let (x, y) = (std::slice::from_raw_parts(pa.add(oa), n), *pb.add(ob));
-                                for (o, x) in o.iter_mut().zip(x) {
-                                    *o = f(*x, y);
-                                }
-                            }
-                            (0, 1) => {
-                                let (x, y) = (*pa.add(oa), std::slice::from_raw_parts(pb.add(ob), n));
-                                for (o, y) in o.iter_mut().zip(y) {
-                                    *o = f(x, *y);
-                                }
-                            }
-                            _ => {
-                                for (i, o) in o.iter_mut().enumerate() {
-                                    *o = f(*pa.add(oa + i * sa), *pb.add(ob + i * sb));
-                                }
-                            }
-                        }
-                    });
+                    let args = (p(*a), p(*b), p(*out), dims.as_slice(), [a_st.as_slice(), b_st.as_slice(), o_st.as_slice()]);
+                    // one loop per op, so that each is inlined and vectorised (not a call per element)
+                    match op {
+                        Bin::Add => binary(args, |x, y| x + y),
+                        Bin::Sub => binary(args, |x, y| x - y),
+                        Bin::Mul => binary(args, |x, y| x * y),
+                        Bin::Div => binary(args, |x, y| x / y),
+                        Bin::Max => binary(args, f32::max),
+                        Bin::Min => binary(args, f32::min),
+                    }
                 }
                 Step::Unary { f, input, out } => {
                     let y = std::slice::from_raw_parts_mut(p(*out), len(*out));
@@ -897,9 +914,15 @@ impl Plan {
                     for_each_run(&c.dims, [c.src_st.as_slice(), c.dst_st.as_slice()], |[so, d], n| {
                         if ss == 1 && ds == 1 {
                             std::ptr::copy_nonoverlapping(src.add(so), dst.add(d), n);
+                        } else if ss == usize::MAX && ds == 1 {
+                            // reversed source (stride -1): the run ends at `so`
+                            let from = src.add(so.wrapping_sub(n - 1));
+                            for i in 0..n {
+                                *dst.add(d + i) = *from.add(n - 1 - i);
+                            }
                         } else {
                             for i in 0..n {
-                                *dst.add(d + i * ds) = *src.add(so + i * ss);
+                                *dst.add(d.wrapping_add(i.wrapping_mul(ds))) = *src.add(so.wrapping_add(i.wrapping_mul(ss)));
                             }
                         }
                     });
@@ -970,7 +993,7 @@ impl Plan {
                         for &(pv, axis, bv) in &s.scan_in {
                             self.slice_copy(p(pv), &self.values[pv].shape, axis, i, body.ptr(bbase, bv), true);
                         }
-                        body.run(bbase, padded)?;
+                        body.run(bbase, padded, pool)?;
                         for &(bv, sv) in &s.state {
                             copy_whole(body.ptr(bbase, bv), body.ptr(bbase, sv), body.values[sv].len());
                         }
@@ -1051,6 +1074,68 @@ fn describe(plan: &Plan, step: &Step) -> String {
     }
 }
 
+/// Fewest output pixels per thread for which an im2col convolution is split across the pool.
+const CONV_SPLIT_MIN_PIXELS: usize = 64;
+
+/// Output pixels `px` of one image of an im2col convolution: their rows of the im2col matrix
+/// (`cols`, `pixels x ic·kh·kw`), then their outputs (NCHW `y`), with the bias.
+///
+/// # Safety
+/// `x` holds the image (`ic x h x w`), `cols` the whole im2col matrix, `y` the `oc x pixels`
+/// output; parts run at once touch disjoint pixels.
+#[allow(clippy::too_many_arguments)]
+unsafe fn conv_pixels(geo: &ConvShape, b: &PackedB, bias: &[f32], x: *mut f32, cols: *mut f32, y: *mut f32, px: std::ops::Range<usize>) {
+    let [h, w] = geo.input_hw;
+    let [ho, wo] = geo.output_hw;
+    let [kh, kw] = geo.kernel;
+    let kk = geo.ic * kh * kw;
+    if px.is_empty() {
+        return;
+    }
+    // SAFETY: the caller's contract; every index below is inside the image or the pixel's row.
+    unsafe {
+        for pix in px.clone() {
+            let (oy, ox) = (pix / wo, pix % wo);
+            let row = cols.add(pix * kk);
+            let mut at = 0;
+            let ix0 = (ox * geo.stride[1]).wrapping_sub(geo.pad[1]);
+            let inside_x = ox * geo.stride[1] >= geo.pad[1] && ix0 + kw <= w;
+            for c in 0..geo.ic {
+                for i in 0..kh {
+                    let iy = (oy * geo.stride[0] + i).wrapping_sub(geo.pad[0]);
+                    if iy < h && inside_x {
+                        // the kernel row lies inside the image: kw contiguous values
+                        std::ptr::copy_nonoverlapping(x.add((c * h + iy) * w + ix0), row.add(at), kw);
+                        at += kw;
+                        continue;
+                    }
+                    for j in 0..kw {
+                        let ix = (ox * geo.stride[1] + j).wrapping_sub(geo.pad[1]);
+                        *row.add(at) = if iy < h && ix < w { *x.add((c * h + iy) * w + ix) } else { 0.0 };
+                        at += 1;
+                    }
+                }
+            }
+        }
+        b.run(px.len(), cols.add(px.start * kk), Strides { row: kk, col: 1 }, y.add(px.start), Strides { row: 1, col: ho * wo }, Epilogue { bias: Some(bias), relu: false });
+    }
+}
+
+/// A product on the pool when there is one, else on this thread (the same bits).
+///
+/// # Safety
+/// As [`PackedB::run`].
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm(pool: Option<&SplitPool>, b: &PackedB, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
+    // SAFETY: forwarded.
+    unsafe {
+        match pool {
+            Some(pool) => pool.run(b, m, a, a_st, c, c_st, epi),
+            None => b.run(m, a, a_st, c, c_st, epi),
+        }
+    }
+}
+
 /// One graph compiled onto an arena.
 pub struct ArenaModel {
     path: PathBuf,
@@ -1064,6 +1149,8 @@ pub struct ArenaModel {
     input_shapes: Vec<Vec<usize>>,
     output_names: Vec<String>,
     direct_convs: usize,
+    /// Helper threads for the large products ([`ArenaModel::set_threads`]); none: one thread.
+    pool: Option<SplitPool>,
 }
 
 impl ArenaModel {
@@ -1102,6 +1189,7 @@ impl ArenaModel {
             input_shapes: prepared.input_shapes,
             output_names: prepared.output_names,
             direct_convs: prepared.direct_convs,
+            pool: None,
         };
         m.warm_up()?;
         tracing::debug!(path = %path.display(), arena_bytes = m.arena_bytes(), steps = m.plan.steps.len(), gemm_kernel = super::gemm::kernel_name(), direct_convs = m.direct_convs, "arena plan");
@@ -1112,6 +1200,24 @@ impl ArenaModel {
     /// thread, so that later runs on this thread allocate nothing.
     pub fn warm_up(&mut self) -> Result<(), ModelError> {
         self.run_in_place()
+    }
+
+    /// Run the large matrix products on `threads` threads (this one and `threads - 1` helpers
+    /// started now, [`SplitPool`]); 1 stops the helpers. The outputs are the same bits on any
+    /// count; a run still allocates nothing.
+    pub fn set_threads(&mut self, threads: usize) -> Result<(), SplitError> {
+        self.pool = None;
+        if threads > 1 {
+            self.pool = Some(SplitPool::new(threads)?);
+        } else if threads == 0 {
+            return Err(SplitError::Threads { threads });
+        }
+        Ok(())
+    }
+
+    /// Threads the large products run on ([`ArenaModel::set_threads`]).
+    pub fn threads(&self) -> usize {
+        self.pool.as_ref().map_or(1, SplitPool::threads)
     }
 
     /// Arena size, bytes.
@@ -1166,7 +1272,7 @@ impl ArenaModel {
     pub fn run_in_place(&mut self) -> Result<(), ModelError> {
         let base = self.base();
         // SAFETY: the arena holds arena_len f32s from base; see Plan::run.
-        unsafe { self.plan.run(base, &mut self.padded) }.map_err(|detail| ModelError::Run { path: self.path.clone(), detail })
+        unsafe { self.plan.run(base, &mut self.padded, self.pool.as_ref()) }.map_err(|detail| ModelError::Run { path: self.path.clone(), detail })
     }
 
     /// Mean wall time of each top-level step over `runs` runs on the current inputs, in plan
@@ -1179,7 +1285,7 @@ impl ArenaModel {
             for (i, step) in self.plan.steps.iter().enumerate() {
                 let t = std::time::Instant::now();
                 // SAFETY: as run_in_place, one step at a time in plan order.
-                unsafe { self.plan.run_step(step, base, &mut self.padded) }.map_err(|detail| ModelError::Run { path: self.path.clone(), detail })?;
+                unsafe { self.plan.run_step(step, base, &mut self.padded, self.pool.as_ref()) }.map_err(|detail| ModelError::Run { path: self.path.clone(), detail })?;
                 total[i] += t.elapsed().as_secs_f64();
             }
         }
@@ -1273,11 +1379,28 @@ pub enum AnyModel {
 }
 
 impl AnyModel {
-    /// Load `path` on `kind` (inputs fixed to their shapes; outputs checked).
+    /// Load `path` on `kind` (inputs fixed to their shapes; outputs checked), on one thread.
     pub fn load(kind: crate::config::BackendKind, path: &Path, inputs: &[(&str, Vec<usize>)], outputs: &[(&str, Vec<usize>)]) -> Result<Self, ModelError> {
+        Self::load_threads(kind, path, inputs, outputs, 1)
+    }
+
+    /// [`AnyModel::load`] on `threads` threads: tract's own pool, or the arena's
+    /// [`SplitPool`] for its large products ([`ArenaModel::set_threads`]).
+    pub fn load_threads(kind: crate::config::BackendKind, path: &Path, inputs: &[(&str, Vec<usize>)], outputs: &[(&str, Vec<usize>)], threads: usize) -> Result<Self, ModelError> {
+        let threads_err = |e: SplitError| ModelError::Load { path: path.to_path_buf(), detail: e.to_string() };
+        if !(1..=super::split::MAX_THREADS).contains(&threads) {
+            return Err(threads_err(SplitError::Threads { threads }));
+        }
         Ok(match kind {
-            crate::config::BackendKind::Tract => AnyModel::Tract(super::tract::TractModel::load(path, inputs, outputs)?),
-            crate::config::BackendKind::Arena => AnyModel::Arena(ArenaModel::load(path, inputs, outputs)?),
+            crate::config::BackendKind::Tract => {
+                let options = TractOptions { threads, ..TractOptions::default() };
+                AnyModel::Tract(super::tract::TractModel::load_with(path, inputs, outputs, &options)?)
+            }
+            crate::config::BackendKind::Arena => {
+                let mut m = ArenaModel::load(path, inputs, outputs)?;
+                m.set_threads(threads).map_err(threads_err)?;
+                AnyModel::Arena(m)
+            }
         })
     }
 

@@ -21,6 +21,8 @@
 //! panels only (no halves off x86). Elsewhere a portable loop (same packing), also the
 //! reference the NEON kernel is tested against.
 
+use std::ops::Range;
+
 /// Columns per panel.
 pub const PANEL: usize = 16;
 /// Rows per register tile.
@@ -223,29 +225,48 @@ impl PackedB {
         !self.halves.is_empty()
     }
 
+    /// Column panels (16 columns each, the last one zero-padded).
+    pub fn panels(&self) -> usize {
+        self.n.div_ceil(PANEL)
+    }
+
     /// `C[i][j] = epilogue(Σ_kk A[i][kk] B[kk][j])` for `m` rows.
     ///
     /// # Safety
     /// `a` is valid for reads of `m x k` elements at `a_strides`; `c` for writes of `m x n`
     /// at `c_strides`; `c` overlaps neither `a` nor the bias.
     pub unsafe fn run(&self, m: usize, a: *const f32, a_strides: Strides, c: *mut f32, c_strides: Strides, epi: Epilogue<'_>) {
+        // SAFETY: forwarded; every panel.
+        unsafe { self.run_panels(0..self.panels(), m, a, a_strides, c, c_strides, epi) }
+    }
+
+    /// [`PackedB::run`] for the columns of `panels` only (columns `16 * panels.start ..
+    /// min(16 * panels.end, n)`): the same sums, in the same order, as the whole product gives
+    /// them, so that products split by panels across threads are bit-identical to one run.
+    ///
+    /// # Safety
+    /// As [`PackedB::run`]; `panels.end <= self.panels()`. Only the columns of `panels` are
+    /// written.
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn run_panels(&self, panels: Range<usize>, m: usize, a: *const f32, a_strides: Strides, c: *mut f32, c_strides: Strides, epi: Epilogue<'_>) {
         if let Some(bias) = epi.bias {
             assert_eq!(bias.len(), self.n, "gemm bias length");
         }
+        assert!(panels.end <= self.panels(), "gemm panels {panels:?} of {}", self.panels());
         #[cfg(target_arch = "x86_64")]
         if avx2_fma() && f16c() {
             // SAFETY: features checked (halves are only packed when F16C is present).
             unsafe {
                 if m >= AVX512_MIN_ROWS && avx512() {
                     if self.is_half() {
-                        x86_512::run::<true>(self, self.halves.as_ptr().cast(), m, a, a_strides, c, c_strides, epi);
+                        x86_512::run::<true>(self, self.halves.as_ptr().cast(), panels, m, a, a_strides, c, c_strides, epi);
                     } else {
-                        x86_512::run::<false>(self, self.f32s.as_ptr().cast(), m, a, a_strides, c, c_strides, epi);
+                        x86_512::run::<false>(self, self.f32s.as_ptr().cast(), panels, m, a, a_strides, c, c_strides, epi);
                     }
                 } else if self.is_half() {
-                    x86::run::<true>(self, self.halves.as_ptr().cast(), m, a, a_strides, c, c_strides, epi);
+                    x86::run::<true>(self, self.halves.as_ptr().cast(), panels, m, a, a_strides, c, c_strides, epi);
                 } else {
-                    x86::run::<false>(self, self.f32s.as_ptr().cast(), m, a, a_strides, c, c_strides, epi);
+                    x86::run::<false>(self, self.f32s.as_ptr().cast(), panels, m, a, a_strides, c, c_strides, epi);
                 }
             }
             return;
@@ -253,20 +274,21 @@ impl PackedB {
         #[cfg(target_arch = "aarch64")]
         if neon() {
             // SAFETY: NEON checked; f32 panels (halves are only packed with F16C, on x86).
-            unsafe { neon::run(self, self.f32s.as_ptr(), m, a, a_strides, c, c_strides, epi) };
+            unsafe { neon::run(self, self.f32s.as_ptr(), panels, m, a, a_strides, c, c_strides, epi) };
             return;
         }
         // SAFETY: forwarded.
-        unsafe { self.run_portable(m, a, a_strides, c, c_strides, epi) }
+        unsafe { self.run_portable(panels, m, a, a_strides, c, c_strides, epi) }
     }
 
     /// The portable kernel (f32 panels; also the reference the tests compare against).
     ///
     /// # Safety
     /// As [`PackedB::run`].
-    unsafe fn run_portable(&self, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn run_portable(&self, panels: Range<usize>, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
         let mut acc = [0f32; PANEL];
-        for p in 0..self.n.div_ceil(PANEL) {
+        for p in panels {
             for i in 0..m {
                 acc.fill(0.0);
                 for kk in 0..self.k {
@@ -299,6 +321,7 @@ mod x86 {
     use std::arch::x86_64::*;
 
     use super::{Epilogue, PackedB, Strides, PANEL, ROWS};
+    use std::ops::Range;
 
     #[inline]
     #[target_feature(enable = "avx2,fma,f16c")]
@@ -315,9 +338,9 @@ mod x86 {
     /// # Safety
     /// AVX2, FMA (and F16C when HALF); as [`PackedB::run`].
     #[target_feature(enable = "avx2,fma,f16c")]
-    pub(super) unsafe fn run<const HALF: bool>(b: &PackedB, w: *const u8, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
+    pub(super) unsafe fn run<const HALF: bool>(b: &PackedB, w: *const u8, panels: Range<usize>, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
         unsafe {
-            for p in 0..b.n.div_ceil(PANEL) {
+            for p in panels {
                 let panel = p * b.k * PANEL;
                 let mut i = 0;
                 while i < m {
@@ -432,6 +455,7 @@ mod x86_512 {
     use std::arch::x86_64::*;
 
     use super::{Epilogue, PackedB, Strides, PANEL, ROWS512};
+    use std::ops::Range;
 
     #[inline]
     #[target_feature(enable = "avx512f")]
@@ -448,9 +472,9 @@ mod x86_512 {
     /// # Safety
     /// AVX-512F (and the panels of `b` in `w`: halves when HALF); as [`PackedB::run`].
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn run<const HALF: bool>(b: &PackedB, w: *const u8, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
+    pub(super) unsafe fn run<const HALF: bool>(b: &PackedB, w: *const u8, panels: Range<usize>, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
         unsafe {
-            for p in 0..b.n.div_ceil(PANEL) {
+            for p in panels {
                 let panel = p * b.k * PANEL;
                 let mut i = 0;
                 while i < m {
@@ -534,6 +558,7 @@ mod neon {
     use std::arch::aarch64::*;
 
     use super::{Epilogue, PackedB, Strides, PANEL, ROWS};
+    use std::ops::Range;
 
     /// Four 4-lane vectors: the 16 columns of one panel row.
     type Row = [float32x4_t; 4];
@@ -547,9 +572,9 @@ mod neon {
     /// # Safety
     /// NEON; `w` the f32 panels of `b`; as [`PackedB::run`].
     #[target_feature(enable = "neon")]
-    pub(super) unsafe fn run(b: &PackedB, w: *const f32, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
+    pub(super) unsafe fn run(b: &PackedB, w: *const f32, panels: Range<usize>, m: usize, a: *const f32, a_st: Strides, c: *mut f32, c_st: Strides, epi: Epilogue<'_>) {
         unsafe {
-            for p in 0..b.n.div_ceil(PANEL) {
+            for p in panels {
                 let panel = p * b.k * PANEL;
                 let mut i = 0;
                 while i < m {
@@ -713,7 +738,7 @@ mod tests {
                 let mut want = vec![f32::NAN; m * n];
                 unsafe {
                     packed.run(m, a.as_ptr(), a_st, got.as_mut_ptr(), c_st, epi);
-                    packed.run_portable(m, a.as_ptr(), a_st, want.as_mut_ptr(), c_st, epi);
+                    packed.run_portable(0..packed.panels(), m, a.as_ptr(), a_st, want.as_mut_ptr(), c_st, epi);
                 }
                 for i in 0..m {
                     for j in 0..n {
@@ -755,11 +780,11 @@ mod tests {
             // SAFETY: features checked above; buffers of m x k and m x n.
             unsafe {
                 if halves {
-                    x86_512::run::<true>(&packed, w, m, a.as_ptr(), st_a, wide.as_mut_ptr(), st_c, epi);
-                    x86::run::<true>(&packed, w, m, a.as_ptr(), st_a, narrow.as_mut_ptr(), st_c, epi);
+                    x86_512::run::<true>(&packed, w, 0..packed.panels(), m, a.as_ptr(), st_a, wide.as_mut_ptr(), st_c, epi);
+                    x86::run::<true>(&packed, w, 0..packed.panels(), m, a.as_ptr(), st_a, narrow.as_mut_ptr(), st_c, epi);
                 } else {
-                    x86_512::run::<false>(&packed, w, m, a.as_ptr(), st_a, wide.as_mut_ptr(), st_c, epi);
-                    x86::run::<false>(&packed, w, m, a.as_ptr(), st_a, narrow.as_mut_ptr(), st_c, epi);
+                    x86_512::run::<false>(&packed, w, 0..packed.panels(), m, a.as_ptr(), st_a, wide.as_mut_ptr(), st_c, epi);
+                    x86::run::<false>(&packed, w, 0..packed.panels(), m, a.as_ptr(), st_a, narrow.as_mut_ptr(), st_c, epi);
                 }
             }
             assert!(wide.iter().zip(&narrow).all(|(x, y)| x.to_bits() == y.to_bits()), "halves {halves}: the two tiles disagree");

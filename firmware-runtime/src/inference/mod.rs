@@ -9,6 +9,7 @@ pub mod direct_conv;
 pub mod gemm;
 pub mod npy;
 pub mod preprocess;
+pub mod split;
 pub mod tract;
 pub mod verify;
 pub mod winograd;

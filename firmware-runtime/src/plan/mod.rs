@@ -87,6 +87,18 @@ pub struct PlanArgs {
     /// it no picture is written (nothing lands in the working directory by default).
     #[arg(long, value_name = "FILE.png")]
     pub png: Option<PathBuf>,
+    /// Threads for the planner network (1 to 16): on the arena its large matrix products and
+    /// its first convolution are split across them with the same output bits as on one
+    /// (`inference::split`); on tract, its own pool. Default: 2, or 1 on a one-core machine.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=16))]
+    pub threads: Option<u32>,
+}
+
+impl PlanArgs {
+    /// `--threads`, or its default: 2 where the machine has two cores or more, else 1.
+    pub fn threads(&self) -> usize {
+        self.threads.map_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get().min(2)), |t| t as usize)
+    }
 }
 
 /// Why planning failed. Every message names the thing and the fix.
@@ -254,8 +266,10 @@ pub struct PlanReport {
     pub m_per_px: f32,
     /// The map frame (north edge and west edge in m, resolution).
     pub frame: nav_core::raster::MapFrame,
-    /// Wall time of the planner network in tract, summed over steps, ms (load excluded).
+    /// Wall time of the planner network (arena or tract), summed over steps, ms (load excluded).
     pub planning_ms: f64,
+    /// Threads the planner network ran on (`--threads`).
+    pub threads: usize,
     /// The known-map rules flown (`--rules`): all, mask-goal, mask or none.
     pub rules: &'static str,
     /// Whether headings into known obstacles were masked (`--rules none` turns it off).
@@ -370,7 +384,7 @@ pub fn plan_with(problem: &Problem, planner: &mut dyn rollout::HeadingQ, max_ste
 }
 
 /// The report of a rollout on a problem.
-pub fn report(problem: &Problem, roll: &rollout::Rollout, model: &Path, model_load_ms: f64, png: Option<&Path>) -> PlanReport {
+pub fn report(problem: &Problem, roll: &rollout::Rollout, model: &Path, model_load_ms: f64, threads: usize, png: Option<&Path>) -> PlanReport {
     let frame = problem.map.frame;
     PlanReport {
         reached: roll.outcome == Outcome::Reached,
@@ -391,6 +405,7 @@ pub fn report(problem: &Problem, roll: &rollout::Rollout, model: &Path, model_lo
         m_per_px: frame.m_per_px,
         frame,
         planning_ms: roll.inference_ms,
+        threads,
         rules: roll.rules.name().unwrap_or("custom"),
         masked: roll.rules.mask,
         mask_overrides: roll.mask_overrides,
@@ -408,20 +423,21 @@ pub fn run(args: &PlanArgs) -> Result<(), PlanCmdError> {
     let problem = prepare(args)?;
     let model = model_path(args);
     let t0 = std::time::Instant::now();
-    let mut planner = model::PlannerNet::load(&model)?;
+    let mut planner = model::PlannerNet::load_threads(&model, args.threads())?;
     let model_load_ms = t0.elapsed().as_secs_f64() * 1e3;
     let roll = plan_with(&problem, &mut planner, args.max_steps as usize, args.rules)?;
-    let report = report(&problem, &roll, &model, model_load_ms, args.png.as_deref());
+    let report = report(&problem, &roll, &model, model_load_ms, args.threads(), args.png.as_deref());
     if let Some(png) = &args.png {
         picture::write_plan_png(png, &problem, &roll)?;
     }
     eprintln!(
-        "flightd plan: {} after {} steps (A* needs {}), {} waypoints, tract {:.1} ms, picture {}",
+        "flightd plan: {} after {} steps (A* needs {}), {} waypoints, network {:.1} ms on {} thread(s), picture {}",
         roll.outcome,
         roll.steps,
         problem.astar_steps,
         roll.positions_px.len(),
         roll.inference_ms,
+        args.threads(),
         args.png.as_deref().map_or_else(|| "not written (no --png)".to_string(), |p| p.display().to_string())
     );
     let json = serde_json::to_string(&report).map_err(|e| PlanCmdError::Io { path: PathBuf::from("<stdout>"), cause: e.into() })?;

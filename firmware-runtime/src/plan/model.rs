@@ -165,8 +165,14 @@ pub struct PlannerNet {
 
 impl PlannerNet {
     /// Checks the card (and the file's sha256 when the card records one), then loads the graph
-    /// with its inputs fixed to the card kind's shapes and checks its outputs.
+    /// with its inputs fixed to the card kind's shapes and checks its outputs; one thread.
     pub fn load(path: &Path) -> Result<Self, PlanCmdError> {
+        Self::load_threads(path, 1)
+    }
+
+    /// [`PlannerNet::load`] with its products on `threads` threads (1 to 16; the same Q bits on
+    /// the arena for any count, [`crate::inference::split`]).
+    pub fn load_threads(path: &Path, threads: usize) -> Result<Self, PlanCmdError> {
         if !path.is_file() {
             return Err(PlanCmdError::ModelMissing { path: path.to_path_buf() });
         }
@@ -177,11 +183,12 @@ impl PlannerNet {
             .map_err(|e| ModelError::Load { path: path.to_path_buf(), detail: e.to_string() })?;
         let missing = |what: &str, name: &str| ModelError::Load { path: path.to_path_buf(), detail: format!("the graph has no {what} `{name}` (the card lists it): re-export with `python -m train export`") };
         let (model, form) = if card.kind == ModelKind::PlannerStream {
-            let model = AnyModel::load(
+            let model = AnyModel::load_threads(
                 kind,
                 path,
                 &[("obs", OBS_SHAPE.to_vec()), ("h", STATE_SHAPE.to_vec()), ("c", STATE_SHAPE.to_vec())],
                 &[("q", Q_SHAPE.to_vec()), ("h_out", STATE_SHAPE.to_vec()), ("c_out", STATE_SHAPE.to_vec())],
+                threads,
             )?;
             let mut inputs = [0; 3];
             for (slot, name) in inputs.iter_mut().zip(["obs", "h", "c"]) {
@@ -194,7 +201,7 @@ impl PlannerNet {
             let state = StreamState { inputs, outputs, h: vec![0.0; STATE_LEN], c: vec![0.0; STATE_LEN], h_next: vec![0.0; STATE_LEN], c_next: vec![0.0; STATE_LEN], next_step: 0 };
             (model, Form::Stream(Box::new(state)))
         } else {
-            let model = AnyModel::load(kind, path, &[("maps", MAPS_SHAPE.to_vec())], &[("q", Q_SHAPE.to_vec())])?;
+            let model = AnyModel::load_threads(kind, path, &[("maps", MAPS_SHAPE.to_vec())], &[("q", Q_SHAPE.to_vec())], threads)?;
             let q_ix = model.output_index("q").unwrap_or(0);
             (model, Form::Window { q_ix })
         };
