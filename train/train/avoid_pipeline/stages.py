@@ -17,7 +17,7 @@ import json
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -65,10 +65,21 @@ class StageOutput:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
+def _config_dict(cfg: Any) -> Any:
+    """A stage's config as plain data: a dataclass, or a dict of dataclasses and values."""
+    if is_dataclass(cfg) and not isinstance(cfg, type):
+        return asdict(cfg)
+    if isinstance(cfg, dict):
+        return {k: _config_dict(v) for k, v in cfg.items()}
+    return cfg
+
+
 class Stages:
     """Runs stages into ``out``, skipping those whose ``stage.json`` carries the same key."""
 
-    def __init__(self, out: Path, command: list[str] | None = None, log: Callable[[str], None] | None = None, reuse: Path | None = None) -> None:
+    def __init__(self, out: Path, command: list[str] | None = None, log: Callable[[str], None] | None = None, reuse: Path | None = None,
+                 label: str = "avoid-pipeline") -> None:
+        self.label = label
         self.reuse = Path(reuse).resolve() if reuse is not None else None
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -77,7 +88,7 @@ class Stages:
         self.results: dict[str, StageResult] = {}
 
     def key(self, name: str, cfg: Any, inputs: dict[str, StageResult]) -> str:
-        return digest({"format": STAGE_FORMAT, "stage": name, "config": asdict(cfg), "inputs": {k: r.key for k, r in sorted(inputs.items())}})
+        return digest({"format": STAGE_FORMAT, "stage": name, "config": _config_dict(cfg), "inputs": {k: r.key for k, r in sorted(inputs.items())}})
 
     def run(self, name: str, cfg: Any, inputs: dict[str, StageResult], fn: Callable[[Path], StageOutput], resumable: bool = False) -> StageResult:
         """The stage ``name``: its cached result, or ``fn(folder)`` run now and recorded.
@@ -92,11 +103,11 @@ class Stages:
         if record_path.exists():
             record = json.loads(record_path.read_text())
             if record.get("key") == key:
-                self.log(f"[avoid-pipeline] {name}: skipped (done, key {key[:12]}, {record['wall_s']:.1f} s when it ran)")
+                self.log(f"[{self.label}] {name}: skipped (done, key {key[:12]}, {record['wall_s']:.1f} s when it ran)")
                 res = StageResult(name, folder, key, record, skipped=True)
                 self.results[name] = res
                 return res
-            self.log(f"[avoid-pipeline] {name}: config or inputs changed (key {record.get('key', '?')[:12]} -> {key[:12]}); running again")
+            self.log(f"[{self.label}] {name}: config or inputs changed (key {record.get('key', '?')[:12]} -> {key[:12]}); running again")
         if self.reuse is not None:
             theirs = self.reuse / name / "stage.json"
             if theirs.exists() and json.loads(theirs.read_text()).get("key") == key:
@@ -106,7 +117,7 @@ class Stages:
                     shutil.rmtree(folder)
                 folder.symlink_to(self.reuse / name, target_is_directory=True)
                 record = json.loads(theirs.read_text())
-                self.log(f"[avoid-pipeline] {name}: reused from {self.reuse / name} (same key {key[:12]})")
+                self.log(f"[{self.label}] {name}: reused from {self.reuse / name} (same key {key[:12]})")
                 res = StageResult(name, folder, key, record, skipped=True)
                 self.results[name] = res
                 return res
@@ -116,12 +127,12 @@ class Stages:
         partial = json.loads(partial_path.read_text()) if partial_path.exists() and not record_path.exists() else {}
         if resumable and partial.get("key") == key:
             attempts = int(partial.get("attempts", 1)) + 1
-            self.log(f"[avoid-pipeline] {name}: continuing a cut-off attempt (key {key[:12]}, attempt {attempts})")
+            self.log(f"[{self.label}] {name}: continuing a cut-off attempt (key {key[:12]}, attempt {attempts})")
         elif folder.exists():
             shutil.rmtree(folder)  # a stale or cut-off stage: nothing of it is reused
         folder.mkdir(parents=True, exist_ok=True)
         partial_path.write_text(json.dumps({"key": key, "attempts": attempts, "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}) + "\n")
-        self.log(f"[avoid-pipeline] {name}: running (key {key[:12]})")
+        self.log(f"[{self.label}] {name}: running (key {key[:12]})")
         t0 = time.perf_counter()
         got = fn(folder)
         wall = time.perf_counter() - t0
@@ -135,7 +146,7 @@ class Stages:
             "format": STAGE_FORMAT,
             "stage": name,
             "key": key,
-            "config": asdict(cfg),
+            "config": _config_dict(cfg),
             "inputs": {k: {"key": r.key, "files": {n: f["sha256"] for n, f in r.record["files"].items()}} for k, r in sorted(inputs.items())},
             "files": files,
             "metrics": got.metrics,
@@ -148,7 +159,7 @@ class Stages:
         tmp.write_text(json.dumps(record, indent=2, default=str) + "\n")
         tmp.replace(record_path)  # stage.json appears only once everything else is written
         partial_path.unlink(missing_ok=True)
-        self.log(f"[avoid-pipeline] {name}: done in {wall:.1f} s")
+        self.log(f"[{self.label}] {name}: done in {wall:.1f} s")
         res = StageResult(name, folder, key, record)
         self.results[name] = res
         return res

@@ -1,0 +1,286 @@
+"""``python -m train plan-pipeline --config FILE --out DIR``: the shipped planner, every stage.
+
+The shipped ``planner.onnx`` came from four ``plan-imitate`` runs chained by hand, each started from
+the last one's checkpoint and data (``results/plan/README.md``; its card names them). This entry point
+runs that chain as typed stages (each in ``DIR/<stage>/``, skipped when done with the same config and
+inputs, continued from its own checkpoints when cut off; :mod:`train.avoid_pipeline.stages`):
+
+1. ``imitate``: the Table 1 network (or a baseline, ``algo``) imitating A* on the expert maps, with
+   DAgger rounds (:mod:`train.plan_imitate`);
+2. ``finetune1``, ``finetune2``, ``finetune3``: fine-tunes from the previous stage's weights on its
+   states plus fresh DAgger rounds (a stage with ``enabled = false`` is left out and the next one starts
+   from the one before);
+3. ``export``: ``planner.onnx`` (the mirror-averaged window graph) and ``planner_stream.onnx`` (its
+   exact streaming form) with cards and reference vectors (:mod:`train.export`);
+4. ``validate``: :mod:`train.eval_plan` flies the last checkpoint on validation maps (below the
+   held-out range), with the known-map rules and without them (``--rules none``).
+
+Then ``DIR/models/`` gets the exported files with cards that carry what this run measured: the
+command, the git commit, the whole config, every stage's key, input and output hashes and wall time,
+and the validation results. Held-out maps (1,000,000..) are never flown here.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Sequence
+
+from train import config as cfglib
+from train import tomlconfig
+from train.avoid_pipeline.stages import StageOutput, StageResult, Stages, file_sha256
+from train.common import git_commit, write_json
+
+STAGES = ("imitate", "finetune1", "finetune2", "finetune3", "export", "validate")
+"""every stage, in order (``--until`` takes one of them)"""
+
+
+@dataclass
+class ImitateStageConfig:
+    """One ``plan-imitate`` run of the chain (the fields of :class:`train.plan_imitate.ImitateConfig`
+    that choose what is learned; the pipeline sets the folders, the start weights and the data)."""
+
+    enabled: bool = True
+    """run this stage (a fine-tune left out passes the previous stage's weights on)"""
+    seed: int = 1
+    """network init (the first stage), noise, batch sampling"""
+    maps: int = 12_000
+    """expert-rollout maps (seeds map_seed_start ..); a fine-tune reuses the previous stage's states instead"""
+    map_seed_start: int = 0
+    """first expert map seed"""
+    noise: float = 0.25
+    """DART noise of the expert rollouts"""
+    rollout_steps: int = 40
+    """longest rollout, steps"""
+    updates: int = 12_000
+    """gradient steps"""
+    batch_size: int = 32
+    """windows per gradient step"""
+    lr: float = 3e-4
+    """Adam learning rate"""
+    lr_final: float | None = None
+    """cosine decay of the learning rate down to this over the stage (None: constant)"""
+    max_grad_norm: float = 10.0
+    """gradient-norm clip"""
+    dagger_rounds: int = 3
+    """DAgger rounds"""
+    dagger_maps: int = 1500
+    """maps per DAgger round"""
+    dagger_seed_start: int | None = None
+    """first DAgger map seed (None: right after the expert maps); every stage's DAgger maps are disjoint"""
+    val_every: int = 1000
+    """gradient steps between validation flights"""
+    val_maps: int = 200
+    """validation maps of the stage's learning curve (seeds val_seed_start ..)"""
+    val_seed_start: int = 900_000
+    """first validation seed of the learning curve"""
+    checkpoint_every: int = 500
+    """gradient steps between resumable checkpoints"""
+    mask: bool = False
+    """DAgger and validation flights with the known-obstacle mask"""
+    flip: bool = False
+    """mirror augmentation of every window"""
+
+
+@dataclass
+class PlanExportConfig:
+    """``train.export`` of the last stage's checkpoint."""
+
+    seed: int = 0
+    """seed of the reference inputs"""
+    fp16_weights: bool = True
+    """store large initialisers as float16 (the shipped files do)"""
+
+
+@dataclass
+class PlanValidateConfig:
+    """``eval-plan`` of the last checkpoint on validation maps."""
+
+    episodes: int = 1000
+    """maps"""
+    seed_start: int = 900_200
+    """first validation map (the shipped planner was picked on 900,200..901,199); below the held-out range"""
+    rules: str = "all,none"
+    """comma-separated ``--rules`` to fly (all: the default known-map rules; none: the raw network)"""
+    batch: int = 64
+    """maps per forward pass"""
+
+
+@dataclass
+class PlanPipelineConfig:
+    """Every stage's config; a TOML file's tables fill these fields (unknown keys are refused)."""
+
+    name: str = "plan-pipeline"
+    """run name, written into the cards"""
+    algo: Literal["dqn", "d3qn", "d3rqn"] = "d3rqn"
+    """network: Table 1's D3RQN (shipped) or a Table 6 baseline, trained the same way"""
+    threads: int = 2
+    """torch threads"""
+    workers: int = 2
+    """processes that label states (A* heading costs)"""
+    imitate: ImitateStageConfig = field(default_factory=ImitateStageConfig)
+    finetune1: ImitateStageConfig = field(default_factory=lambda: ImitateStageConfig(enabled=False))
+    finetune2: ImitateStageConfig = field(default_factory=lambda: ImitateStageConfig(enabled=False))
+    finetune3: ImitateStageConfig = field(default_factory=lambda: ImitateStageConfig(enabled=False))
+    export: PlanExportConfig = field(default_factory=PlanExportConfig)
+    validate: PlanValidateConfig = field(default_factory=PlanValidateConfig)
+
+
+@dataclass
+class PlanPipelineArgs:
+    """Run the planner pipeline: imitation -> fine-tunes -> export -> validation, each stage skipped when
+    already done with the same config and inputs."""
+
+    config: Path
+    """TOML file of the stages' configs (train/configs/plan_full.toml, plan_smoke.toml)"""
+    out: Path
+    """folder for every stage's outputs; the same folder again continues a cut-off run"""
+    set: str = ""
+    """comma-separated table.key=value overrides of the TOML file (e.g. algo=dqn for a Table 6 baseline)"""
+    until: Literal["imitate", "finetune1", "finetune2", "finetune3", "export", "validate"] | None = None
+    """stop after this stage; no models are written"""
+
+
+def exported_names(algo: str) -> tuple[str, ...]:
+    """The files export writes: the window graph, and for the recurrent D3RQN its streaming form too
+    (the baselines have no LSTM state to carry)."""
+    return ("planner", "planner_stream") if algo == "d3rqn" else ("planner",)
+
+
+def _imitate_config(cfg: PlanPipelineConfig, stage: ImitateStageConfig, folder: Path, start: StageResult | None):
+    from train import plan_imitate
+
+    fields = {k: getattr(stage, k) for k in ("seed", "maps", "map_seed_start", "noise", "rollout_steps", "updates", "batch_size", "lr", "lr_final",
+                                              "max_grad_norm", "dagger_rounds", "dagger_maps", "dagger_seed_start", "val_every", "val_maps",
+                                              "val_seed_start", "checkpoint_every", "mask", "flip")}
+    return plan_imitate.ImitateConfig(
+        algo=cfg.algo, workers=cfg.workers, threads=cfg.threads, run_root=folder, run_name="run", resume=True,
+        init_from=start.path("checkpoint") if start is not None else None,
+        expert_data=start.path("dataset") if start is not None else None, **fields)
+
+
+def run(cfg: PlanPipelineConfig, out: Path, command: Sequence[str] | None = None, until: str | None = None) -> dict[str, Any]:
+    """Run (or continue) the pipeline into ``out``; returns the cards and the stage records (with
+    ``until``: ``{"stopped_after": until, "stages": ...}`` once that stage is done)."""
+    from train import eval_plan, export, plan_imitate
+
+    out = Path(out)
+    if not cfg.imitate.enabled:
+        raise ValueError("imitate.enabled = false: the first stage makes the network every later stage starts from")
+    st = Stages(out, list(command) if command is not None else None, label="plan-pipeline")
+    t_start = time.perf_counter()
+
+    def stopped() -> dict[str, Any]:
+        return {"stopped_after": until, "stages": {n: {"wall_s": r.record["wall_s"], "skipped": r.skipped, "metrics": r.record["metrics"]} for n, r in st.results.items()}}
+
+    last: StageResult | None = None
+    for name in ("imitate", "finetune1", "finetune2", "finetune3"):
+        stage = getattr(cfg, name)
+        if not stage.enabled:
+            if name == until:
+                return stopped()
+            continue
+        start = last
+
+        def s_imitate(folder: Path, stage=stage, start=start) -> StageOutput:
+            got = plan_imitate.train(_imitate_config(cfg, stage, folder, start))
+            keep = ("updates", "states", "wall_s", "train_agreement", "val_sr30", "val_return")
+            return StageOutput({"checkpoint": "run/checkpoint.pt", "dataset": "run/dataset.npz", "curve_csv": "run/curve.csv"},
+                               {k: got[k] for k in keep if k in got})
+
+        # the stage's key holds the algorithm and thread-independent settings; the start stage is an input
+        last = st.run(name, {"algo": cfg.algo, "stage": stage}, {"start": start} if start is not None else {}, s_imitate, resumable=True)
+        if name == until:
+            return stopped()
+    assert last is not None
+    trained = last
+
+    names = exported_names(cfg.algo)
+
+    def s_export(folder: Path) -> StageOutput:
+        export.export_all(export.ExportConfig(out=folder / "onnx", init="checkpoint", models=",".join(names), seed=cfg.export.seed,
+                                              fp16_weights=cfg.export.fp16_weights, checkpoint=str(trained.path("checkpoint"))),
+                          command=st.command)
+        files = {f"{m}_{k}": f"onnx/{m}.{ext}" for m in names for k, ext in (("onnx", "onnx"), ("card", "card.json"))}
+        return StageOutput(files)
+
+    exported = st.run("export", cfg.export, {"trained": trained}, s_export)
+    if until == "export":
+        return stopped()
+
+    def s_validate(folder: Path) -> StageOutput:
+        v = cfg.validate
+        metrics = {}
+        for rules in [r.strip() for r in v.rules.split(",") if r.strip()]:
+            res = eval_plan.evaluate(eval_plan.EvalPlanConfig(checkpoint=trained.path("checkpoint"), episodes=v.episodes, seed_start=v.seed_start,
+                                                              rules=rules, out=folder / rules, threads=cfg.threads, batch=v.batch, plots=2))
+            metrics[rules] = {k: res[k] for k in ("sr30", "sr50", "sr100", "avg_steps", "astar_ratio", "episodes", "seed_start")}
+        return StageOutput({f"results_{r}": f"{r}/results.json" for r in metrics}, metrics)
+
+    validated = st.run("validate", cfg.validate, {"trained": trained}, s_validate)
+    if until == "validate":
+        return stopped()
+    return write_models(cfg, out, st, exported, validated, time.perf_counter() - t_start)
+
+
+def write_models(cfg: PlanPipelineConfig, out: Path, st: Stages, exported: StageResult, validated: StageResult, wall_this_run: float) -> dict[str, Any]:
+    """``out/models/``: the exported files unchanged, their cards joined by the pipeline's record."""
+    models = out / "models"
+    if models.exists():
+        shutil.rmtree(models)
+    shutil.copytree(exported.dir / "onnx", models)
+    record = {
+        "command": st.command,
+        "git": git_commit(),
+        "config": tomlconfig.to_dict(cfg),
+        "stages": {name: {"key": r.key, "wall_s": r.record["wall_s"], "finished_utc": r.record["finished_utc"], "command": r.record["command"],
+                          "skipped_this_run": r.skipped, "inputs": r.record["inputs"],
+                          "files": {k: f["sha256"] for k, f in r.record["files"].items()}, "metrics": r.record["metrics"]}
+                   for name, r in st.results.items()},
+        "wall_s_all_stages": round(sum(r.record["wall_s"] for r in st.results.values()), 3),
+        "wall_s_this_run": round(wall_this_run, 3),
+    }
+    cards = {}
+    for m in exported_names(cfg.algo):
+        path = models / f"{m}.card.json"
+        card = json.loads(path.read_text())
+        if card["onnx"]["sha256"] != file_sha256(models / f"{m}.onnx"):
+            raise RuntimeError(f"{models}/{m}.onnx does not match its card's sha256")
+        card["training"]["pipeline"] = record
+        card["evaluation"] = {"validation": {**validated.metrics, "results": {r: f"validate/{r}/results.json" for r in validated.metrics}},
+                              "held_out": "not flown by the pipeline: fly `python -m train eval-plan --policy flightd --model <out>/models/planner_stream.onnx` "
+                                          "on fresh held-out maps"}
+        write_json(path, card)
+        cards[m] = card
+    write_json(out / "pipeline.json", record)
+    return {"cards": cards, "record": record}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = cfglib.parse(PlanPipelineArgs, argv, prog="python -m train plan-pipeline")
+    try:
+        cfg = tomlconfig.load(PlanPipelineConfig, args.config, [o for o in args.set.split(",") if o.strip()])
+    except tomlconfig.ConfigError as exc:
+        print(f"plan-pipeline: {exc}", file=sys.stderr)
+        return 2
+    try:
+        got = run(cfg, args.out, ["python", "-m", "train", "plan-pipeline", *argv], until=args.until)
+    except ValueError as exc:
+        print(f"plan-pipeline: {exc}", file=sys.stderr)
+        return 2
+    if "stopped_after" in got:
+        print(json.dumps(got, default=str))
+        return 0
+    rec = got["record"]
+    print(json.dumps({"models": str(Path(args.out) / "models"), "validation": got["cards"]["planner"]["evaluation"]["validation"],
+                      "stages": {k: {"wall_s": v["wall_s"], "skipped": v["skipped_this_run"]} for k, v in rec["stages"].items()}}, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
