@@ -45,11 +45,10 @@ POS_SLOTS = 32
 
 
 @dataclass
-class ImitateConfig:
-    """Imitate the A* optimum on many maps (DART + DAgger) with a Table 1 planner network."""
+class ImitateRecipe:
+    """What one imitation run learns (maps, budget, DAgger rounds, flights): the fields that
+    ``plan-imitate`` and each stage of ``plan-pipeline`` share."""
 
-    algo: Literal["dqn", "d3qn", "d3rqn"] = "d3rqn"
-    """network: D3RQN (Table 1) or a baseline with the same layer count (4.1.2)"""
     seed: int = 1
     """seed for network init, noise, batch sampling"""
     maps: int = 12_000
@@ -60,8 +59,6 @@ class ImitateConfig:
     """probability of a random non-colliding heading in expert rollouts (DART)"""
     rollout_steps: int = 40
     """longest rollout, steps"""
-    workers: int = 2
-    """processes that label states (quadsim.heading_costs)"""
     updates: int = 12_000
     """gradient steps"""
     batch_size: int = 32
@@ -88,6 +85,22 @@ class ImitateConfig:
     """first validation seed: below the evaluation range, above every training map"""
     checkpoint_every: int = 500
     """gradient steps between resumable checkpoints (and one at the end)"""
+    mask: bool = False
+    """DAgger and validation flights use the known-obstacle mask (`flightd plan --rules mask`),
+    so the states labelled are the ones a masked planner visits"""
+    flip: bool = False
+    """augment every window with a random left-right and up-down mirror (headings permuted to
+    match): the map family is symmetric, and 4 mirror images give 4x the maps"""
+
+
+@dataclass
+class ImitateConfig(ImitateRecipe):
+    """Imitate the A* optimum on many maps (DART + DAgger) with a Table 1 planner network."""
+
+    algo: Literal["dqn", "d3qn", "d3rqn"] = "d3rqn"
+    """network: D3RQN (Table 1) or a baseline with the same layer count (4.1.2)"""
+    workers: int = 2
+    """processes that label states (quadsim.heading_costs)"""
     threads: int = 2
     """torch CPU threads"""
     run_root: Path = Path("runs")
@@ -96,12 +109,6 @@ class ImitateConfig:
     """run folder name; default plan-imitate__<algo>__s<seed>"""
     resume: bool = True
     """continue from runs/<run>/checkpoint.pt and dataset.npz when they exist"""
-    mask: bool = False
-    """DAgger and validation flights use the known-obstacle mask (`flightd plan --rules mask`),
-    so the states labelled are the ones a masked planner visits"""
-    flip: bool = False
-    """augment every window with a random left-right and up-down mirror (headings permuted to
-    match): the map family is symmetric, and 4 mirror images give 4x the maps"""
     init_from: Path | None = None
     """start from this planner checkpoint's weights (fine-tuning; a fresh optimizer)"""
     expert_data: Path | None = None

@@ -22,6 +22,7 @@ and the validation results. Held-out maps (1,000,000..) are never flown here.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import sys
@@ -32,58 +33,21 @@ from typing import Any, Literal, Sequence
 
 from train import config as cfglib
 from train import tomlconfig
-from train.avoid_pipeline.stages import StageOutput, StageResult, Stages, file_sha256
-from train.common import git_commit, write_json
+from train.avoid_pipeline.stages import StageOutput, StageResult, Stages, file_sha256, pipeline_record
+from train.common import write_json
+from train.plan_imitate import ImitateRecipe
 
 STAGES = ("imitate", "finetune1", "finetune2", "finetune3", "export", "validate")
 """every stage, in order (``--until`` takes one of them)"""
 
 
 @dataclass
-class ImitateStageConfig:
-    """One ``plan-imitate`` run of the chain (the fields of :class:`train.plan_imitate.ImitateConfig`
-    that choose what is learned; the pipeline sets the folders, the start weights and the data)."""
+class ImitateStageConfig(ImitateRecipe):
+    """One ``plan-imitate`` run of the chain: what it learns (:class:`train.plan_imitate.ImitateRecipe`);
+    the pipeline sets the network, the folders, the start weights and the data."""
 
     enabled: bool = True
     """run this stage (a fine-tune left out passes the previous stage's weights on)"""
-    seed: int = 1
-    """network init (the first stage), noise, batch sampling"""
-    maps: int = 12_000
-    """expert-rollout maps (seeds map_seed_start ..); a fine-tune reuses the previous stage's states instead"""
-    map_seed_start: int = 0
-    """first expert map seed"""
-    noise: float = 0.25
-    """DART noise of the expert rollouts"""
-    rollout_steps: int = 40
-    """longest rollout, steps"""
-    updates: int = 12_000
-    """gradient steps"""
-    batch_size: int = 32
-    """windows per gradient step"""
-    lr: float = 3e-4
-    """Adam learning rate"""
-    lr_final: float | None = None
-    """cosine decay of the learning rate down to this over the stage (None: constant)"""
-    max_grad_norm: float = 10.0
-    """gradient-norm clip"""
-    dagger_rounds: int = 3
-    """DAgger rounds"""
-    dagger_maps: int = 1500
-    """maps per DAgger round"""
-    dagger_seed_start: int | None = None
-    """first DAgger map seed (None: right after the expert maps); every stage's DAgger maps are disjoint"""
-    val_every: int = 1000
-    """gradient steps between validation flights"""
-    val_maps: int = 200
-    """validation maps of the stage's learning curve (seeds val_seed_start ..)"""
-    val_seed_start: int = 900_000
-    """first validation seed of the learning curve"""
-    checkpoint_every: int = 500
-    """gradient steps between resumable checkpoints"""
-    mask: bool = False
-    """DAgger and validation flights with the known-obstacle mask"""
-    flip: bool = False
-    """mirror augmentation of every window"""
 
 
 @dataclass
@@ -154,13 +118,11 @@ def exported_names(algo: str) -> tuple[str, ...]:
 def _imitate_config(cfg: PlanPipelineConfig, stage: ImitateStageConfig, folder: Path, start: StageResult | None):
     from train import plan_imitate
 
-    fields = {k: getattr(stage, k) for k in ("seed", "maps", "map_seed_start", "noise", "rollout_steps", "updates", "batch_size", "lr", "lr_final",
-                                              "max_grad_norm", "dagger_rounds", "dagger_maps", "dagger_seed_start", "val_every", "val_maps",
-                                              "val_seed_start", "checkpoint_every", "mask", "flip")}
+    recipe = {f.name: getattr(stage, f.name) for f in dataclasses.fields(ImitateRecipe)}
     return plan_imitate.ImitateConfig(
         algo=cfg.algo, workers=cfg.workers, threads=cfg.threads, run_root=folder, run_name="run", resume=True,
         init_from=start.path("checkpoint") if start is not None else None,
-        expert_data=start.path("dataset") if start is not None else None, **fields)
+        expert_data=start.path("dataset") if start is not None else None, **recipe)
 
 
 def run(cfg: PlanPipelineConfig, out: Path, command: Sequence[str] | None = None, until: str | None = None) -> dict[str, Any]:
@@ -233,17 +195,7 @@ def write_models(cfg: PlanPipelineConfig, out: Path, st: Stages, exported: Stage
     if models.exists():
         shutil.rmtree(models)
     shutil.copytree(exported.dir / "onnx", models)
-    record = {
-        "command": st.command,
-        "git": git_commit(),
-        "config": tomlconfig.to_dict(cfg),
-        "stages": {name: {"key": r.key, "wall_s": r.record["wall_s"], "finished_utc": r.record["finished_utc"], "command": r.record["command"],
-                          "skipped_this_run": r.skipped, "inputs": r.record["inputs"],
-                          "files": {k: f["sha256"] for k, f in r.record["files"].items()}, "metrics": r.record["metrics"]}
-                   for name, r in st.results.items()},
-        "wall_s_all_stages": round(sum(r.record["wall_s"] for r in st.results.values()), 3),
-        "wall_s_this_run": round(wall_this_run, 3),
-    }
+    record = pipeline_record(st, tomlconfig.to_dict(cfg), wall_this_run)
     cards = {}
     for m in exported_names(cfg.algo):
         path = models / f"{m}.card.json"

@@ -38,8 +38,8 @@ from train import config as cfglib
 from train import spec, tomlconfig
 from train.avoid_pipeline import dagger, distill, fits, rl
 from train.avoid_pipeline import scan as scanlib
-from train.avoid_pipeline.stages import StageOutput, StageResult, Stages, file_sha256
-from train.common import git_commit, load_checkpoint, save_checkpoint, write_json
+from train.avoid_pipeline.stages import StageOutput, StageResult, Stages, file_sha256, pipeline_record
+from train.common import load_checkpoint, save_checkpoint, write_json
 
 
 @dataclass
@@ -352,17 +352,7 @@ def write_models(cfg: PipelineConfig, out: Path, st: Stages, exported: StageResu
     if models.exists():
         shutil.rmtree(models)
     shutil.copytree(exported.dir / "onnx", models)
-    record = {
-        "command": st.command,
-        "git": git_commit(),
-        "config": tomlconfig.to_dict(cfg),
-        "stages": {name: {"key": r.key, "wall_s": r.record["wall_s"], "finished_utc": r.record["finished_utc"], "command": r.record["command"],
-                          "skipped_this_run": r.skipped, "inputs": r.record["inputs"],
-                          "files": {k: f["sha256"] for k, f in r.record["files"].items()}, "metrics": _brief(r.record["metrics"])}
-                   for name, r in st.results.items()},
-        "wall_s_all_stages": round(sum(r.record["wall_s"] for r in st.results.values()), 3),
-        "wall_s_this_run": round(wall_this_run, 3),
-    }
+    record = pipeline_record(st, tomlconfig.to_dict(cfg), wall_this_run, _brief)
     cards = {}
     for m in ("encoder", "avoid_policy"):
         path = models / f"{m}.card.json"

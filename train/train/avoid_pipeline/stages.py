@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from train.common import git_commit
 from train.tomlconfig import digest
 
 STAGE_FORMAT = 1
@@ -163,3 +164,19 @@ class Stages:
         res = StageResult(name, folder, key, record)
         self.results[name] = res
         return res
+
+
+def pipeline_record(st: Stages, config: dict[str, Any], wall_this_run: float, brief: Callable[[dict[str, Any]], dict[str, Any]] = dict) -> dict[str, Any]:
+    """What a pipeline's cards carry: the command, the git commit, the whole config, and every stage's key,
+    wall time, inputs, file hashes and (``brief``-ed) metrics, with the wall time summed over stages."""
+    return {
+        "command": st.command,
+        "git": git_commit(),
+        "config": config,
+        "stages": {name: {"key": r.key, "wall_s": r.record["wall_s"], "finished_utc": r.record["finished_utc"], "command": r.record["command"],
+                          "skipped_this_run": r.skipped, "inputs": r.record["inputs"],
+                          "files": {k: f["sha256"] for k, f in r.record["files"].items()}, "metrics": brief(r.record["metrics"])}
+                   for name, r in st.results.items()},
+        "wall_s_all_stages": round(sum(r.record["wall_s"] for r in st.results.values()), 3),
+        "wall_s_this_run": round(wall_this_run, 3),
+    }
