@@ -3,6 +3,7 @@
 //! ```text
 //! flightd fly [--config FILE] [--duration-s S]   # defaults fly the SITL
 //! flightd fly --mission FILE [--config FILE]     # fly a mission: planned path + avoidance
+//! flightd plan --scenario FILE [--threads N]      # plan a path on a known map with the planner network (JSON + PNG)
 //! flightd verify-model PATH.onnx                 # reference inputs through tract, |diff| <= 1e-4
 //! flightd check-config FILE                      # parse + validate, print the effective config
 //! flightd check [--config FILE] [--wait-s S]     # autopilot link + camera, never arms
