@@ -81,6 +81,9 @@ def rrt(
 def heading_costs(occupancy: npt.NDArray[np.uint8], position: tuple[float, float], goal: tuple[float, float]) -> list[int | None]:
     """Per heading, steps to the goal when it is taken first and A* is followed after it (None: it collides or strands)."""
 
+def heading_outcomes(occupancy: npt.NDArray[np.uint8], position: tuple[float, float], goal: tuple[float, float]) -> list[str]:
+    """Per heading, what one step does on the known map: "reached", "collided" or "moved" (PlanEnv's step)."""
+
 def choose_heading(
     occupancy: npt.NDArray[np.uint8],
     position: tuple[float, float],
@@ -203,7 +206,9 @@ class FenceGuard:
 class PlanEnv:
     """Rust core of QuadPlan-v0: 12 headings on a 120 x 160 px known map."""
 
-    def __init__(self, max_steps: int = 100, obstacles: int = 4) -> None: ...
+    def __init__(self, max_steps: int = 100, obstacles: int = 4, distance_unit_px: float = 1.0) -> None:
+        """``distance_unit_px``: unit of eq. 7's distances (1: pixels; 7, the step length: steps;
+        only the move term changes, +10 / -10 stay)."""
     def reset(self, seed: int) -> npt.NDArray[np.float32]:
         """Starts the episode of ``seed``; the observation, float32 (3, 120, 160)."""
     def step(self, action: int) -> tuple[npt.NDArray[np.float32], float, bool, bool, dict[str, Any]]:

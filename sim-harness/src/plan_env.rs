@@ -20,11 +20,18 @@ pub struct PlanConfig {
     pub min_start_goal_px: f32,
     /// Steps after which the episode is truncated.
     pub max_steps: u32,
+    /// Unit of eq. 7's distances, px (must be > 0). 1 (the default) reads `d_curr`, `d_next` and
+    /// `d_step` in pixels: a step at right angles to the goal then costs `K * 7 = 21`, more than a
+    /// collision's -10, so any detour longer than 20 / K = 6.7 px of extra path is worth less than
+    /// crashing. The step length (7) reads them in steps: the goal's +10 against the collision's
+    /// -10 is then worth a detour of up to 6.7 extra steps. Only the move term is divided; +10 and
+    /// -10 stay as they are.
+    pub distance_unit_px: f32,
 }
 
 impl Default for PlanConfig {
     fn default() -> Self {
-        PlanConfig { obstacles: 4, obstacle_size_px: [10, 40], min_start_goal_px: 60.0, max_steps: 100 }
+        PlanConfig { obstacles: 4, obstacle_size_px: [10, 40], min_start_goal_px: 60.0, max_steps: 100, distance_unit_px: 1.0 }
     }
 }
 
@@ -117,7 +124,9 @@ impl PlanEnv {
         let truncated = !terminated && self.steps >= self.cfg.max_steps;
         self.ready = !(terminated || truncated);
         self.map.encode_observation(self.pos, self.goal, &mut self.obs);
-        Some(PlanEnvStep { reward: s.reward, terminated, truncated, success: s.outcome == PlanOutcome::Reached, steps: self.steps })
+        // the move term is linear in the distances, so reading them in another unit divides it
+        let reward = if s.outcome == PlanOutcome::Moved { s.reward / self.cfg.distance_unit_px } else { s.reward };
+        Some(PlanEnvStep { reward, terminated, truncated, success: s.outcome == PlanOutcome::Reached, steps: self.steps })
     }
 
     /// Current observation, 3x120x160 channel-major.
@@ -161,5 +170,30 @@ mod tests {
         }
         assert!(last.unwrap().success);
         assert_eq!(path.steps(), env.astar_steps());
+    }
+
+    #[test]
+    fn eq7_in_step_units_divides_the_move_term_only() {
+        let px = PlanConfig::default();
+        let steps = PlanConfig { distance_unit_px: nav_core::plan::STEP_PX, ..px };
+        let (mut a, mut b) = (PlanEnv::new(px), PlanEnv::new(steps));
+        for seed in 0..20 {
+            a.reset(seed);
+            b.reset(seed);
+            for k in 0..40 {
+                let (ra, rb) = match (a.step(k % 12), b.step(k % 12)) {
+                    (Some(ra), Some(rb)) => (ra, rb),
+                    (None, None) => break,
+                    other => panic!("the two units flew different episodes: {other:?}"),
+                };
+                assert_eq!((ra.terminated, ra.success), (rb.terminated, rb.success));
+                if ra.terminated {
+                    assert_eq!(ra.reward, rb.reward, "reaching and colliding keep +10 / -10");
+                } else {
+                    assert!((ra.reward / nav_core::plan::STEP_PX - rb.reward).abs() < 1e-5);
+                    assert!(rb.reward <= 1e-5 && rb.reward >= -2.0 * nav_core::reward::PLAN_K - 1e-4, "a move costs 0 to 2 K steps");
+                }
+            }
+        }
     }
 }

@@ -2,7 +2,7 @@
 
 Why: the shipped planner must be remade by one command from an empty folder (issue 50). This runs
 ``python -m train plan-pipeline --config train/configs/plan_smoke.toml --out <tmp>`` in-process
-(``train.__main__.main``): imitation and a fine-tune against the real map environment, export
+(``train.__main__.main``): imitation, a fine-tune and the Algorithm 1 stage against the real map environment, export
 through ``train.export`` (the window graph and its streaming form) and validation through
 ``train.eval_plan``. It checks that the cards carry what the run measured, that the fine-tune starts
 from the imitation stage's weights and data, that a second run skips every stage and leaves the
@@ -20,7 +20,7 @@ import pytest
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "plan_smoke.toml"
 FULL = Path(__file__).resolve().parents[1] / "configs" / "plan_full.toml"
-STAGES = ["imitate", "finetune1", "export", "validate"]
+STAGES = ["imitate", "finetune1", "rl", "export", "validate"]
 
 
 def _sha(p: Path) -> str:
@@ -64,7 +64,14 @@ def test_plan_pipeline_smoke_runs_every_stage_writes_measured_cards_and_resumes_
     assert Path(ft["config"]["init_from"]) == out / "imitate" / "run" / "checkpoint.pt"
     assert Path(ft["config"]["expert_data"]) == out / "imitate" / "run" / "dataset.npz"
     assert ft["states"] > load_checkpoint(out / "imitate" / "run" / "checkpoint.pt")["states"]  # plus its own DAgger round
-    assert cards["planner"]["training"]["steps"] == 2  # the exported weights are the last stage's
+    # the RL stage started from the last imitation stage, and its checkpoint is what was exported
+    assert rec["stages"]["rl"]["inputs"]["start"]["key"] == rec["stages"]["finetune1"]["key"]
+    rl = load_checkpoint(out / "rl" / "run" / "checkpoint.pt")
+    assert Path(rl["init"]["checkpoint"]) == out / "finetune1" / "run" / "checkpoint.pt"
+    assert rl["step"] == 2 and rl["decisions"] == 16  # (16 decisions - 8 before the first update) / 4 per update
+    assert cards["planner"]["training"]["steps"] == rl["step"] and cards["planner"]["training"]["method"].startswith("Algorithm 1")
+    curve = (out / "rl" / "run" / "curve.csv").read_text().splitlines()
+    assert curve[0].startswith("updates,decisions,val_sr30") and [r.split(",")[0] for r in curve[1:]] == ["0", "1", "2"]
 
     before = {p.name: _sha(p) for p in models.glob("*.onnx")}
     assert main(argv) == 0

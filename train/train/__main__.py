@@ -19,6 +19,7 @@ COMMANDS = {
     "eval-avoid": ("train.eval_avoid", "evaluate an avoidance policy on held-out flights (Table 9)"),
     "plan": ("train.plan", "train the global planner D3RQN (or a baseline) in QuadPlan-v0"),
     "plan-imitate": ("train.plan_imitate", "train a planner by imitating the A* optimum on many maps (DART + DAgger)"),
+    "plan-rl": ("train.plan_rl", "fine-tune a planner by Algorithm 1 (double DQN on eq. 7, DQfD margin) toward flying without rules"),
     "plan-pipeline": ("train.plan_pipeline", "every stage of the shipped planner from an empty folder: imitation, fine-tunes, export, validation (TOML, resumable)"),
     "eval-plan": ("train.eval_plan", "evaluate a planner on held-out maps (Table 6)"),
     "export": ("train.export", "export encoder, avoidance policy and planner to ONNX with cards and references"),

@@ -74,6 +74,40 @@ def epsilon_greedy(net: QNet, window: np.ndarray, epsilon: float, rng: np.random
     return greedy_action(net, window)
 
 
+def discounted_returns(rewards: list[float], gamma: float) -> np.ndarray:
+    """G_t = r_t + gamma G_{t+1} over one flight, with G after its last step 0."""
+    g = np.zeros(len(rewards))
+    acc = 0.0
+    for t in range(len(rewards) - 1, -1, -1):
+        acc = rewards[t] + gamma * acc
+        g[t] = acc
+    return g
+
+
+def output_layers(qnet: torch.nn.Module) -> list[torch.nn.Linear]:
+    """The linear layers whose outputs sum to the net's Q (the dueling head's value and
+    advantage, or the plain head): scaling them all by s scales Q by s."""
+    head = qnet.head
+    if isinstance(head, torch.nn.Linear):
+        return [head]
+    layers = [m for m in (getattr(head, "value", None), getattr(head, "advantage", None)) if isinstance(m, torch.nn.Linear)]
+    if len(layers) != 2:
+        raise TypeError(f"{type(head).__name__}: not a dueling head or a Linear; cannot scale its Q")
+    return layers
+
+
+def scale_q(net: torch.nn.Module, scale: float, shift: float = 0.0) -> None:
+    """Make ``net``'s Q ``scale * Q + shift`` for every action (``scale > 0`` keeps every greedy
+    choice): the output layers' weights and biases times ``scale``, ``shift`` added to the value
+    stream's bias (a plain head: to every action's bias)."""
+    layers = output_layers(net)
+    with torch.no_grad():
+        for layer in layers:
+            layer.weight.mul_(scale)
+            layer.bias.mul_(scale)
+        layers[0].bias.add_(shift)
+
+
 class DoubleDQN:
     """Online/target pair with Adam; ``update`` does one gradient step on a replay batch."""
 
@@ -115,7 +149,9 @@ class DoubleDQN:
             q_next = self.target(next_obs).gather(1, best).squeeze(1)
         return rewards + self.gamma * not_done * q_next
 
-    def update(self, batch: Batch) -> UpdateStats:
+    def update(self, batch: Batch, aux=None) -> UpdateStats:
+        """One gradient step; ``aux``, if given, maps the online net's ``Q(Omega_t, .)`` ``[B, A]``
+        to a loss added to the TD (and margin) loss."""
         self.online.train()
         obs = torch.as_tensor(batch.obs, dtype=torch.float32, device=self.device)
         actions = torch.as_tensor(batch.actions, dtype=torch.int64, device=self.device)
@@ -127,6 +163,8 @@ class DoubleDQN:
         if self.margin_weight > 0.0 and batch.expert is not None:
             je, agree = margin_loss(q_all, torch.as_tensor(batch.expert, dtype=torch.bool, device=self.device), self.margin)
             loss = loss + self.margin_weight * je
+        if aux is not None:
+            loss = loss + aux(q_all)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.online.parameters(), self.max_grad_norm)

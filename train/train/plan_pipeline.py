@@ -10,9 +10,11 @@ inputs, continued from its own checkpoints when cut off; :mod:`train.avoid_pipel
 2. ``finetune1``, ``finetune2``, ``finetune3``: fine-tunes from the previous stage's weights on its
    states plus fresh DAgger rounds (a stage with ``enabled = false`` is left out and the next one starts
    from the one before);
-3. ``export``: ``planner.onnx`` (the mirror-averaged window graph) and ``planner_stream.onnx`` (its
+3. ``rl``: Algorithm 1 (double DQN on eq. 7, DQfD margin on the A* sets) fine-tunes the last imitation
+   weights toward flying without the known-map rules (:mod:`train.plan_rl`; off unless ``enabled``);
+4. ``export``: ``planner.onnx`` (the mirror-averaged window graph) and ``planner_stream.onnx`` (its
    exact streaming form) with cards and reference vectors (:mod:`train.export`);
-4. ``validate``: :mod:`train.eval_plan` flies the last checkpoint on validation maps (below the
+5. ``validate``: :mod:`train.eval_plan` flies the last checkpoint on validation maps (below the
    held-out range), with the known-map rules and without them (``--rules none``).
 
 Then ``DIR/models/`` gets the exported files with cards that carry what this run measured: the
@@ -36,8 +38,9 @@ from train import tomlconfig
 from train.avoid_pipeline.stages import StageOutput, StageResult, Stages, file_sha256, pipeline_record
 from train.common import write_json
 from train.plan_imitate import ImitateRecipe
+from train.plan_rl import PlanRlRecipe
 
-STAGES = ("imitate", "finetune1", "finetune2", "finetune3", "export", "validate")
+STAGES = ("imitate", "finetune1", "finetune2", "finetune3", "rl", "export", "validate")
 """every stage, in order (``--until`` takes one of them)"""
 
 
@@ -48,6 +51,14 @@ class ImitateStageConfig(ImitateRecipe):
 
     enabled: bool = True
     """run this stage (a fine-tune left out passes the previous stage's weights on)"""
+
+
+@dataclass
+class RlStageConfig(PlanRlRecipe):
+    """The Algorithm 1 fine-tune (:class:`train.plan_rl.PlanRlRecipe`) of the last imitation stage's weights."""
+
+    enabled: bool = False
+    """run this stage (off: the last imitation stage's weights are exported)"""
 
 
 @dataclass
@@ -90,6 +101,7 @@ class PlanPipelineConfig:
     finetune1: ImitateStageConfig = field(default_factory=lambda: ImitateStageConfig(enabled=False))
     finetune2: ImitateStageConfig = field(default_factory=lambda: ImitateStageConfig(enabled=False))
     finetune3: ImitateStageConfig = field(default_factory=lambda: ImitateStageConfig(enabled=False))
+    rl: RlStageConfig = field(default_factory=RlStageConfig)
     export: PlanExportConfig = field(default_factory=PlanExportConfig)
     validate: PlanValidateConfig = field(default_factory=PlanValidateConfig)
 
@@ -105,7 +117,7 @@ class PlanPipelineArgs:
     """folder for every stage's outputs; the same folder again continues a cut-off run"""
     set: str = ""
     """comma-separated table.key=value overrides of the TOML file (e.g. algo=dqn for a Table 6 baseline)"""
-    until: Literal["imitate", "finetune1", "finetune2", "finetune3", "export", "validate"] | None = None
+    until: Literal["imitate", "finetune1", "finetune2", "finetune3", "rl", "export", "validate"] | None = None
     """stop after this stage; no models are written"""
 
 
@@ -128,7 +140,7 @@ def _imitate_config(cfg: PlanPipelineConfig, stage: ImitateStageConfig, folder: 
 def run(cfg: PlanPipelineConfig, out: Path, command: Sequence[str] | None = None, until: str | None = None) -> dict[str, Any]:
     """Run (or continue) the pipeline into ``out``; returns the cards and the stage records (with
     ``until``: ``{"stopped_after": until, "stages": ...}`` once that stage is done)."""
-    from train import eval_plan, export, plan_imitate
+    from train import eval_plan, export, plan_imitate, plan_rl
 
     out = Path(out)
     if not cfg.imitate.enabled:
@@ -160,6 +172,21 @@ def run(cfg: PlanPipelineConfig, out: Path, command: Sequence[str] | None = None
             return stopped()
     assert last is not None
     trained = last
+    if cfg.rl.enabled:
+        imitated = last
+
+        def s_rl(folder: Path) -> StageOutput:
+            recipe = {f.name: getattr(cfg.rl, f.name) for f in dataclasses.fields(PlanRlRecipe)}
+            got = plan_rl.train(plan_rl.PlanRlConfig(algo=cfg.algo, threads=cfg.threads, run_root=folder, run_name="run", resume=True,
+                                                     init_from=imitated.path("checkpoint"), **recipe))
+            keep = ("updates", "decisions", "episodes", "selected_updates", "val_start", "val_selected", "val_end", "calibration",
+                    "env_decisions_per_s", "env_decisions_per_s_without_labels", "updates_per_s", "training_success_rate")
+            return StageOutput({"checkpoint": "run/checkpoint.pt", "curve_csv": "run/curve.csv", "curve_png": "run/curve.png"},
+                               {k: got[k] for k in keep})
+
+        trained = st.run("rl", {"algo": cfg.algo, "stage": cfg.rl}, {"start": imitated}, s_rl, resumable=True)
+    if until == "rl":
+        return stopped()
 
     names = exported_names(cfg.algo)
 

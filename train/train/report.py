@@ -107,14 +107,19 @@ def learning_curve_png(curves: dict[str, Path], out: Path, title: str, smooth: i
     validation = False
     for label, path in curves.items():
         cols = read_csv(path)
-        step = np.asarray(cols["step"])
+        # plan-imitate writes one validation row (mean over its maps) per point, plan-rl one row
+        # (updates, val_sr30) per validation point: no smoothing
+        point = "agreement" in cols or "val_sr30" in cols
+        step = np.asarray(cols["step"] if "step" in cols else cols["updates"])
         marker = "o" if len(step) < 30 else None
-        # plan-imitate writes one validation row (mean over its maps) per point: no smoothing
-        k = 1 if "agreement" in cols else smooth
-        validation = validation or "agreement" in cols
-        axes[0].plot(step, _smooth(np.asarray(cols["return"]), k), label=label, marker=marker)
-        if "success" in cols:
-            axes[1].plot(step, _smooth(np.asarray(cols["success"]), k), label=label, marker=marker)
+        k = 1 if point else smooth
+        validation = validation or point
+        ret = cols.get("return", cols.get("val_return"))
+        if ret is not None:
+            axes[0].plot(step, _smooth(np.asarray(ret), k), label=label, marker=marker)
+        success = cols.get("success", cols.get("val_sr30"))
+        if success is not None:
+            axes[1].plot(step, _smooth(np.asarray(success), k), label=label, marker=marker)
     xlabel = "gradient steps (validation maps)" if validation else "env steps"
     axes[0].set(xlabel=xlabel, ylabel="episodic return", title=title)
     axes[1].set(xlabel=xlabel, ylabel="success rate" + ("" if validation else f" ({smooth}-episode mean)"), ylim=(-0.02, 1.02))
@@ -168,3 +173,29 @@ if __name__ == "__main__":  # python -m train.report A/results.json B/results.js
         raise SystemExit("usage: python -m train.report A/results.json B/results.json (two eval-avoid results of the same seeds)")
     ra, rb = (json.loads(Path(p).read_text()) for p in sys.argv[1:])
     print(json.dumps(paired_outcomes(ra["flights"], rb["flights"])))
+
+
+def write_curve(rows: list[dict], folder: Path, title: str, y: str = "val_success_rate", count: str = "val_flights",
+                unit: str = "validation flights") -> None:
+    """``curve.csv`` and ``curve.png`` of an RL stage's validation points so far (one row per
+    point: ``updates``, ``y`` and ``count``, the flights or maps each point flew)."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    with open(folder / "curve.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.plot([r["updates"] for r in rows], [r[y] for r in rows], marker="o")
+    ax.set(xlabel="gradient steps", ylabel=y.replace("_", " "), title=f"{title} ({rows[-1][count]} {unit} a point)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(folder / "curve.png", dpi=110)
+    plt.close(fig)

@@ -383,9 +383,14 @@ struct PlanEnv {
 #[pymethods]
 impl PlanEnv {
     #[new]
-    #[pyo3(signature = (max_steps=100, obstacles=4))]
-    fn new(max_steps: u32, obstacles: u32) -> Self {
-        PlanEnv { env: RsPlanEnv::new(PlanConfig { max_steps, obstacles, ..PlanConfig::default() }) }
+    #[pyo3(signature = (max_steps=100, obstacles=4, distance_unit_px=1.0))]
+    fn new(max_steps: u32, obstacles: u32, distance_unit_px: f32) -> PyResult<Self> {
+        if !(distance_unit_px.is_finite() && distance_unit_px > 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "distance_unit_px = {distance_unit_px}: eq. 7's distance unit must be a positive number of px (1: pixels, 7: steps)"
+            )));
+        }
+        Ok(PlanEnv { env: RsPlanEnv::new(PlanConfig { max_steps, obstacles, distance_unit_px, ..PlanConfig::default() }) })
     }
 
     /// Starts the episode of `seed`; returns the observation, float32 (3, 120, 160).
@@ -446,6 +451,22 @@ fn astar(occupancy: PyReadonlyArray2<'_, u8>, start: (f32, f32), goal: (f32, f32
 fn heading_costs(occupancy: PyReadonlyArray2<'_, u8>, position: (f32, f32), goal: (f32, f32)) -> PyResult<Vec<Option<u32>>> {
     let g = grid(&occupancy)?;
     Ok(nav_core::plan::heading_costs(&g, position, goal).to_vec())
+}
+
+/// Per heading, what one step from `position` does on the known map: "reached", "collided" (the
+/// 7 px segment hits an obstacle or leaves the map; the vehicle stays) or "moved"; see
+/// `nav_core::plan::plan_step`, the step `PlanEnv` takes.
+#[pyfunction]
+fn heading_outcomes(occupancy: PyReadonlyArray2<'_, u8>, position: (f32, f32), goal: (f32, f32)) -> PyResult<Vec<&'static str>> {
+    use nav_core::reward::PlanOutcome;
+    let g = grid(&occupancy)?;
+    Ok((0..nav_core::plan::HEADINGS)
+        .map(|k| match nav_core::plan::plan_step(&g, position, goal, k).outcome {
+            PlanOutcome::Reached => "reached",
+            PlanOutcome::Collided => "collided",
+            PlanOutcome::Moved => "moved",
+        })
+        .collect())
 }
 
 /// The heading flown from network scores `q` (12) under the named planner rules ("all",
@@ -697,6 +718,7 @@ fn quadsim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(astar, m)?)?;
     m.add_function(wrap_pyfunction!(rrt, m)?)?;
     m.add_function(wrap_pyfunction!(heading_costs, m)?)?;
+    m.add_function(wrap_pyfunction!(heading_outcomes, m)?)?;
     m.add_function(wrap_pyfunction!(choose_heading, m)?)?;
     m.add_function(wrap_pyfunction!(scenario_json, m)?)?;
     m.add_function(wrap_pyfunction!(render_spawn_view, m)?)?;

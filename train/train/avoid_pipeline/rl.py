@@ -32,7 +32,6 @@ unless RL beat it), and keeps the last ones in ``head_last.pt``.
 from __future__ import annotations
 
 import copy
-import csv
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,7 +43,8 @@ import torch
 from train import spec
 from train.avoid_pipeline import flying
 from train.avoid_pipeline import scan as scanlib
-from train.dqn import DoubleDQN, epsilon_at
+from train.dqn import DoubleDQN, discounted_returns, epsilon_at, output_layers, scale_q  # noqa: F401 (output_layers: this module's API)
+from train.report import write_curve
 from train.replay import EpisodeReplay, FeatureCodec
 
 
@@ -146,28 +146,6 @@ class _Flight:
         return np.stack([obs[0]] * (scanlib.WINDOW - len(obs)) + obs)
 
 
-def discounted_returns(rewards: list[float], gamma: float) -> np.ndarray:
-    """G_t = r_t + gamma G_{t+1} over one flight, with G after its last step 0."""
-    g = np.zeros(len(rewards))
-    acc = 0.0
-    for t in range(len(rewards) - 1, -1, -1):
-        acc = rewards[t] + gamma * acc
-        g[t] = acc
-    return g
-
-
-def output_layers(qnet: torch.nn.Module) -> list[torch.nn.Linear]:
-    """The linear layers whose outputs sum to the net's Q (the dueling head's value and
-    advantage, or the plain head): scaling them all by s scales Q by s."""
-    head = qnet.head
-    if isinstance(head, torch.nn.Linear):
-        return [head]
-    layers = [m for m in (getattr(head, "value", None), getattr(head, "advantage", None)) if isinstance(m, torch.nn.Linear)]
-    if len(layers) != 2:
-        raise TypeError(f"{type(head).__name__}: not a dueling head or a Linear; cannot scale its Q")
-    return layers
-
-
 @torch.no_grad()
 def calibrate(policy: scanlib.FrameD3rqn, flights: list["_Flight"], gamma: float, horizon: int) -> dict[str, Any]:
     """Scale ``policy``'s output layers so that Q(window_t, a_t) fits the flights' discounted returns
@@ -189,36 +167,9 @@ def calibrate(policy: scanlib.FrameD3rqn, flights: list["_Flight"], gamma: float
     scale = float((q * g).sum() / max((q * q).sum(), 1e-12))
     applied = bool(np.isfinite(scale) and scale > 0)
     if applied:
-        for layer in output_layers(policy.q):
-            layer.weight.mul_(scale)
-            layer.bias.mul_(scale)
+        scale_q(policy.q, scale)
     return {"scale": scale, "steps": len(g), "applied": applied, "q_mean_before": float(q.mean()), "return_mean": float(g.mean()),
             "q_mean_after": float(q.mean() * scale) if applied else float(q.mean())}
-
-
-def _write_curve(rows: list[dict], folder: Path) -> None:
-    """``curve.csv`` and ``curve.png`` of the validation points so far."""
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    with open(folder / "curve.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    _curve_png(rows, folder / "curve.png")
-
-
-def _curve_png(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.6))
-    ax.plot([r["updates"] for r in rows], [r["val_success_rate"] for r in rows], marker="o")
-    ax.set(xlabel="gradient steps", ylabel="validation success rate", title=f"RL fine-tuning ({rows[-1]['val_flights']} validation flights a point)")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) -> tuple[scanlib.FrameD3rqn, dict[str, Any]]:
@@ -243,7 +194,7 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
             best.update(updates=agent.updates, val_success_rate=v["success_rate"], state=copy.deepcopy(policy.state_dict()))
         if writer is not None:
             writer.add_scalar("rl/val_success_rate", v["success_rate"], agent.updates)
-        _write_curve(rows, folder)  # after every point, so a run in progress (or cut off) shows its curve
+        write_curve(rows, folder, "RL fine-tuning")  # after every point, so a run in progress (or cut off) shows its curve
 
     validate_point(0)
     hard: list[int] = []
