@@ -310,3 +310,14 @@ def test_training_hours_is_none_for_a_card_without_wall_time_because_eval_avoid_
     assert training_hours({"wall_s": None}) is None
     assert training_hours({}) is None and training_hours(None) is None
     assert training_hours({"wall_s": 7200.0}) == 2.0
+
+
+def test_eval_plan_pairs_two_results_map_by_map_on_sr30():
+    from train.eval_plan import paired_sr30
+
+    a = {"seed_start": 900_200, "steps_per_map": [12, None, 31, 20, 15]}
+    b = {"seed_start": 900_201, "steps_per_map": [14, None, None, 18]}  # maps 900,201..900,204
+    got = paired_sr30(a, b)
+    # shared maps 900,201..900,204: a = fail, fail (31 > 30), ok, ok; b = ok, fail, fail, ok
+    assert (got["flights"], got["both"], got["neither"], got["only_a"], got["only_b"]) == (4, 1, 1, 1, 1)
+    assert got["mcnemar_p"] == 1.0

@@ -115,3 +115,8 @@ def test_plan_full_config_is_the_shipped_chain_with_disjoint_map_seeds():
     curve = range(cfg.imitate.val_seed_start, cfg.imitate.val_seed_start + cfg.imitate.val_maps)
     assert val.start >= curve.stop and val.stop <= 1_000_000  # validation below the held-out range, apart from the curve's maps
     assert cfg.finetune3.lr_final == pytest.approx(1e-6)
+    # the rl stage's maps come after every imitation map and below the validation ranges
+    from train.plan_rl import check_seeds
+
+    check_seeds(cfg.rl)
+    assert cfg.rl.seed_start >= max(r.stop for r in ranges) and cfg.rl.seed_start + cfg.rl.decisions + cfg.rl.n_envs <= curve.start

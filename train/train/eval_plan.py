@@ -92,7 +92,8 @@ class EvalPlanConfig:
     alone. --policy flightd takes this from the model's card"""
     vs: Path | None = None
     """another eval-plan run's results.json (same --seed-start, e.g. RRT's): draw both policies'
-    paths on the same maps into vs.png (Fig. 11 style)"""
+    paths on the same maps into vs.png (Fig. 11 style), and pair the two map by map (SR30,
+    McNemar's exact p: ``paired_vs`` in results.json)"""
     batch: int = 64
     """maps flown per forward pass by a checkpoint policy (train.plan_fly)"""
     merge: str = ""
@@ -256,6 +257,7 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
     if cfg.vs is not None:
         other = json.loads(Path(cfg.vs).read_text())
         result["vs_png"] = str(vs_png(drawn, seed_start, other, out / "vs.png", label))
+        result["paired_vs"] = {"vs": str(cfg.vs), **paired_sr30(result, other)}
     if run is not None:
         curves = {label: run / "curve.csv", **{Path(r).name: Path(r) / "curve.csv" for r in cfg.compare.split(",") if r.strip()}}
         png = learning_curve_png(curves, out / "learning_curve.png", f"global planning, {label}")
@@ -265,6 +267,21 @@ def evaluate(cfg: EvalPlanConfig) -> dict:
     write_json(out / "results.json", result)
     result["out"] = str(out)
     return result
+
+
+def map_successes(result: dict, within: int = 30) -> list[dict]:
+    """Per map of an eval-plan result: ``seed`` and ``success`` (the goal within ``within`` steps)."""
+    start = int(result["seed_start"])
+    return [{"seed": start + i, "success": s is not None and s <= within} for i, s in enumerate(result["steps_per_map"])]
+
+
+def paired_sr30(a: dict, b: dict) -> dict:
+    """Two eval-plan results compared map by map on the seeds both flew (SR30): how many maps both,
+    neither, only ``a`` and only ``b`` reach within 30 steps, and McNemar's exact p
+    (``train.report.paired_outcomes``)."""
+    from train.report import paired_outcomes
+
+    return paired_outcomes(map_successes(a), map_successes(b))
 
 
 def paths_png(drawn, out: Path, label: str) -> Path:
