@@ -7,7 +7,7 @@ maps. This stage trains it on the outcome, the paper's Algorithm 1 (3.2, Table 5
 - the eq. 7 reward, as ``quadsim.PlanEnv.step`` returns it (+10 at the goal, -10 on a collision,
   ``K (d_curr - d_next - d_step)`` otherwise), times ``reward_scale``, with the distances read in
   steps (``distance_unit_px``; a stated reading: in pixels a detour of one sideways step costs more
-  than a crash, and the fine-tune learned to crash);
+  than a crash);
 - the double-DQN target (eq. 5) and the dueling head (Table 1's D3RQN): ``train.dqn.DoubleDQN``;
 - episodic replay of 5-map windows (``train.replay.EpisodeReplay`` with the sparse map deltas of
   ``DeltaCodec``, the runtime's padding);
@@ -125,7 +125,8 @@ class PlanRlRecipe:
     distance_unit_px: float = spec.PLAN_STEP_PX
     """unit of eq. 7's distances (``quadsim.PlanEnv``): the step length reads them in steps; 1 reads
     them in pixels, where any detour of over 6.7 px of extra path is worth less than a crash
-    (session 44: fine-tuned so, SR30 fell from 0.755 to 0.635 in 500 updates)"""
+    (session 44: a run in pixels, whose calibration also squashed the scores 24-fold, fell from
+    SR30 0.755 to 0.635 in 500 updates; the run does not separate the two causes)"""
     val_every: int = 500
     """gradient steps between validation points (and one at the start and one at the end)"""
     val_maps: int = 200
