@@ -375,7 +375,7 @@ def test_export_from_checkpoints_matches_the_trained_torch_nets(work, encoder_ck
 
 def test_cli_lists_every_command_and_dispatches(capsys):
     assert cli.main([]) == 2
-    assert set(cli.COMMANDS) == {"collect", "encoder", "encoder-refit", "avoid", "avoid-imitate", "eval-avoid", "plan", "plan-imitate", "eval-plan", "export", "bench", "latency", "avoid-pipeline", "avoid-compare", "eval-mission", "plan-pipeline"}
+    assert set(cli.COMMANDS) == {"collect", "encoder", "encoder-refit", "avoid", "avoid-imitate", "eval-avoid", "plan", "plan-imitate", "eval-plan", "export", "bench", "latency", "avoid-pipeline", "avoid-compare", "eval-mission", "plan-pipeline", "plan-rl"}
     for name in cli.COMMANDS:
         with pytest.raises(SystemExit) as exc:
             cli.main([name, "--help"])
