@@ -162,8 +162,9 @@ def test_plan_rl_entry_point_fine_tunes_writes_its_curve_and_resumes(tmp_path, c
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert again == got
     assert load_checkpoint(run / "checkpoint.pt")["model"].keys() == ck["model"].keys()
-    # with select = last the last weights are kept; with best_validation the earliest best point's
-    assert ck["best"]["updates"] in (0, 2, 4)
+    # the finished checkpoint's model (what export and eval-plan read) is the selected point's weights
+    assert got["selected_updates"] == ck["best"]["updates"]
+    assert all(torch.equal(ck["model"][k], v) for k, v in ck["best"]["state"].items())
 
 
 def test_plan_rl_without_start_weights_names_the_fix(tmp_path, capsys):

@@ -58,7 +58,7 @@ import torch
 from train import config as cfglib
 from train import networks, plan_fly, simenv, spec
 from train.common import load_checkpoint, load_init, save_checkpoint, seed_everything, write_json
-from train.dqn import DoubleDQN, discounted_returns, epsilon_at, scale_q
+from train.dqn import DoubleDQN, discounted_returns, epsilon_at, output_layers, scale_q
 from train.replay import Batch, DeltaCodec, EpisodeReplay
 
 FLIP_ROWS = np.array(spec.PLAN_FLIP_ROWS)
@@ -279,8 +279,6 @@ def calibrate(net: networks.PlannerQNet, flights: list[_Flight], gamma: float, a
     that ended at the goal or in a collision (their returns are known); TD learning then fits the
     value. A plain head (dqn) is scaled and shifted as a whole. Nothing is applied without such
     steps."""
-    from train.dqn import output_layers
-
     wins, acts, gs = [], [], []
     for f in flights:
         if f.terminated and f.terminated[-1]:
@@ -349,9 +347,9 @@ def check_seeds(cfg: PlanRlRecipe) -> None:
         raise ValueError(f"rl training maps {cfg.seed_start}..{train_stop - 1} overlap the validation maps {val.start}..{val.stop - 1}")
 
 
-def train(cfg: PlanRlConfig, start: networks.PlannerQNet | None = None, start_info: dict | None = None) -> dict[str, Any]:
-    """Run (or continue) the fine-tune into ``run_root/run_name``; returns what it measured.
-    ``start``: the start network (else ``init_from`` / ``init_onnx``)."""
+def train(cfg: PlanRlConfig) -> dict[str, Any]:
+    """Run (or continue) the fine-tune into ``run_root/run_name`` from ``init_from`` or
+    ``init_onnx``; returns what it measured."""
     if cfg.loss not in ("huber", "mse") or cfg.select not in ("best_validation", "last"):
         raise ValueError(f"loss {cfg.loss!r} / select {cfg.select!r}: choose huber|mse and best_validation|last")
     if cfg.n_envs <= 0 or cfg.train_every <= 0 or cfg.batch_size <= 0 or cfg.val_every <= 0:
@@ -362,10 +360,7 @@ def train(cfg: PlanRlConfig, start: networks.PlannerQNet | None = None, start_in
     run.mkdir(parents=True, exist_ok=True)
     ckpt_path = run / "checkpoint.pt"
     net = networks.make_planner_net(cfg.algo)
-    base = start_info or {}
-    if start is not None:
-        net.load_state_dict(start.state_dict())
-    elif cfg.init_from is not None:
+    if cfg.init_from is not None:
         init, base = load_init(cfg.init_from, "planner", cfg.algo)
         net.load_state_dict(init["model"])
     elif cfg.init_onnx is not None:
@@ -448,7 +443,7 @@ def train(cfg: PlanRlConfig, start: networks.PlannerQNet | None = None, start_in
     envs = [qs.PlanEnv(max_steps=cfg.max_steps, distance_unit_px=cfg.distance_unit_px) for _ in range(n)]
     actor = MirrorActor(net, n)
     flights: list[_Flight] = []
-    for j, env in enumerate(envs):
+    for env in envs:
         flights.append(_Flight(next_seed, np.asarray(env.reset(next_seed), np.float32)))
         next_seed += 1
     infos = [env.info() for env in envs]
@@ -483,7 +478,6 @@ def train(cfg: PlanRlConfig, start: networks.PlannerQNet | None = None, start_in
             if term or trunc:
                 f.success = bool(info.get("success", False))
                 done.append(j)
-        t3 = time.perf_counter()
         actor.push(range(n), np.stack(new_obs))
         for j in done:
             f = flights[j]
