@@ -92,3 +92,42 @@ def test_avoid_pipeline_until_rl_stops_there_and_rl_refills_slots_from_hard_seed
         assert rl["hard_resets"] >= 2, rl  # both slots finish at least once within 104 decisions
     else:
         assert rl["hard_resets"] == 0, rl
+
+
+def test_avoid_pipeline_parallel_runs_the_camera_branch_in_a_child_and_the_next_run_skips_it(tmp_path, capsys, quadsim_required):
+    """``--parallel`` puts the images and encoder stages in a child process beside the policy half
+    (the encoder is the longest stage); both write the same stage records as a plain run, so the
+    next command finds every one of them done, and no process is left behind."""
+    import subprocess
+
+    from train.__main__ import main
+
+    out = tmp_path / "run"
+    base = ["avoid-pipeline", "--config", str(CONFIG), "--out", str(out)]
+    assert main([*base, "--parallel", "--until", "trunk"]) == 0
+    got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert got["stopped_after"] == "trunk" and list(got["stages"]) == ["dagger", "trunk"]
+    for name in ("images", "encoder"):
+        rec = json.loads((out / name / "stage.json").read_text())
+        assert rec["command"][-4:-2] == ["--branch", "camera"], rec["command"]  # made by the child
+    assert (out / "camera_branch.log").stat().st_size > 0
+    left = [a for a in subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout.splitlines() if str(out) in a]
+    assert left == [], f"processes left behind: {left}"
+
+    assert main([*base, "--until", "encoder"]) == 0
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert again["stopped_after"] == "encoder"
+    assert again["stages"]["images"]["skipped"] and again["stages"]["encoder"]["skipped"]
+    assert again["stages"]["dagger"]["skipped"] and again["stages"]["trunk"]["skipped"]
+
+
+def test_avoid_pipeline_branch_camera_runs_only_images_and_encoder(tmp_path, capsys, quadsim_required):
+    """``--branch camera`` runs the two stages that need nothing from the policy half, and stops."""
+    from train.__main__ import main
+
+    out = tmp_path / "run"
+    assert main(["avoid-pipeline", "--config", str(CONFIG), "--out", str(out), "--branch", "camera"]) == 0
+    got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert got["branch"] == "camera" and list(got["stages"]) == ["images", "encoder"]
+    assert not (out / "dagger").exists()
+    assert main(["avoid-pipeline", "--config", str(CONFIG), "--out", str(out), "--parallel", "--branch", "camera"]) == 2

@@ -24,7 +24,10 @@ time, and the validation result. The held-out seeds (1,000,000..) are never flow
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
+import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -152,6 +155,13 @@ class PipelineArgs:
     (a baseline reuses the D3RQN run's dagger, trunk, images and encoder)"""
     until: Literal["dagger", "trunk", "imitation", "rl", "images", "encoder", "distill_collect", "distill_fit", "export", "validate"] | None = None
     """stop after this stage (a research run of the policy half: --until rl); no models are written"""
+    branch: Literal["all", "camera"] = "all"
+    """camera: run only the images and encoder stages (they need nothing from the policy half) and stop; a
+    second process can run them beside the policy half, and the full command then skips them"""
+    parallel: bool = False
+    """run the camera branch (images, encoder) in a child process beside the policy half (dagger .. rl), each
+    with half of ``threads``; the child's log is ``<out>/camera_branch.log``. On 2 cores this takes the
+    encoder, the longest stage, out of the policy half's sequence"""
 
 
 def _writer(out: Path, stage: str):
@@ -176,23 +186,32 @@ class StoppedAfter(Exception):
     """``run(until=...)`` reached its last stage."""
 
 
-def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, reuse: Path | None = None, until: str | None = None) -> dict[str, Any]:
+def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, reuse: Path | None = None, until: str | None = None,
+        branch: str = "all", camera_process: Any = None, threads: int | None = None) -> dict[str, Any]:
     """Run (or continue) the pipeline into ``out``; returns the final cards and the stage records
-    (with ``until``: ``{"stopped_after": until, "stages": ...}`` once that stage is done)."""
+    (with ``until``: ``{"stopped_after": until, "stages": ...}`` once that stage is done; with
+    ``branch="camera"``: the same once the images and encoder stages are done). ``camera_process``:
+    a child (``subprocess.Popen``) running this run's camera branch; it is waited for before the
+    images stage. ``threads``: torch threads until then (default ``cfg.threads``)."""
+    if branch not in ("all", "camera"):
+        raise ValueError(f"branch = {branch!r}: choose all or camera")
+    if branch == "camera":
+        until = "encoder"
     try:
-        return _run(cfg, out, command, reuse, until)
+        return _run(cfg, out, command, reuse, until, branch, camera_process, threads)
     except StoppedAfter as stop:
         st = stop.args[0]
-        return {"stopped_after": until, "stages": {name: {"wall_s": r.record["wall_s"], "skipped": r.skipped, "metrics": _brief(r.record["metrics"])}
+        return {"stopped_after": until, "branch": branch, "stages": {name: {"wall_s": r.record["wall_s"], "skipped": r.skipped, "metrics": _brief(r.record["metrics"])}
                                                    for name, r in st.results.items()}}
 
 
-def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: Path | None, until: str | None) -> dict[str, Any]:
+def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: Path | None, until: str | None, branch: str,
+         camera_process: Any, threads: int | None) -> dict[str, Any]:
     from train import collect as collectlib
     from train import eval_avoid, export, networks, simenv, train_encoder
 
     out = Path(out)
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(threads or cfg.threads)
     st = Stages(out, list(command) if command is not None else None, reuse=reuse)
     t_start = time.perf_counter()
 
@@ -209,6 +228,33 @@ def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: P
         finally:
             w.close()
 
+    def camera_branch() -> tuple[StageResult, StageResult]:
+        """The images and encoder stages: they need nothing from the policy half."""
+        def s_images(folder: Path) -> StageOutput:
+            meta = collectlib.collect(collectlib.CollectConfig(out=folder / "images.npy", images=cfg.images.images, seed=cfg.images.seed,
+                                                               keep_every=cfg.images.keep_every, scan_bins=cfg.images.scan_bins))
+            files = {"images": "images.npy"}
+            if cfg.images.scan_bins:
+                files["scans"] = "images.npy.scans.npy"
+            return StageOutput(files, {"episodes": meta["episodes"], "per_family": meta["per_family"]})
+
+
+        def s_encoder(folder: Path) -> StageOutput:
+            e = cfg.encoder
+            summary = train_encoder.train(train_encoder.EncoderConfig(
+                images=images.path("images"), seed=e.seed, steps=e.steps, batch_size=e.batch_size, lr=e.lr, negatives=e.negatives,
+                run_root=folder, run_name="run", checkpoint_every=max(e.steps, 1), resume=True, threads=cfg.threads,
+                aux_weight=e.aux_weight, scans=images.path("scans") if e.aux_weight else None, holdout=e.holdout,
+                aux_cap_m=e.aux_cap_m, precision=e.precision, device=e.device, aux_init_images=min(1000, max(cfg.images.images - e.holdout, 1))))
+            keep = ("steps", "wall_s", "loss", "positive_dif", "negative_dif", "holdout_r2", "holdout_mae_m")
+            return StageOutput({"checkpoint": "run/checkpoint.pt"}, {k: summary[k] for k in keep if k in summary})
+
+        images = run_stage("images", cfg.images, {}, s_images)
+        encoder = run_stage("encoder", cfg.encoder, {"images": images}, s_encoder, resumable=True)  # checkpoints every 5 min of wall time
+        return images, encoder
+
+    if branch == "camera":
+        camera_branch()  # stops (StoppedAfter) once the encoder is done
     states = run_stage("dagger", cfg.dagger, {}, s_dagger)
 
     def load_states() -> tuple[np.ndarray, np.ndarray]:
@@ -256,27 +302,12 @@ def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: P
 
     rl_res = run_stage("rl", cfg.rl, {"imitation": imitation}, s_rl)
 
-    def s_images(folder: Path) -> StageOutput:
-        meta = collectlib.collect(collectlib.CollectConfig(out=folder / "images.npy", images=cfg.images.images, seed=cfg.images.seed,
-                                                           keep_every=cfg.images.keep_every, scan_bins=cfg.images.scan_bins))
-        files = {"images": "images.npy"}
-        if cfg.images.scan_bins:
-            files["scans"] = "images.npy.scans.npy"
-        return StageOutput(files, {"episodes": meta["episodes"], "per_family": meta["per_family"]})
-
-    images = run_stage("images", cfg.images, {}, s_images)
-
-    def s_encoder(folder: Path) -> StageOutput:
-        e = cfg.encoder
-        summary = train_encoder.train(train_encoder.EncoderConfig(
-            images=images.path("images"), seed=e.seed, steps=e.steps, batch_size=e.batch_size, lr=e.lr, negatives=e.negatives,
-            run_root=folder, run_name="run", checkpoint_every=max(e.steps, 1), resume=True, threads=cfg.threads,
-            aux_weight=e.aux_weight, scans=images.path("scans") if e.aux_weight else None, holdout=e.holdout,
-            aux_cap_m=e.aux_cap_m, precision=e.precision, device=e.device, aux_init_images=min(1000, max(cfg.images.images - e.holdout, 1))))
-        keep = ("steps", "wall_s", "loss", "positive_dif", "negative_dif", "holdout_r2", "holdout_mae_m")
-        return StageOutput({"checkpoint": "run/checkpoint.pt"}, {k: summary[k] for k in keep if k in summary})
-
-    encoder = run_stage("encoder", cfg.encoder, {"images": images}, s_encoder, resumable=True)  # checkpoints every 5 min of wall time
+    if camera_process is not None:
+        rc = camera_process.wait()
+        if rc != 0:
+            raise RuntimeError(f"the camera branch (images, encoder) exited with {rc}: see {out / 'camera_branch.log'}")
+    images, encoder = camera_branch()
+    torch.set_num_threads(cfg.threads)  # the policy half may have run on fewer beside the camera branch
 
     def start_encoder() -> networks.Encoder:
         enc = networks.Encoder()
@@ -384,7 +415,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.reuse is not None and not Path(args.reuse).is_dir():
         print(f"avoid-pipeline: --reuse {args.reuse}: no such folder (give a finished run's --out)", file=sys.stderr)
         return 2
-    got = run(cfg, args.out, ["python", "-m", "train", "avoid-pipeline", *argv], reuse=args.reuse, until=args.until)
+    command = ["python", "-m", "train", "avoid-pipeline", *argv]
+    if args.parallel and args.branch == "camera":
+        print("avoid-pipeline: --parallel runs the camera branch itself; give one of --parallel and --branch camera", file=sys.stderr)
+        return 2
+    child, threads = None, None
+    if args.parallel:
+        camera_threads = max(1, cfg.threads // 2)
+        threads = max(1, cfg.threads - camera_threads)
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        sets = ",".join(o for o in [args.set, f"threads={camera_threads}"] if o.strip())
+        child_argv = ["--config", str(args.config), "--out", str(args.out), "--branch", "camera", "--set", sets]
+        if args.reuse is not None:
+            child_argv += ["--reuse", str(args.reuse)]
+        with open(Path(args.out) / "camera_branch.log", "ab") as log:
+            child = subprocess.Popen([sys.executable, "-m", "train", "avoid-pipeline", *child_argv], stdout=log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)  # its own process group, so a failed run can take down all of it
+    try:
+        got = run(cfg, args.out, command, reuse=args.reuse, until=args.until, branch=args.branch, camera_process=child, threads=threads)
+        if child is not None and child.wait() != 0:  # --until in the policy half stops before waiting for it
+            print(f"avoid-pipeline: the camera branch exited with {child.returncode}: see {Path(args.out) / 'camera_branch.log'}", file=sys.stderr)
+            return 1
+    finally:
+        if child is not None and child.poll() is None:
+            os.killpg(child.pid, signal.SIGKILL)  # this run failed: leave no process behind
+            child.wait()
     if "stopped_after" in got:
         print(json.dumps(got, default=str))
         return 0
