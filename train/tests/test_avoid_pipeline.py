@@ -96,21 +96,24 @@ def test_avoid_pipeline_until_rl_stops_there_and_rl_refills_slots_from_hard_seed
 
 def test_avoid_pipeline_parallel_runs_the_camera_branch_in_a_child_and_the_next_run_skips_it(tmp_path, capsys, quadsim_required):
     """``--parallel`` puts the images and encoder stages in a child process beside the policy half
-    (the encoder is the longest stage); both write the same stage records as a plain run, so the
-    next command finds every one of them done, and no process is left behind."""
+    (the encoder is the longest stage), and hands it every thread once the policy half is done; both
+    write the same stage records as a plain run, so the next command finds every one of them done, and
+    no process is left behind."""
     import subprocess
 
     from train.__main__ import main
 
     out = tmp_path / "run"
     base = ["avoid-pipeline", "--config", str(CONFIG), "--out", str(out)]
-    assert main([*base, "--parallel", "--until", "trunk"]) == 0
+    assert main([*base, "--parallel", "--until", "trunk", "--set", "threads=2"]) == 0  # 1 thread each, then 2 for the child
     got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert got["stopped_after"] == "trunk" and list(got["stages"]) == ["dagger", "trunk"]
     for name in ("images", "encoder"):
         rec = json.loads((out / name / "stage.json").read_text())
-        assert rec["command"][-4:-2] == ["--branch", "camera"], rec["command"]  # made by the child
-    assert (out / "camera_branch.log").stat().st_size > 0
+        cmd = rec["command"]
+        assert cmd[cmd.index("--branch") + 1] == "camera", cmd  # made by the child
+    log = (out / "camera_branch.log").read_text()
+    assert "SIGUSR1, the policy half is done: 2 torch threads now" in log, log[-2000:]  # the encoder then has both cores
     left = [a for a in subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout.splitlines() if str(out) in a]
     assert left == [], f"processes left behind: {left}"
 

@@ -161,7 +161,11 @@ class PipelineArgs:
     parallel: bool = False
     """run the camera branch (images, encoder) in a child process beside the policy half (dagger .. rl), each
     with half of ``threads``; the child's log is ``<out>/camera_branch.log``. On 2 cores this takes the
-    encoder, the longest stage, out of the policy half's sequence"""
+    encoder, the longest stage, out of the policy half's sequence. Once the policy half is done the child
+    is sent SIGUSR1 and goes on with all of ``threads``"""
+    threads_on_sigusr1: int = 0
+    """(set by --parallel for its child) torch threads to take when SIGUSR1 arrives; 0: the signal is not
+    handled"""
 
 
 def _writer(out: Path, stage: str):
@@ -203,6 +207,22 @@ def run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None = None, re
         st = stop.args[0]
         return {"stopped_after": until, "branch": branch, "stages": {name: {"wall_s": r.record["wall_s"], "skipped": r.skipped, "metrics": _brief(r.record["metrics"])}
                                                    for name, r in st.results.items()}}
+
+
+CAMERA_READY = "camera_branch.ready"
+"""written by a ``--parallel`` child into ``--out`` (its pid) once it handles SIGUSR1"""
+
+
+def wait_camera(child: Any, out: Path) -> int:
+    """Wait for a ``--parallel`` child (``subprocess.Popen``): first hand it every thread (SIGUSR1, once
+    it has said it handles the signal, so an early signal cannot kill it), then its exit status."""
+    ready = Path(out) / CAMERA_READY
+    while child.poll() is None:
+        if ready.exists() and ready.read_text().strip() == str(child.pid):
+            os.kill(child.pid, signal.SIGUSR1)
+            break
+        time.sleep(0.2)
+    return child.wait()
 
 
 def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: Path | None, until: str | None, branch: str,
@@ -303,7 +323,7 @@ def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: P
     rl_res = run_stage("rl", cfg.rl, {"imitation": imitation}, s_rl)
 
     if camera_process is not None:
-        rc = camera_process.wait()
+        rc = wait_camera(camera_process, out)
         if rc != 0:
             raise RuntimeError(f"the camera branch (images, encoder) exited with {rc}: see {out / 'camera_branch.log'}")
     images, encoder = camera_branch()
@@ -419,13 +439,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.parallel and args.branch == "camera":
         print("avoid-pipeline: --parallel runs the camera branch itself; give one of --parallel and --branch camera", file=sys.stderr)
         return 2
+    if args.threads_on_sigusr1 > 0:
+        def grow(*_: Any) -> None:
+            cfg.threads = args.threads_on_sigusr1  # read when the encoder stage starts, if it has not yet (not part of any stage's key)
+            torch.set_num_threads(args.threads_on_sigusr1)
+            os.write(2, f"[avoid-pipeline] camera branch: SIGUSR1, the policy half is done: {args.threads_on_sigusr1} torch threads now\n".encode())
+        signal.signal(signal.SIGUSR1, grow)
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        (Path(args.out) / CAMERA_READY).write_text(f"{os.getpid()}\n")
     child, threads = None, None
     if args.parallel:
         camera_threads = max(1, cfg.threads // 2)
         threads = max(1, cfg.threads - camera_threads)
         Path(args.out).mkdir(parents=True, exist_ok=True)
         sets = ",".join(o for o in [args.set, f"threads={camera_threads}"] if o.strip())
-        child_argv = ["--config", str(args.config), "--out", str(args.out), "--branch", "camera", "--set", sets]
+        child_argv = ["--config", str(args.config), "--out", str(args.out), "--branch", "camera", "--set", sets,
+                      "--threads-on-sigusr1", str(cfg.threads)]
         if args.reuse is not None:
             child_argv += ["--reuse", str(args.reuse)]
         with open(Path(args.out) / "camera_branch.log", "ab") as log:
@@ -433,7 +462,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      start_new_session=True)  # its own process group, so a failed run can take down all of it
     try:
         got = run(cfg, args.out, command, reuse=args.reuse, until=args.until, branch=args.branch, camera_process=child, threads=threads)
-        if child is not None and child.wait() != 0:  # --until in the policy half stops before waiting for it
+        if child is not None and wait_camera(child, args.out) != 0:  # --until in the policy half stops before waiting for it
             print(f"avoid-pipeline: the camera branch exited with {child.returncode}: see {Path(args.out) / 'camera_branch.log'}", file=sys.stderr)
             return 1
     finally:
