@@ -43,7 +43,7 @@ def test_avoid_pipeline_smoke_runs_every_stage_writes_measured_cards_and_resumes
     for m, card in cards.items():
         assert card["onnx"]["sha256"] == _sha(models / f"{m}.onnx")
         rec = card["training"]["pipeline"]
-        assert rec["command"] == ["python", "-m", "train", *argv]
+        assert rec["command"] == ["python", "-m", "train", "avoid-pipeline", "--config", "train/configs/avoid_smoke.toml", "--out", "<out>"]
         assert rec["git"]["commit"] is None or len(rec["git"]["commit"]) == 40
         assert rec["config"] == dataclasses.asdict(tomlconfig.load(PipelineConfig, CONFIG))
         assert list(rec["stages"]) == STAGES

@@ -321,3 +321,12 @@ def test_eval_plan_pairs_two_results_map_by_map_on_sr30():
     # shared maps 900,201..900,204: a = fail, fail (31 > 30), ok, ok; b = ok, fail, fail, ok
     assert (got["flights"], got["both"], got["neither"], got["only_a"], got["only_b"]) == (4, 1, 1, 1, 1)
     assert got["mcnemar_p"] == 1.0
+
+
+def test_portable_argv_keeps_no_machine_path_in_a_recorded_command(tmp_path):
+    from train.common import REPO_ROOT, portable_argv
+
+    argv = ["--config", str(REPO_ROOT / "train" / "configs" / "avoid_full.toml"), "--out", str(tmp_path / "run"),
+            f"--reuse={tmp_path}", "--set", "threads=1", "--until", "rl", "--out", "relative/dir"]
+    assert portable_argv(argv) == ["--config", "train/configs/avoid_full.toml", "--out", "<out>", "--reuse=<reuse>",
+                                   "--set", "threads=1", "--until", "rl", "--out", "relative/dir"]

@@ -45,7 +45,7 @@ def test_plan_pipeline_smoke_runs_every_stage_writes_measured_cards_and_resumes_
     for m, card in cards.items():
         assert card["onnx"]["sha256"] == _sha(models / f"{m}.onnx")
         rec = card["training"]["pipeline"]
-        assert rec["command"] == ["python", "-m", "train", *argv]
+        assert rec["command"] == ["python", "-m", "train", "plan-pipeline", "--config", "train/configs/plan_smoke.toml", "--out", "<out>"]
         assert rec["config"] == dataclasses.asdict(tomlconfig.load(PlanPipelineConfig, CONFIG))
         assert list(rec["stages"]) == STAGES
         for name, st in rec["stages"].items():

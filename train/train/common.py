@@ -198,6 +198,35 @@ def read_csv(path: Path) -> dict[str, list[float]]:
     return cols
 
 
+def portable_argv(argv: list[str]) -> list[str]:
+    """``argv`` as a card or stage record keeps it, with no machine path in it: an absolute path inside
+    this checkout becomes relative to its root, any other absolute path given to a flag becomes
+    ``<flag>`` (``--out /tmp/run`` -> ``--out <out>``). Relative paths and other values stay as given."""
+    def portable(value: str, flag: str | None) -> str:
+        path = Path(value)
+        if not path.is_absolute():
+            return value
+        try:
+            return str(path.resolve().relative_to(REPO_ROOT))
+        except ValueError:
+            return f"<{(flag or '--path').lstrip('-')}>"
+
+    out: list[str] = []
+    flag: str | None = None
+    for a in argv:
+        if a.startswith("--") and "=" in a:
+            f, v = a.split("=", 1)
+            out.append(f"{f}={portable(v, f)}")
+            flag = None
+        elif a.startswith("--"):
+            out.append(a)
+            flag = a
+        else:
+            out.append(portable(a, flag))
+            flag = None
+    return out
+
+
 def git_commit() -> dict[str, Any]:
     """The commit of the checkout this package runs from, and whether its tracked files differ from it."""
     root = Path(__file__).resolve().parents[2]

@@ -36,7 +36,7 @@ from typing import Any, Literal, Sequence
 from train import config as cfglib
 from train import tomlconfig
 from train.avoid_pipeline.stages import StageOutput, StageResult, Stages, file_sha256, pipeline_record
-from train.common import write_json
+from train.common import portable_argv, write_json
 from train.plan_imitate import ImitateRecipe
 from train.plan_rl import PlanRlRecipe
 
@@ -248,7 +248,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"plan-pipeline: {exc}", file=sys.stderr)
         return 2
     try:
-        got = run(cfg, args.out, ["python", "-m", "train", "plan-pipeline", *argv], until=args.until)
+        got = run(cfg, args.out, ["python", "-m", "train", "plan-pipeline", *portable_argv(argv)], until=args.until)
     except ValueError as exc:
         print(f"plan-pipeline: {exc}", file=sys.stderr)
         return 2

@@ -42,7 +42,7 @@ from train import spec, tomlconfig
 from train.avoid_pipeline import dagger, distill, fits, rl
 from train.avoid_pipeline import scan as scanlib
 from train.avoid_pipeline.stages import StageOutput, StageResult, Stages, file_sha256, pipeline_record
-from train.common import load_checkpoint, save_checkpoint, write_json
+from train.common import load_checkpoint, portable_argv, save_checkpoint, write_json
 
 
 @dataclass
@@ -435,7 +435,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.reuse is not None and not Path(args.reuse).is_dir():
         print(f"avoid-pipeline: --reuse {args.reuse}: no such folder (give a finished run's --out)", file=sys.stderr)
         return 2
-    command = ["python", "-m", "train", "avoid-pipeline", *argv]
+    command = ["python", "-m", "train", "avoid-pipeline", *portable_argv(argv)]  # the cards name no machine path
     if args.parallel and args.branch == "camera":
         print("avoid-pipeline: --parallel runs the camera branch itself; give one of --parallel and --branch camera", file=sys.stderr)
         return 2
