@@ -229,7 +229,7 @@ def portable_argv(argv: list[str]) -> list[str]:
 
 def git_commit() -> dict[str, Any]:
     """The commit of the checkout this package runs from, and whether its tracked files differ from it."""
-    root = Path(__file__).resolve().parents[2]
+    root = REPO_ROOT
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
         dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True, text=True, check=True).stdout.strip())

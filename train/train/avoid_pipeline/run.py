@@ -258,7 +258,6 @@ def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: P
                 files["scans"] = "images.npy.scans.npy"
             return StageOutput(files, {"episodes": meta["episodes"], "per_family": meta["per_family"]})
 
-
         def s_encoder(folder: Path) -> StageOutput:
             e = cfg.encoder
             summary = train_encoder.train(train_encoder.EncoderConfig(
