@@ -379,11 +379,41 @@ def test_validation_flights_do_not_call_the_teacher(monkeypatch):
         made.append(_ScriptedEnv())
         return made[-1]
 
+    def batch(n, threads=0):
+        b = _ScriptedBatch(n, threads)
+        made.extend(b.envs)
+        return b
+
     monkeypatch.setattr(flying, "make_env", env)
+    monkeypatch.setattr(flying, "make_batch", batch)
 
     v = flying.validate(_Fixed(0), 900_100, 3, workers=1)
     assert v["success_rate"] == 1.0 and v["failed"] == 0 and set(v["per_family"]) == {"dense", "urban", "forest"}
     assert sum(e.calls for e in made) == 0
+
+
+def test_batched_flights_record_what_single_flights_record(monkeypatch):
+    """fly_batched (the slots refilled as flights end, the last ones padded) gives fly's records:
+    same seeds in order, families, actions, successes; torch's thread count is left as it was."""
+    from train.avoid_pipeline import flying
+
+    monkeypatch.setattr(flying, "make_env", _ScriptedEnv)
+    monkeypatch.setattr(flying, "make_batch", _ScriptedBatch)
+
+    class Alternating(torch.nn.Module):  # a turn (a scripted collision) only on a padded window whose first bin is far:
+        def forward(self, x):             # the first decision of seeds 10..13; 3..5 fly straight to success
+            turn = (x[:, 0] == x[:, -1]).all(-1) & (x[:, -1, 0] * scanlib.CAP_M > 6)
+            return torch.nn.functional.one_hot(turn.long(), spec.AVOID_N_ACTIONS).float()
+
+    seeds = [10, 3, 11, 4, 12, 5, 13]
+    _, _, want = flying.fly(seeds, Alternating(), flying.Teacher(), workers=1, label=False)
+    threads = torch.get_num_threads()
+    for n_envs in (1, 3, 64):
+        got = flying.fly_batched(seeds, Alternating(), threads=1, n_envs=n_envs)
+        assert got == want
+    assert torch.get_num_threads() == threads
+    assert {r["success"] for r in want} == {True, False}  # both outcomes are exercised
+    assert flying.fly_batched([], Alternating()) == []
 
 
 def test_distill_collect_caches_conv8_activations_and_scans_in_flight_order(monkeypatch, tmp_path):
@@ -453,6 +483,7 @@ def test_avoid_compare_flies_both_heads_on_the_same_seeds_and_pairs_them(monkeyp
     from train.avoid_pipeline import compare, flying
 
     monkeypatch.setattr(flying, "make_env", _ScriptedEnv)
+    monkeypatch.setattr(flying, "make_batch", _ScriptedBatch)
     monkeypatch.setattr(_ScriptedEnv, "length", 3)
     run = tmp_path / "run"
     (run / "x").mkdir(parents=True)

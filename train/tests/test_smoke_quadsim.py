@@ -648,3 +648,21 @@ def test_avoid_batch_flies_each_slot_as_a_single_env_flies_its_seed(quadsim_requ
         batch.step([0, 0])
     with pytest.raises(ValueError, match="a batch of 0 slots"):
         quadsim.AvoidBatch(0)
+
+
+def test_batched_greedy_flights_equal_single_env_flights_in_quadsim(quadsim_required):
+    """flying.fly_batched (AvoidBatch, one batched forward pass per decision, slots refilled) flies
+    each seed exactly as flying.fly (one AvoidEnv per worker, one window at a time) does: the same
+    actions and outcome per seed, so the RL curve and avoid-compare can use the fast path."""
+    import torch
+
+    from train.avoid_pipeline import flying
+    from train.avoid_pipeline import scan as scanlib
+
+    torch.manual_seed(3)
+    net = scanlib.ConvStudent().eval()
+    seeds = list(range(900_100, 900_108))
+    _, _, want = flying.fly(seeds, net, flying.Teacher(), workers=1, label=False)
+    got = flying.fly_batched(seeds, net, threads=2, n_envs=3)
+    assert [(r["seed"], r["family"], r["success"], r["actions"]) for r in got] == [(r["seed"], r["family"], r["success"], r["actions"]) for r in want]
+    assert len({tuple(r["actions"]) for r in want}) > 1  # the flights differ (the net reacts to what it sees)

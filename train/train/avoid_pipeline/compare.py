@@ -49,7 +49,7 @@ class CompareConfig:
     flights: int = 300
     """flights per head"""
     workers: int = 2
-    """processes"""
+    """cores: Rust threads stepping the flights (64 at a time, ``flying.fly_batched``) and torch threads"""
 
 
 def load_head(path: Path, algo: str) -> scanlib.FrameD3rqn:
@@ -70,7 +70,7 @@ def compare(cfg: CompareConfig) -> dict:
     for tag, rel in (("a", cfg.a), ("b", cfg.b)):
         head = load_head(run / rel, cfg.algo)
         t0 = time.perf_counter()
-        _, _, recs = flying.fly(range(cfg.seed_start, cfg.seed_start + cfg.flights), head, flying.Teacher(), cfg.workers, label=False)
+        recs = flying.fly_batched(range(cfg.seed_start, cfg.seed_start + cfg.flights), head, threads=cfg.workers)
         sr, per = flying.success_rate(recs)
         got[tag] = {"head": rel, "success_rate": sr, "per_family": per, "wall_s": round(time.perf_counter() - t0, 1), "flights": recs}
         (out / f"{tag}.json").write_text(json.dumps(got[tag]) + "\n")

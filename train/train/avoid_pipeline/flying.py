@@ -126,6 +126,72 @@ def fly(seeds: Sequence[int], policy, teacher: Teacher, workers: int, noise: flo
     return X, Y, sorted(recs, key=lambda q: q["seed"])
 
 
+def fly_batched(seeds: Sequence[int], policy: torch.nn.Module, threads: int = 2, n_envs: int = 64,
+                decisions: int = spec.SUCCESS_DECISIONS) -> list[dict]:
+    """Greedy flights of a scan policy (windows [B, 5, 32] -> scores), ``n_envs`` at a time in
+    ``quadsim.AvoidBatch`` (Rust threads, depth scans only), with one batched forward pass per
+    decision: the records :func:`fly` gives with ``label=False`` (seed, family, success, actions;
+    ``fatal`` empty), sorted by seed, in a tenth of its time or less (each flight costs physics and
+    the band's depth; :func:`fly` pays a forward pass per decision per flight). ``threads``: Rust
+    threads stepping the flights and torch threads for the forward pass (the two take turns).
+
+    A slot whose flight ended takes the next seed; once there are none, it re-flies the seed it
+    just finished (``AvoidBatch`` steps every slot) and that flight is not recorded."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        return []
+    before = torch.get_num_threads()
+    torch.set_num_threads(max(threads, 1))
+    try:
+        return _fly_batched(seeds, policy, threads, n_envs, decisions)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _fly_batched(seeds: list[int], policy: torch.nn.Module, threads: int, n_envs: int, decisions: int) -> list[dict]:
+    n = max(1, min(n_envs, len(seeds)))
+    batch = make_batch(n, threads)
+    fam_env = make_env()
+    z = np.asarray(batch.reset(seeds[:n]), np.float32)
+    slot_seed = list(seeds[:n])
+    live = [True] * n  # False: the slot re-flies a finished seed, unrecorded
+    wins = np.repeat(z[:, None], scanlib.WINDOW, 1)  # [n, 5, 32], padded with the first scan as fly() pads
+    acts: list[list[int]] = [[] for _ in range(n)]
+    steps = [0] * n
+    nxt = n
+    recs: list[dict] = []
+    while any(live):
+        with torch.no_grad():
+            a = policy(torch.from_numpy(wins)).argmax(-1).numpy()
+        z, _, term, trunc, _ = batch.step([int(x) for x in a])
+        z = np.asarray(z, np.float32)
+        done = []
+        for j in range(n):
+            acts[j].append(int(a[j]))
+            steps[j] += 1
+            if term[j] or trunc[j] or steps[j] >= decisions:
+                if live[j]:
+                    s = slot_seed[j]
+                    recs.append({"seed": s, "family": scanlib.family(fam_env, s), "success": bool(trunc[j] and not term[j]),
+                                 "actions": acts[j], "fatal": []})
+                done.append(j)
+        if done:
+            new = []
+            for j in done:
+                if nxt < len(seeds):
+                    slot_seed[j], live[j] = seeds[nxt], True
+                    nxt += 1
+                else:
+                    live[j] = False
+                new.append(slot_seed[j])
+                acts[j], steps[j] = [], 0
+            z = np.asarray(batch.reset(new, done), np.float32)
+            wins[done] = np.repeat(z[done][:, None], scanlib.WINDOW, 1)
+        keep = np.setdiff1d(np.arange(n), done)
+        wins[keep] = np.concatenate([wins[keep, 1:], z[keep, None]], 1)
+    return sorted(recs, key=lambda q: q["seed"])
+
+
 def success_rate(recs: list[dict]) -> tuple[float, dict[str, float]]:
     """Mean of the per-family success rates (the paper's figure) and the rates per family (the
     families the flights' records name, as quadsim drew them)."""
@@ -134,7 +200,9 @@ def success_rate(recs: list[dict]) -> tuple[float, dict[str, float]]:
 
 
 def validate(policy, start: int, n: int, workers: int, teacher: Teacher | None = None) -> dict:
-    """Greedy flights ``start .. start + n`` of a scan policy: success rate, per family, failures."""
-    _, _, recs = fly(range(start, start + n), policy, teacher or Teacher(), workers, label=False)
+    """Greedy flights ``start .. start + n`` of a scan policy (:func:`fly_batched` on ``workers``
+    threads): success rate, per family, failures. ``teacher`` is not consulted (greedy flights need
+    no labels); it stays for callers that pass one."""
+    recs = fly_batched(range(start, start + n), policy, threads=workers)
     sr, per = success_rate(recs)
     return {"success_rate": sr, "per_family": per, "flights": n, "failed": sum(not r["success"] for r in recs), "seeds": [start, start + n]}

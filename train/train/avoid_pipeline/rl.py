@@ -123,7 +123,7 @@ class RlConfig:
     val_seed_start: int = 900_100
     """first validation seed"""
     workers: int = 2
-    """processes for the validation flights"""
+    """cores for the validation and hard-seed flights (``flying.fly_batched``: Rust threads, torch threads)"""
     threads: int = 2
     """torch threads for the updates, and Rust threads stepping the flights (the two take turns)"""
     seed: int = 1
@@ -202,7 +202,7 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
     if cfg.hard_flights > 0:
         th = time.perf_counter()
         policy.eval()
-        _, _, recs = flying.fly(range(cfg.hard_seed_start, cfg.hard_seed_start + cfg.hard_flights), policy, teacher, cfg.workers, label=False)
+        recs = flying.fly_batched(range(cfg.hard_seed_start, cfg.hard_seed_start + cfg.hard_flights), policy, threads=cfg.workers)
         hard = [r["seed"] for r in recs if not r["success"]]
         t_hard = time.perf_counter() - th
     hard_resets = 0
