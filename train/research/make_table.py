@@ -2,6 +2,7 @@
 
 Run from the repository root: .venv/bin/python train/research/make_table.py (reads and writes results/avoid/)
 Each row folder holds the eval-avoid results.json it was scored by; the label says what the row is.
+Also writes table-pipeline-validation.md: the rows made by avoid-pipeline, on its validation flights.
 """
 
 import json
@@ -31,9 +32,30 @@ ROWS = [
     ("d3rqn-imitate-enc120", "D3RQN (120-step encoder, superseded)"),
 ]
 
+# Table 9 by the pipeline (issue 45): every learned row made by the same avoid-pipeline command, only imitation.algo
+# changed (the baselines --reuse the D3RQN run's dagger, trunk, images and encoder stages), all scored by the
+# pipeline's validate stage (or eval-avoid with its arguments) on the same 600 validation flights 900,100..900,699.
+# Validation, not held-out: the fresh held-out range 1,200,000.. is flown once the models are fixed.
+PIPELINE_ROWS = [
+    ("validation-s47/straight-900100-600.json", "Straight"),
+    ("validation-s47/random-900100-600.json", "Random"),
+    ("validation-s47/pipeline-dqn-900100-600.json", "DQN (avoid-pipeline, imitation.algo=dqn, rl.decisions=0)"),
+    ("validation-s47/pipeline-d3qn-900100-600.json", "D3QN (avoid-pipeline, imitation.algo=d3qn, rl.decisions=0)"),
+    ("validation-s47/pipeline-drqn-900100-600.json", "DRQN (avoid-pipeline, imitation.algo=drqn, rl.decisions=0)"),
+    ("validation-s46/pipeline-900100-600.json", "D3RQN (avoid-pipeline, session 46's run, rl.decisions=0)"),
+]
+
 rows = []
 for folder, label in ROWS:
     r = json.loads((HERE / folder / "results.json").read_text())
     rows.append({**r, "policy": label})
 (HERE / "table.md").write_text(table_9(rows, ["forest", "dense", "urban"]))
 print((HERE / "table.md").read_text())
+
+rows = [{**json.loads((HERE / f).read_text()), "policy": label} for f, label in PIPELINE_ROWS if (HERE / f).exists()]
+missing = [label for f, label in PIPELINE_ROWS if not (HERE / f).exists()]
+text = table_9(rows, ["forest", "dense", "urban"])
+if missing:
+    text += "\nNot run yet: " + "; ".join(missing) + ".\n"
+(HERE / "table-pipeline-validation.md").write_text(text)
+print(text)
