@@ -131,8 +131,8 @@ def fly_batched(seeds: Sequence[int], policy: torch.nn.Module, threads: int = 2,
     """Greedy flights of a scan policy (windows [B, 5, 32] -> scores), ``n_envs`` at a time in
     ``quadsim.AvoidBatch`` (Rust threads, depth scans only), with one batched forward pass per
     decision: the records :func:`fly` gives with ``label=False`` (seed, family, success, actions;
-    ``fatal`` empty), sorted by seed, in a tenth of its time or less (each flight costs physics and
-    the band's depth; :func:`fly` pays a forward pass per decision per flight). ``threads``: Rust
+    ``fatal`` empty), sorted by seed, 8.4x faster than :func:`fly` on 2 workers in session 47's
+    measurement on 2 cores (:func:`fly` pays a forward pass per decision per flight). ``threads``: Rust
     threads stepping the flights and torch threads for the forward pass (the two take turns).
 
     A slot whose flight ended takes the next seed; once there are none, it re-flies the seed it
@@ -199,10 +199,9 @@ def success_rate(recs: list[dict]) -> tuple[float, dict[str, float]]:
     return (float(np.mean(list(per.values()))) if per else float("nan")), per
 
 
-def validate(policy, start: int, n: int, workers: int, teacher: Teacher | None = None) -> dict:
+def validate(policy, start: int, n: int, workers: int) -> dict:
     """Greedy flights ``start .. start + n`` of a scan policy (:func:`fly_batched` on ``workers``
-    threads): success rate, per family, failures. ``teacher`` is not consulted (greedy flights need
-    no labels); it stays for callers that pass one."""
+    threads; greedy flights need no teacher): success rate, per family, failures."""
     recs = fly_batched(range(start, start + n), policy, threads=workers)
     sr, per = success_rate(recs)
     return {"success_rate": sr, "per_family": per, "flights": n, "failed": sum(not r["success"] for r in recs), "seeds": [start, start + n]}

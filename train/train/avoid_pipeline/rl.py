@@ -187,7 +187,7 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
 
     def validate_point(decisions: int) -> None:
         policy.eval()
-        v = flying.validate(policy, cfg.val_seed_start, cfg.val_flights, cfg.workers, teacher)
+        v = flying.validate(policy, cfg.val_seed_start, cfg.val_flights, cfg.workers)
         rows.append({"updates": agent.updates, "decisions": decisions, "val_success_rate": v["success_rate"], "val_flights": cfg.val_flights,
                      **{f"val_{k}": r for k, r in v["per_family"].items()}})
         if not best or v["success_rate"] > best["val_success_rate"]:
