@@ -570,3 +570,65 @@ def test_rl_calibration_scales_q_to_the_returns_and_keeps_every_greedy_choice():
     g = rl.discounted_returns([1.0, 1.0, 1.0], 0.5)
     assert np.allclose(g, [1.75, 1.5, 1.0])
     assert rl.calibrate(head, [], 0.9, 30) == {"scale": 1.0, "steps": 0, "applied": False}
+
+
+def test_branch_plan_replays_a_prefix_of_the_failed_flight_then_takes_a_different_action():
+    from train.avoid_pipeline import rl
+
+    rng = np.random.default_rng(0)
+    failed = [1, 2, 3, 4, 0, 1, 2, 3]
+    seen = set()
+    for _ in range(400):
+        forced, b = rl.branch_plan(failed, 3, rng)
+        assert len(failed) - 3 <= b < len(failed) and len(forced) == b + 1
+        assert forced[:b] == failed[:b] and forced[b] != failed[b] and 0 <= forced[b] < spec.AVOID_N_ACTIONS
+        seen.add((b, forced[b]))
+    assert len(seen) == 3 * (spec.AVOID_N_ACTIONS - 1)  # every branch point and every other action is drawn
+    assert rl.branch_plan([2], 16, rng)[1] == 0
+    with pytest.raises(ValueError, match="at least one decision"):
+        rl.branch_plan([], 4, rng)
+
+
+class _LoggingBatch(_ScriptedBatch):
+    """A :class:`_ScriptedBatch` that keeps every finished episode's seed and actions."""
+
+    episodes: list[tuple[int, list[int]]] = []
+
+    def __init__(self, n, threads=0) -> None:
+        super().__init__(n, threads)
+        self.acts = [[] for _ in range(n)]
+
+    def reset(self, seeds, slots=None):
+        for i in range(len(self.envs)) if slots is None else slots:
+            if self.acts[i]:
+                _LoggingBatch.episodes.append((self.envs[i].seed, self.acts[i]))
+            self.acts[i] = []
+        return super().reset(seeds, slots)
+
+    def step(self, actions):
+        for a, acts in zip(actions, self.acts):
+            acts.append(int(a))
+        return super().step(actions)
+
+
+def test_rl_branches_refly_a_collisions_actions_up_to_the_branch_then_differ(monkeypatch, tmp_path):
+    from train.avoid_pipeline import flying, rl
+
+    monkeypatch.setattr(flying, "make_env", _ScriptedEnv)
+    monkeypatch.setattr(flying, "make_batch", _LoggingBatch)
+    _LoggingBatch.episodes = []
+    torch.manual_seed(0)
+    cfg = rl.RlConfig(decisions=60, n_envs=2, learning_starts=8, train_every=4, batch_size=4, target_update=2, eps_start=0.0,
+                      eps_end=0.0, val_every=100, val_flights=1, workers=1, threads=1, hard_flights=2, branch_share=1.0,
+                      branch_back=3, seed_start=10, hard_seed_start=20)
+    _, got = rl.run(cfg, scanlib.FrameD3rqn(), tmp_path)
+    hard = [e for e in _LoggingBatch.episodes if e[0] in (20, 21)][:2]  # the hard-seed search's flights (all collide at 6)
+    assert [len(a) for _, a in hard] == [6, 6]
+    failed = {s: a for s, a in hard}
+    rl_eps = [e for e in _LoggingBatch.episodes if all(e is not h for h in hard)]
+    branched = [(s, a) for s, a in rl_eps if s in failed]
+    assert got["branches"] > 0 and len(branched) >= 2, got
+    for s, a in branched:  # a branch of the search's flight, or of an earlier branch of it (also a collision)
+        parents = [p for q, p in _LoggingBatch.episodes if q == s and p is not a]
+        assert any(any(a[:b] == p[:b] and a[b] != p[b] for b in range(max(0, len(p) - 3), min(len(p), len(a)))) for p in parents), (a, parents)
+    assert got["branch_pool"] >= 2 and got["branch_success_rate"] is not None

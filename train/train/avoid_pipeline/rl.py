@@ -10,6 +10,10 @@ The pieces of the paper's Algorithm 2 (3.3.2):
 - a hard target update every ``target_update`` gradient steps;
 - epsilon-greedy exploration, linear from ``eps_start`` to ``eps_end``.
 
+Stated additions to it: the hard-seed search and branches (``hard_flights``, ``branch_share``):
+slots refilled with the seeds the start policy failed, or with failed flights replayed up to one of
+their last decisions and branched there with a different action.
+
 Stated deviations: the observation is the frame's true depth scan through the frozen trunk (the
 features the camera encoder is distilled to afterwards), not the camera encoder's features, so a
 decision costs the horizon band's depth render and no encoder pass; the net starts from the imitation fit, whose
@@ -33,6 +37,7 @@ from __future__ import annotations
 
 import copy
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -116,6 +121,19 @@ class RlConfig:
     hard_share: float = 0.5
     """probability that a finished flight's slot is refilled by a hard seed (drawn at random,
     with replacement) rather than the next fresh one"""
+    branch_share: float = 0.0
+    """probability that a finished flight's slot is refilled by a branch of a failed flight
+    instead (0: none; checked before ``hard_share``): a collision drawn at random from the pool (the hard-seed search's failures,
+    then this stage's own collisions) is re-flown with its recorded actions up to a decision drawn
+    uniformly from its last ``branch_back``, where a different action, drawn at random, is taken,
+    and the flight goes on epsilon-greedily. A stated addition to Algorithm 2 (exploration from
+    the states before a failure, as in reverse-curriculum and Go-Explore resets; the sim is
+    deterministic, so the replay reaches the same state): re-flying a hard seed from its start
+    diverges early under exploration and rarely meets the decisions that failed"""
+    branch_back: int = 16
+    """the branch decision is one of the failed flight's last this many (1: the one that collided)"""
+    branch_pool: int = 2_000
+    """failed flights kept for branching (the newest)"""
     val_every: int = 2_000
     """gradient steps between validation flights (and once at the start and at the end)"""
     val_flights: int = 300
@@ -130,11 +148,25 @@ class RlConfig:
     """exploration, sampling and init seed"""
 
 
-class _Flight:
-    """One slot's running flight: its scans, actions, rewards and the teacher's label sets."""
+def branch_plan(actions: list[int], back: int, rng: np.random.Generator) -> tuple[list[int], int]:
+    """How to branch a failed flight that flew ``actions``: the actions to replay, ``actions[:b]``
+    with ``b`` uniform over the last ``back`` decisions, and the different action taken at ``b``
+    (uniform over the others)."""
+    if not actions:
+        raise ValueError("a branch needs a flight with at least one decision")
+    b = int(rng.integers(max(0, len(actions) - max(back, 1)), len(actions)))
+    other = int(rng.integers(spec.AVOID_N_ACTIONS - 1))
+    return list(actions[:b]) + [other + int(other >= actions[b])], b
 
-    def __init__(self, seed: int, first_scan: np.ndarray) -> None:
+
+class _Flight:
+    """One slot's running flight: its scans, actions, rewards and the teacher's label sets, and
+    for a branch the actions it must fly first (``forced``) and where it branched."""
+
+    def __init__(self, seed: int, first_scan: np.ndarray, forced: list[int] | None = None, branch_at: int = -1) -> None:
         self.seed = seed
+        self.forced = forced or []
+        self.branch_at = branch_at
         self.obs = [np.asarray(first_scan, np.float32)]
         self.actions: list[int] = []
         self.rewards: list[float] = []
@@ -198,14 +230,17 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
 
     validate_point(0)
     hard: list[int] = []
+    pool: deque[tuple[int, list[int]]] = deque(maxlen=max(cfg.branch_pool, 1))  # failed flights: seed, actions
     t_hard = 0.0
     if cfg.hard_flights > 0:
         th = time.perf_counter()
         policy.eval()
         recs = flying.fly_batched(range(cfg.hard_seed_start, cfg.hard_seed_start + cfg.hard_flights), policy, threads=cfg.workers)
         hard = [r["seed"] for r in recs if not r["success"]]
+        pool.extend((r["seed"], r["actions"]) for r in recs if not r["success"] and r["actions"])
         t_hard = time.perf_counter() - th
     hard_resets = 0
+    branches = branch_successes = 0
     n = max(1, min(cfg.n_envs, cfg.decisions or 1))
     batch = flying.make_batch(n, cfg.threads)  # the flights, stepped in Rust threads, no RGB
     next_seed = cfg.seed_start + n
@@ -235,6 +270,9 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
             t_teacher += time.perf_counter() - tt
         explore = rng.random(n) < eps
         actions = np.where(explore, rng.integers(spec.AVOID_N_ACTIONS, size=n), greedy).astype(np.int64)
+        for j, f in enumerate(flights):
+            if len(f.actions) < len(f.forced):  # a branch: the failed flight's actions, then the different one
+                actions[j] = f.forced[len(f.actions)]
         scans, r, term, trunc, _ = batch.step(actions.tolist())
         done = []
         for j, f in enumerate(flights):
@@ -248,19 +286,30 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
                     finished.append(f)
                 episodes += 1
                 successes += int(trunc[j] and not term[j])
+                if f.branch_at >= 0:
+                    branches += 1
+                    branch_successes += int(trunc[j] and not term[j] and len(f.actions) > f.branch_at)
+                if term[j]:
+                    pool.append((f.seed, list(f.actions)))
                 done.append(j)
         if done:
-            seeds = []
+            seeds, plans = [], []
             for _ in done:
-                if hard and rng.random() < cfg.hard_share:
+                plan: tuple[list[int], int] = ([], -1)
+                if pool and rng.random() < cfg.branch_share:
+                    seed, acts = pool[int(rng.integers(len(pool)))]
+                    plan = branch_plan(acts, cfg.branch_back, rng)
+                    seeds.append(int(seed))
+                elif hard and rng.random() < cfg.hard_share:
                     seeds.append(int(hard[rng.integers(len(hard))]))
                     hard_resets += 1
                 else:
                     seeds.append(next_seed)
                     next_seed += 1
+                plans.append(plan)
             fresh = batch.reset(seeds, done)
-            for j, s in zip(done, seeds):
-                flights[j] = _Flight(s, fresh[j])
+            for j, s, (forced, at) in zip(done, seeds, plans):
+                flights[j] = _Flight(s, fresh[j], forced, at)
         decisions += n
         bar.update(n)
         t1 = time.perf_counter()
@@ -304,6 +353,7 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
         "env_s": round(t_env, 2), "teacher_s": round(t_teacher, 2), "update_s": round(t_upd, 2),
         "teacher_labels": cfg.margin_weight > 0,
         "hard_seeds": len(hard), "hard_search_flights": cfg.hard_flights, "hard_search_s": round(t_hard, 2), "hard_resets": hard_resets,
+        "branches": branches, "branch_success_rate": branch_successes / branches if branches else None, "branch_pool": len(pool),
         "val_start": rows[0]["val_success_rate"], "val_end": rows[-1]["val_success_rate"],
         "curve": rows,
     }
