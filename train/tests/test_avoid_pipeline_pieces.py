@@ -10,6 +10,7 @@ back to a default.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 from dataclasses import dataclass, field
@@ -143,6 +144,49 @@ def test_distillation_reduces_the_feature_error_to_the_trunk():
     sd = out.state_dict()
     assert torch.equal(sd["convs.0.weight"], before["convs.0.weight"])  # the frozen convs stay
     assert not torch.equal(sd["convs.16.weight"], before["convs.16.weight"])  # the tail moved
+
+
+def _head_kl(enc: networks.Encoder, head: scanlib.FrameD3rqn, conv: np.ndarray, frames: dict, tail: int) -> float:
+    """KL of the head's softmax on windows of the encoder's features against windows of the trunk's."""
+    with torch.no_grad():
+        feat = torch.sigmoid(enc.fc(torch.flatten(enc.convs[distill.cut_of(tail):](torch.from_numpy(conv).float()), 1)))
+        true = head.trunk(torch.from_numpy(frames["scan"]))
+        W = torch.from_numpy(distill.windows(np.arange(len(feat)), frames["t"]))
+        p_true = torch.softmax(head.q(true[W]), -1)
+        return float(torch.nn.functional.kl_div(torch.log_softmax(head.q(feat[W]), -1), p_true, reduction="batchmean"))
+
+
+def test_distillation_decision_term_brings_the_heads_choices_closer_than_feature_error_alone():
+    torch.manual_seed(0)
+    enc = networks.he_init_encoder(networks.Encoder())
+    head = scanlib.FrameD3rqn()
+    with torch.no_grad():  # a head with sharp preferences, so its choices depend on the features
+        for p in head.q.head.parameters():
+            p.mul_(30.0)
+    tail = 2
+    cut = distill.cut_of(tail)
+    n_flights, length = 6, 6
+    images = torch.rand(n_flights * length, 3, spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH)
+    with torch.no_grad():
+        conv = torch.cat([enc.convs[:cut](images[i:i + 6]) for i in range(0, len(images), 6)]).half().numpy()
+    scans = images.mean(dim=(1, 2)).reshape(len(images), scanlib.BINS, -1).mean(-1).numpy().astype(np.float32)
+    frames = {"scan": scans, "seed": np.repeat(np.arange(n_flights), length), "t": np.tile(np.arange(length), n_flights), "tail": np.array(tail)}
+    before = _head_kl(enc, head, conv, frames, tail)
+    kl = {}
+    for w in (0.0, 1.0):
+        cfg = distill.DistillFitConfig(steps=40, batch_size=8, lr=1e-3, hold_flights=1, score_every=40, q_weight=w)
+        out, got = distill.fit(cfg, copy.deepcopy(enc), head, conv, frames)
+        kl[w] = _head_kl(out, head, conv, frames, tail)
+        assert got["kept"]["step"] == 40, got  # the fit lowered the held-out error
+    assert kl[1.0] < 0.5 * kl[0.0] < 0.5 * before, (before, kl)
+    assert got["last_train_q_kl"] > 0.0
+
+
+def test_distillation_rejects_an_unknown_keep_rule():
+    with pytest.raises(ValueError, match="keep_by"):
+        distill.fit(distill.DistillFitConfig(steps=1, hold_flights=1, keep_by="lowest"), networks.Encoder(), scanlib.FrameD3rqn(),
+                    np.zeros((4, 256, 15, 20), np.float16), {"scan": np.zeros((4, scanlib.BINS), np.float32), "seed": np.array([0, 0, 1, 1]),
+                                                               "t": np.array([0, 1, 0, 1]), "tail": np.array(2)})
 
 
 def test_distill_windows_pad_with_the_flights_first_frame():

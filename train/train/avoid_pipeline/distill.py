@@ -12,6 +12,14 @@ Moved from the probe ``distill_camera.py`` (``TAIL=2 collect`` and ``TAIL=2 fit`
   ``score_every`` steps (feature error, and the head's argmax on 5-frame windows of predicted
   features against the same windows of true features); the encoder with the lowest held-out
   error is kept. At flight time the encoder sees the camera image only.
+
+  With ``q_weight`` > 0 the fit also matches the frozen head's decisions (session 49): per sampled
+  frame, the head's action distribution (softmax of its Q) on the frame's 5-frame window of
+  predicted features is pulled to the one on the window of true features by KL divergence. The
+  window's earlier four frames are predicted by the current encoder too, without gradient; the
+  frame itself has its differentiable prediction.
+  Feature MSE alone weighs every feature alike, while the head reads some far more than others;
+  session 48 measured 0.83-0.85 held-out action agreement with MSE alone.
 """
 
 from __future__ import annotations
@@ -19,7 +27,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -63,6 +71,10 @@ class DistillFitConfig:
     """last collection flights held out (scored, never fitted)"""
     score_every: int = 500
     """steps between held-out scores (the best kept)"""
+    q_weight: float = 0.0
+    """weight of the head-decision term (KL of the head's softmax on predicted against true windows; 0: MSE alone)"""
+    keep_by: Literal["held_mse", "held_action_agree"] = "held_mse"
+    """which held-out score picks the kept encoder (lowest error, or highest action agreement)"""
     seed: int = 1
     """batch sampling seed"""
     threads: int = 2
@@ -191,27 +203,45 @@ def fit(cfg: DistillFitConfig, encoder: networks.Encoder, head: scanlib.FrameD3r
             agree = (head.q(target[W]).argmax(-1) == head.q(full[W]).argmax(-1)).float().mean()
         return {"held_mse": float(((pred - target[held_rows]) ** 2).mean()), "held_action_agree": float(agree)}
 
+    def better(sc: dict[str, float]) -> bool:
+        if cfg.keep_by == "held_action_agree":
+            return sc["held_action_agree"] > best["held_action_agree"]
+        return sc["held_mse"] < best["held_mse"]
+
+    if cfg.keep_by not in ("held_mse", "held_action_agree"):
+        raise ValueError(f"distill_fit.keep_by = {cfg.keep_by!r}: give 'held_mse' or 'held_action_agree'")
     best = {"step": 0, **score()}
     start = dict(best)
     kept = {k: v.detach().clone() for k, v in encoder.state_dict().items()}
-    loss = torch.zeros(())
+    loss = mse = qkl = torch.zeros(())
     for u in tqdm(range(cfg.steps), desc="distill", unit="step", mininterval=2.0):
         i = torch.from_numpy(rng.choice(fit_rows, size=cfg.batch_size))
-        loss = ((features(C[i]) - target[i]) ** 2).mean()
+        f = features(C[i])
+        mse = ((f - target[i]) ** 2).mean()
+        loss = mse
+        if cfg.q_weight > 0:
+            W = torch.from_numpy(windows(i.numpy(), T))
+            with torch.no_grad():
+                win = torch.cat([features(C[W[:, :-1]]), f[:, None].detach()], 1)
+                p_true = torch.softmax(head.q(target[W]), -1)
+            win = torch.cat([win[:, :-1], f[:, None]], 1)
+            qkl = torch.nn.functional.kl_div(torch.log_softmax(head.q(win), -1), p_true, reduction="batchmean")
+            loss = mse + cfg.q_weight * qkl
         opt.zero_grad()
         loss.backward()
         opt.step()
         if (u + 1) % cfg.score_every == 0 or u + 1 == cfg.steps:
             sc = {"step": u + 1, **score()}
             if writer is not None:
-                writer.add_scalar("distill/train_mse", float(loss.detach()), u + 1)
+                writer.add_scalar("distill/train_mse", float(mse.detach()), u + 1)
+                writer.add_scalar("distill/train_q_kl", float(qkl.detach()), u + 1)
                 writer.add_scalar("distill/held_mse", sc["held_mse"], u + 1)
                 writer.add_scalar("distill/held_action_agree", sc["held_action_agree"], u + 1)
-            if not len(held_rows) or sc["held_mse"] < best["held_mse"]:
+            if not len(held_rows) or better(sc):
                 best = sc
                 kept = {k: v.detach().clone() for k, v in encoder.state_dict().items()}
     encoder.load_state_dict(kept)
     for p in encoder.parameters():
         p.requires_grad_(False)
     return encoder.eval(), {"tail": tail, "rows": int(len(fit_rows)), "held_rows": int(len(held_rows)), "before": start, "kept": best,
-                            "last_train_mse": float(loss.detach())}
+                            "last_train_mse": float(mse.detach()), "last_train_q_kl": float(qkl.detach())}
