@@ -19,7 +19,7 @@ from pathlib import Path
 
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "avoid_smoke.toml"
-STAGES = ["dagger", "trunk", "imitation", "rl", "images", "encoder", "distill_collect", "distill_fit", "export", "validate"]
+STAGES = ["dagger", "trunk", "imitation", "head_dagger", "rl", "images", "encoder", "distill_collect", "distill_fit", "export", "validate"]
 
 
 def _sha(p: Path) -> str:
@@ -84,7 +84,7 @@ def test_avoid_pipeline_until_rl_stops_there_and_rl_refills_slots_from_hard_seed
     argv = ["avoid-pipeline", "--config", str(CONFIG), "--out", str(out), "--until", "rl", "--set", "rl.hard_flights=4,rl.hard_share=1.0"]
     assert main(argv) == 0
     got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert got["stopped_after"] == "rl" and list(got["stages"]) == STAGES[:4]
+    assert got["stopped_after"] == "rl" and list(got["stages"]) == STAGES[:5]
     assert not (out / "images").exists() and not (out / "models").exists()
     rl = got["stages"]["rl"]["metrics"]
     assert rl["hard_search_flights"] == 4 and 0 <= rl["hard_seeds"] <= 4 and rl["hard_search_s"] > 0

@@ -11,6 +11,7 @@ back to a default.
 from __future__ import annotations
 
 import copy
+import csv
 import dataclasses
 import json
 from dataclasses import dataclass, field
@@ -676,3 +677,50 @@ def test_rl_branches_refly_a_collisions_actions_up_to_the_branch_then_differ(mon
         parents = [p for q, p in _LoggingBatch.episodes if q == s and p is not a]
         assert any(any(a[:b] == p[:b] and a[b] != p[b] for b in range(max(0, len(p) - 3), min(len(p), len(a)))) for p in parents), (a, parents)
     assert got["branch_pool"] >= 2 and got["branch_success_rate"] is not None
+
+
+class _CountingEnv(_ScriptedEnv):
+    """:class:`_ScriptedEnv` counting the teacher's labels over every instance."""
+
+    labels = 0
+
+    def expert_values(self, margin_m=None, seen_frames=None):
+        _CountingEnv.labels += 1
+        return super().expert_values(margin_m, seen_frames)
+
+
+def test_head_dagger_labels_every_decision_of_the_heads_own_flights_and_fits_on_them_with_the_old_states(monkeypatch, tmp_path):
+    from train.avoid_pipeline import flying, head_dagger
+
+    monkeypatch.setattr(flying, "make_env", _CountingEnv)
+    _CountingEnv.labels = 0
+    torch.manual_seed(0)
+    head = scanlib.FrameD3rqn()
+    before = {k: v.clone() for k, v in head.q.state_dict().items()}
+    trunk_before = {k: v.clone() for k, v in head.trunk.state_dict().items()}
+    X = np.random.default_rng(0).random((20, scanlib.WINDOW, scanlib.BINS)).astype(np.float32)
+    Y = np.tile(np.array([0.0, 0.0, 0.0, 0.0, 1.0], np.float32), (20, 1))
+    cfg = head_dagger.HeadDaggerConfig(rounds=2, flights_per_round=2, seed_start=40, val_flights=0, workers=1,
+                                       fit=fits.FitConfig(updates=5, batch_size=8, lr=1e-3, all_steps=True))
+    out, got = head_dagger.run(cfg, head, X, Y, flying.Teacher(0.5, 1), tmp_path)
+    new = np.load(tmp_path / "states.npz")
+    assert _CountingEnv.labels > 0 and len(new["X"]) == len(new["Y"]) == _CountingEnv.labels == got.metrics["new_states"]
+    assert np.allclose(new["Y"], [2.0, 3.0, 1.0, 0.5, 2.99])  # the teacher's values of the head's own decisions
+    rows = list(csv.DictReader((tmp_path / "rounds.csv").open()))
+    assert [r["round"] for r in rows] == ["-1", "0", "1"]
+    assert int(rows[-1]["states"]) == len(X) + _CountingEnv.labels  # the old states stay in the fit
+    assert any(not torch.equal(v, before[k]) for k, v in out.q.state_dict().items())
+    assert all(torch.equal(v, trunk_before[k]) for k, v in out.trunk.state_dict().items())  # the trunk stays frozen
+    assert (tmp_path / "head.pt").exists()
+
+
+def test_head_dagger_with_no_rounds_passes_the_head_through(tmp_path):
+    from train.avoid_pipeline import flying, head_dagger
+
+    head = scanlib.FrameD3rqn()
+    want = {k: v.clone() for k, v in head.state_dict().items()}
+    X = np.zeros((3, scanlib.WINDOW, scanlib.BINS), np.float32)
+    out, got = head_dagger.run(head_dagger.HeadDaggerConfig(rounds=0, val_flights=0), head, X, np.zeros((3, 5), np.float32),
+                               flying.Teacher(0.5, 1), tmp_path)
+    saved = torch.load(tmp_path / "head.pt", weights_only=True)
+    assert all(torch.equal(saved[k], want[k]) for k in want) and got.metrics["new_states"] == 0

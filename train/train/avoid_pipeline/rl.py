@@ -288,7 +288,7 @@ def run(cfg: RlConfig, policy: scanlib.FrameD3rqn, folder: Path, writer=None) ->
                 successes += int(trunc[j] and not term[j])
                 if f.branch_at >= 0:
                     branches += 1
-                    branch_successes += int(trunc[j] and not term[j] and len(f.actions) > f.branch_at)
+                    branch_successes += int(trunc[j] and not term[j])
                 if term[j]:
                     pool.append((f.seed, list(f.actions)))
                 done.append(j)

@@ -6,6 +6,8 @@ see :mod:`train.avoid_pipeline.stages`); the policy half comes first, since it n
 1. ``dagger``: the teacher / DAgger states on perfect scans (:mod:`.dagger`);
 2. ``trunk``: the frameconv fitted on them; its per-frame layers become the frozen trunk (:mod:`.fits`);
 3. ``imitation``: Table 3's D3RQN on the trunk's features, every frame scored (:mod:`.fits`);
+   ``head_dagger``: DAgger rounds flown by that head, its fit continued on its own labelled states
+   (:mod:`.head_dagger`; 0 rounds by default: the head passes through);
 4. ``rl``: that D3RQN fine-tuned by Algorithm 2 on eq. 9 (:mod:`.rl`);
 5. ``images``: camera images and their range scans (``train.collect``);
 6. ``encoder``: the Table 2 encoder with eq. 8 (+ the optional range-scan loss; ``train.train_encoder``;
@@ -39,7 +41,7 @@ import torch
 
 from train import config as cfglib
 from train import spec, tomlconfig
-from train.avoid_pipeline import dagger, distill, fits, rl
+from train.avoid_pipeline import dagger, distill, fits, head_dagger, rl
 from train.avoid_pipeline import scan as scanlib
 from train.avoid_pipeline.stages import StageOutput, StageResult, Stages, file_sha256, pipeline_record
 from train.common import load_checkpoint, portable_argv, save_checkpoint, write_json
@@ -132,6 +134,7 @@ class PipelineConfig:
     dagger: dagger.DaggerConfig = field(default_factory=dagger.DaggerConfig)
     trunk: fits.FitConfig = field(default_factory=lambda: fits.FitConfig(updates=20_000, lr=1e-3))
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
+    head_dagger: head_dagger.HeadDaggerConfig = field(default_factory=head_dagger.HeadDaggerConfig)
     rl: rl.RlConfig = field(default_factory=rl.RlConfig)
     distill_collect: distill.DistillCollectConfig = field(default_factory=distill.DistillCollectConfig)
     distill_fit: distill.DistillFitConfig = field(default_factory=distill.DistillFitConfig)
@@ -153,7 +156,7 @@ class PipelineArgs:
     reuse: Path | None = None
     """a finished run's --out folder: its stages whose key equals this run's are linked here instead of run
     (a baseline reuses the D3RQN run's dagger, trunk, images and encoder)"""
-    until: Literal["dagger", "trunk", "imitation", "rl", "images", "encoder", "distill_collect", "distill_fit", "export", "validate"] | None = None
+    until: Literal["dagger", "trunk", "imitation", "head_dagger", "rl", "images", "encoder", "distill_collect", "distill_fit", "export", "validate"] | None = None
     """stop after this stage (a research run of the policy half: --until rl); no models are written"""
     branch: Literal["all", "camera"] = "all"
     """camera: run only the images and encoder stages (they need nothing from the policy half) and stop; a
@@ -309,8 +312,20 @@ def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: P
 
     imitation = run_stage("imitation", cfg.imitation, {"dagger": states, "trunk": trunk}, s_imitation)
 
-    def s_rl(folder: Path) -> StageOutput:
+    def s_head_dagger(folder: Path) -> StageOutput:
+        X, Y = load_states()
         head = _head(cfg.imitation.algo, imitation.path("head"))
+        w = _writer(out, "head_dagger")
+        try:
+            _, got = head_dagger.run(cfg.head_dagger, head, X, Y, cfg.dagger.teacher(), folder, w)
+        finally:
+            w.close()
+        return got
+
+    hdagger = run_stage("head_dagger", cfg.head_dagger, {"dagger": states, "imitation": imitation}, s_head_dagger)
+
+    def s_rl(folder: Path) -> StageOutput:
+        head = _head(cfg.imitation.algo, hdagger.path("head"))
         w = _writer(out, "rl")
         try:
             head, got = rl.run(cfg.rl, head, folder, w)
@@ -319,7 +334,7 @@ def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: P
         torch.save(head.state_dict(), folder / "head.pt")
         return StageOutput({"head": "head.pt", "head_last": "head_last.pt", "curve_csv": "curve.csv", "curve_png": "curve.png"}, got)
 
-    rl_res = run_stage("rl", cfg.rl, {"imitation": imitation}, s_rl)
+    rl_res = run_stage("rl", cfg.rl, {"head_dagger": hdagger}, s_rl)
 
     if camera_process is not None:
         rc = wait_camera(camera_process, out)
@@ -366,10 +381,12 @@ def _run(cfg: PipelineConfig, out: Path, command: Sequence[str] | None, reuse: P
                       "features of the frame's true eye-level depth scan (privileged, a training target only; a stated deviation)"})
         save_checkpoint(folder / "ck" / "avoid_policy" / "checkpoint.pt", {
             "kind": "avoid_policy", "algo": cfg.imitation.algo, "model": head.q.state_dict(), "encoder": enc.state_dict(),
-            "seed": cfg.imitation.fit.seed, "step": cfg.imitation.fit.updates + rl_res.metrics.get("updates", 0), "run_name": cfg.name,
-            "config": config, "wall_s": sum(st.results[k].record["wall_s"] for k in ("dagger", "trunk", "imitation", "rl")),
+            "seed": cfg.imitation.fit.seed, "run_name": cfg.name,
+            "step": cfg.imitation.fit.updates + cfg.head_dagger.rounds * cfg.head_dagger.fit.updates + rl_res.metrics.get("updates", 0),
+            "config": config, "wall_s": sum(st.results[k].record["wall_s"] for k in ("dagger", "trunk", "imitation", "head_dagger", "rl")),
             "method": "imitation of the visible-only expert (set cross-entropy) on a frozen depth-scan trunk's per-frame features, "
-                      "then Algorithm 2 (double DQN on eq. 9, dueling head, episodic replay of 5-step windows"
+                      + (f"with {cfg.head_dagger.rounds} DAgger rounds flown by the head itself, " if cfg.head_dagger.rounds else "")
+                      + "then Algorithm 2 (double DQN on eq. 9, dueling head, episodic replay of 5-step windows"
                       + (", DQfD margin loss on the teacher's label sets" if cfg.rl.margin_weight > 0 else "") + ") on the same features; "
                       "a stated deviation"})
         export.export_all(export.ExportConfig(out=folder / "onnx", init="checkpoint", models="encoder,avoid_policy",
