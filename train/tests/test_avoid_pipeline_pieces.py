@@ -123,21 +123,24 @@ def test_imitation_fits_reduce_the_set_cross_entropy_trunk_then_head():
     assert got["trained_parameters"] == networks.count_parameters(head.q)  # the trunk stays frozen
 
 
-def test_distillation_reduces_the_feature_error_to_the_trunk():
-    torch.manual_seed(0)
-    rng = np.random.default_rng(0)
-    enc = networks.he_init_encoder(networks.Encoder())
-    head = scanlib.FrameD3rqn()
-    tail = 2
+def _toy_collection(enc: networks.Encoder, tail: int = 2, n_flights: int = 6, length: int = 6) -> tuple[np.ndarray, dict]:
+    """A distillation cache of random images: conv activations before the encoder's last ``tail``
+    convs and scans that are a function of the image (so the tail can learn them)."""
     cut = distill.cut_of(tail)
-    assert cut == 16 and isinstance(enc.convs[cut], torch.nn.Conv2d)
-    n_flights, length = 6, 6
     images = torch.rand(n_flights * length, 3, spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH)
     with torch.no_grad():
         conv = torch.cat([enc.convs[:cut](images[i:i + 6]) for i in range(0, len(images), 6)]).half().numpy()
-    # the scans are a function of the image, so the tail can learn them
     scans = images.mean(dim=(1, 2)).reshape(len(images), scanlib.BINS, -1).mean(-1).numpy().astype(np.float32)
-    frames = {"scan": scans, "seed": np.repeat(np.arange(n_flights), length), "t": np.tile(np.arange(length), n_flights), "tail": np.array(tail)}
+    return conv, {"scan": scans, "seed": np.repeat(np.arange(n_flights), length), "t": np.tile(np.arange(length), n_flights), "tail": np.array(tail)}
+
+
+def test_distillation_reduces_the_feature_error_to_the_trunk():
+    torch.manual_seed(0)
+    enc = networks.he_init_encoder(networks.Encoder())
+    head = scanlib.FrameD3rqn()
+    cut = distill.cut_of(2)
+    assert cut == 16 and isinstance(enc.convs[cut], torch.nn.Conv2d)
+    conv, frames = _toy_collection(enc)
     before = {k: v.clone() for k, v in enc.state_dict().items()}
     out, got = distill.fit(distill.DistillFitConfig(steps=30, batch_size=8, lr=1e-3, hold_flights=1, score_every=10), enc, head, conv, frames)
     assert got["kept"]["held_mse"] < got["before"]["held_mse"], got
@@ -165,13 +168,7 @@ def test_distillation_decision_term_brings_the_heads_choices_closer_than_feature
         for p in head.q.head.parameters():
             p.mul_(30.0)
     tail = 2
-    cut = distill.cut_of(tail)
-    n_flights, length = 6, 6
-    images = torch.rand(n_flights * length, 3, spec.IMAGE_HEIGHT, spec.IMAGE_WIDTH)
-    with torch.no_grad():
-        conv = torch.cat([enc.convs[:cut](images[i:i + 6]) for i in range(0, len(images), 6)]).half().numpy()
-    scans = images.mean(dim=(1, 2)).reshape(len(images), scanlib.BINS, -1).mean(-1).numpy().astype(np.float32)
-    frames = {"scan": scans, "seed": np.repeat(np.arange(n_flights), length), "t": np.tile(np.arange(length), n_flights), "tail": np.array(tail)}
+    conv, frames = _toy_collection(enc, tail)
     before = _head_kl(enc, head, conv, frames, tail)
     kl = {}
     for w in (0.0, 1.0):
