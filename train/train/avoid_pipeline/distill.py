@@ -19,7 +19,9 @@ Moved from the probe ``distill_camera.py`` (``TAIL=2 collect`` and ``TAIL=2 fit`
   window's earlier four frames are predicted by the current encoder too, without gradient; the
   frame itself has its differentiable prediction.
   Feature MSE alone weighs every feature alike, while the head reads some far more than others;
-  session 48 measured 0.83-0.85 held-out action agreement with MSE alone.
+  session 48 measured 0.83-0.85 held-out action agreement with MSE alone. In session 49 the term
+  (weights 0.05 and 1.0) gave lower agreement than MSE alone at equal steps, at ~4x the cost of a
+  step, so it is off by default (results/avoid/README.md, session 49).
 """
 
 from __future__ import annotations
@@ -222,9 +224,9 @@ def fit(cfg: DistillFitConfig, encoder: networks.Encoder, head: scanlib.FrameD3r
         if cfg.q_weight > 0:
             W = torch.from_numpy(windows(i.numpy(), T))
             with torch.no_grad():
-                win = torch.cat([features(C[W[:, :-1]]), f[:, None].detach()], 1)
+                earlier = features(C[W[:, :-1]])
                 p_true = torch.softmax(head.q(target[W]), -1)
-            win = torch.cat([win[:, :-1], f[:, None]], 1)
+            win = torch.cat([earlier, f[:, None]], 1)
             qkl = torch.nn.functional.kl_div(torch.log_softmax(head.q(win), -1), p_true, reduction="batchmean")
             loss = mse + cfg.q_weight * qkl
         opt.zero_grad()

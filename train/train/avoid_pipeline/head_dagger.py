@@ -47,7 +47,7 @@ class HeadDaggerConfig:
     fit: fits.FitConfig = field(default_factory=lambda: fits.FitConfig(updates=2000, lr=3e-4, all_steps=True, survival_weight=10.0))
     """the head's fit after each round (continued from the head, on every state so far)"""
     val_flights: int = 1000
-    """greedy validation flights after each round, and of the head before the first (0: none)"""
+    """greedy validation flights after each round, and of the head before the first (0: none; none either with 0 rounds)"""
     val_seed_start: int = 900_100
     """first validation seed"""
     workers: int = 2
@@ -65,7 +65,7 @@ def run(cfg: HeadDaggerConfig, head: scanlib.FrameD3rqn, X: np.ndarray, Y: np.nd
                          "and, with rounds, flights_per_round >= 1")
 
     def validate() -> float:
-        if not cfg.val_flights:
+        if not cfg.val_flights or not cfg.rounds:  # with no rounds the head passes through: nothing to compare
             return float("nan")
         return flying.validate(head.eval(), cfg.val_seed_start, cfg.val_flights, cfg.workers)["success_rate"]
 
