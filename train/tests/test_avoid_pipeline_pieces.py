@@ -26,6 +26,7 @@ from train.avoid_pipeline import distill, fits
 from train.avoid_pipeline import scan as scanlib
 from train.avoid_pipeline.run import PipelineConfig
 from train.avoid_pipeline.stages import StageOutput, Stages
+from train.plan_imitate import cosine_rate
 
 REPO_CONFIGS = __import__("pathlib").Path(__file__).resolve().parents[1] / "configs"
 
@@ -121,6 +122,44 @@ def test_imitation_fits_reduce_the_set_cross_entropy_trunk_then_head():
     after = _set_loss(head, X, Y, True)
     assert after < 0.9 * before, (before, after, got)
     assert got["trained_parameters"] == networks.count_parameters(head.q)  # the trunk stays frozen
+
+
+def test_fit_anneals_its_learning_rate_along_the_cosine_to_lr_final_and_bf16_still_learns():
+    torch.manual_seed(0)
+    X, Y = _labelled(300, np.random.default_rng(1))
+    net = scanlib.FrameConvNet()
+    opt = torch.optim.Adam(net.parameters(), lr=1.0)
+    cfg = fits.FitConfig(updates=60, batch_size=32, lr=3e-3, lr_final=3e-4, precision="bf16", log_every=20)
+    before = _set_loss(net, X, Y, False)
+    fits.fit(net, X, Y, cfg, opt=opt)
+    after = _set_loss(net, X, Y, False)
+    assert after < 0.9 * before, (before, after)  # (the annealed rate learns less in 60 steps than a constant one)
+    assert opt.param_groups[0]["lr"] == pytest.approx(3e-4)  # the last step's rate is lr_final
+    rates = [cosine_rate(3e-3, 3e-4, u, 60) for u in range(60)]
+    assert rates[0] == pytest.approx(3e-3) and rates[30] == pytest.approx(1.65e-3, rel=0.05)
+    assert all(a >= b for a, b in zip(rates, rates[1:]))
+    assert all(cosine_rate(3e-3, None, u, 60) == 3e-3 for u in (0, 59))  # no lr_final: constant
+
+
+def test_fit_rejects_an_unknown_precision_and_an_lr_final_above_lr():
+    X, Y = _labelled(20, np.random.default_rng(1))
+    with pytest.raises(ValueError, match="precision 'fp16'.*fp32, bf16"):
+        fits.fit(scanlib.FrameConvNet(), X, Y, fits.FitConfig(updates=1, precision="fp16"))
+    with pytest.raises(ValueError, match="lr_final 0.01 must lie in"):
+        fits.fit(scanlib.FrameConvNet(), X, Y, fits.FitConfig(updates=1, lr=1e-3, lr_final=1e-2))
+
+
+def test_fit_fields_added_later_keep_finished_stage_keys_at_their_old_value_and_change_them_otherwise(tmp_path):
+    st = Stages(tmp_path, command=["test"], log=lambda m: None)
+    cfg = PipelineConfig().imitation
+    old = {k: v for k, v in dataclasses.asdict(cfg.fit).items() if k not in ("lr_final", "precision")}
+    before = tomlconfig.digest({"format": 1, "stage": "imitation", "config": {"algo": cfg.algo, "fit": old}, "inputs": {}})
+    assert st.key("imitation", cfg, {}) == before  # the key the stage had before the fields existed
+    for change in ({"lr_final": 0.0}, {"precision": "bf16"}):
+        other = dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, **change))
+        assert st.key("imitation", other, {}) != before, change
+    enc = PipelineConfig().encoder  # the encoder's own precision field is not a later addition: always keyed
+    assert st.key("encoder", enc, {}) != st.key("encoder", dataclasses.replace(enc, precision="bf16"), {})
 
 
 def _toy_collection(enc: networks.Encoder, tail: int = 2, n_flights: int = 6, length: int = 6) -> tuple[np.ndarray, dict]:

@@ -246,10 +246,17 @@ def set_cross_entropy(q: torch.Tensor, optimal: torch.Tensor, critical_weight: f
 def learning_rate(cfg: ImitateConfig, update: int) -> float:
     """The rate for gradient step ``update`` (0-based): ``cfg.lr``, or the cosine from ``cfg.lr``
     at step 0 to ``cfg.lr_final`` at the last step."""
-    if cfg.lr_final is None:
-        return cfg.lr
-    frac = min(max(update / max(cfg.updates - 1, 1), 0.0), 1.0)
-    return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1.0 + math.cos(math.pi * frac))
+    return cosine_rate(cfg.lr, cfg.lr_final, update, cfg.updates)
+
+
+def cosine_rate(lr: float, lr_final: float | None, update: int, updates: int) -> float:
+    """Step ``update`` (0-based) of ``updates``: ``lr`` when ``lr_final`` is None, else the cosine
+    from ``lr`` at step 0 to ``lr_final`` at the last step (the planner's and the avoidance
+    pipeline's fits share it)."""
+    if lr_final is None:
+        return lr
+    frac = min(max(update / max(updates - 1, 1), 0.0), 1.0)
+    return lr_final + 0.5 * (lr - lr_final) * (1.0 + math.cos(math.pi * frac))
 
 
 # ---------------------------------------------------------------- greedy flights (train.plan_fly)

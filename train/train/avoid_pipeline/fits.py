@@ -6,12 +6,21 @@ Moved from the probe ``arch_perfect.py`` (``fit``): set cross-entropy over the e
 replacement, gradient norm clipped at 10. With ``all_steps`` a recurrent head is scored at every
 frame of the window against that frame's own state's labels (:func:`scan.step_index`), as the
 camera D3RQN was fitted.
+
+Two options came later (session 50), both off by default so the shipped recipe's fits are unchanged:
+``lr_final`` (as the planner's ``ImitateConfig`` has it) anneals the learning rate from ``lr`` to it
+along a cosine over the fit, and
+``precision = "bf16"`` runs the forward pass under CPU bf16 autocast (weights, Adam state and the
+loss stay fp32). bf16 pays only on a CPU with native bf16 (AVX512-BF16 or AMX): on the 2-core EPYC
+an imitation step (batch 128, Table 3's D3RQN) took 0.14-0.16 s against 0.21-0.26 s in fp32.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
+
+import contextlib
 
 import numpy as np
 import torch
@@ -19,7 +28,7 @@ from tqdm import tqdm
 
 from train.avoid_imitate import survival_loss
 from train.avoid_pipeline import scan as scanlib
-from train.plan_imitate import set_cross_entropy
+from train.plan_imitate import cosine_rate, set_cross_entropy
 
 
 @dataclass
@@ -44,6 +53,21 @@ class FitConfig:
     """batch sampling and init seed"""
     log_every: int = 500
     """steps between tensorboard scalars and the progress line"""
+    lr_final: float | None = None
+    """None: ``lr`` throughout; else the cosine from ``lr`` at the first step to this at the last"""
+    precision: Literal["fp32", "bf16"] = "fp32"
+    """forward pass in fp32, or under CPU bf16 autocast (native bf16 CPUs only; see the module doc)"""
+
+
+PRECISIONS = ("fp32", "bf16")
+
+
+def check(cfg: FitConfig) -> None:
+    """Reject a fit config a run would fail on later, naming the field and its choices."""
+    if cfg.lr_final is not None and not 0.0 <= cfg.lr_final <= cfg.lr:
+        raise ValueError(f"fit lr_final {cfg.lr_final} must lie in [0, lr = {cfg.lr}] (or be left out for a constant rate)")
+    if cfg.precision not in PRECISIONS:
+        raise ValueError(f"fit precision {cfg.precision!r} is unknown; choose one of {', '.join(PRECISIONS)}")
 
 
 def fit(model: torch.nn.Module, X: np.ndarray, Y: np.ndarray, cfg: FitConfig, writer=None, tag: str = "fit",
@@ -51,7 +75,8 @@ def fit(model: torch.nn.Module, X: np.ndarray, Y: np.ndarray, cfg: FitConfig, wr
     """Fit ``model`` (windows -> scores; with ``cfg.all_steps`` a :class:`scan.FrameD3rqn`) on
     windows ``X`` [N, 5, 32] labelled by expert values ``Y`` [N, 5]. Returns the first and last
     logged loss and the training agreement (EMA) with the label sets. ``opt``: an Adam to continue
-    (the DAgger rounds keep one, as the probe did); its learning rate is set to ``cfg.lr``."""
+    (the DAgger rounds keep one, as the probe did); its learning rate is set by ``cfg`` (``lr``, ``lr_final``)."""
+    check(cfg)
     rng = np.random.default_rng(cfg.seed)
     Xt = torch.from_numpy(np.ascontiguousarray(X, np.float32))
     ok, alive = scanlib.label_sets(np.asarray(Y, np.float32), cfg.tolerance)
@@ -63,13 +88,19 @@ def fit(model: torch.nn.Module, X: np.ndarray, Y: np.ndarray, cfg: FitConfig, wr
         g["lr"] = cfg.lr
     ema, first, loss_v = None, None, float("nan")
     model.train()
+    autocast = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if cfg.precision == "bf16" else contextlib.nullcontext
     for u in tqdm(range(cfg.updates), desc=tag, unit="step", mininterval=2.0):
+        if cfg.lr_final is not None:
+            for g in opt.param_groups:
+                g["lr"] = cosine_rate(cfg.lr, cfg.lr_final, u, cfg.updates)
         i = torch.from_numpy(rng.integers(len(Xt), size=cfg.batch_size))
-        if J is not None:
-            q, _ = model.q.q_steps(model.features(Xt[i]))
-            i = J[i]
-        else:
-            q = model(Xt[i])
+        with autocast():
+            if J is not None:
+                q, _ = model.q.q_steps(model.features(Xt[i]))
+                i = J[i]
+            else:
+                q = model(Xt[i])
+        q = q.float()
         loss, agree = set_cross_entropy(q, ok[i], cfg.critical_weight)
         if cfg.survival_weight:
             loss = loss + cfg.survival_weight * survival_loss(q, alive[i])
@@ -83,6 +114,7 @@ def fit(model: torch.nn.Module, X: np.ndarray, Y: np.ndarray, cfg: FitConfig, wr
         if writer is not None and ((u + 1) % cfg.log_every == 0 or u + 1 == cfg.updates):
             writer.add_scalar(f"{tag}/loss", loss_v, u + 1)
             writer.add_scalar(f"{tag}/agree_ema", ema, u + 1)
+            writer.add_scalar(f"{tag}/lr", opt.param_groups[0]["lr"], u + 1)
     model.eval()
     return {"updates": cfg.updates, "states": int(len(Xt)), "first_loss": first, "last_loss": loss_v, "agree_ema": ema,
             "trained_parameters": int(sum(p.numel() for p in params))}

@@ -66,6 +66,30 @@ class StageOutput:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
+KEY_OMITS_AT_DEFAULT: dict[str, Any] = {"lr_final": None, "precision": "fp32"}
+"""Config fields added to a stage after runs of it existed (``fits.FitConfig``'s, session 50), with
+the value that does what the stage did before them. At that value a field is left out of the
+stage's key, so finished stages keep their keys (and ``--reuse`` keeps working); any other value
+changes the key. The stage record still lists the field. Only ``FitConfig`` has fields of these
+names: the encoder's ``precision`` is a str too but is not a default-fp32 later addition, so it is
+kept (see :func:`_key_config`)."""
+
+
+def _key_config(cfg: Any) -> Any:
+    """A stage's config as its key sees it: :func:`_config_dict` less the fields of
+    :data:`KEY_OMITS_AT_DEFAULT` at their old value, in fit configs (dicts with ``updates`` and
+    ``all_steps``) only."""
+    d = _config_dict(cfg)
+
+    def strip(v: Any) -> Any:
+        if isinstance(v, dict):
+            fit_like = "updates" in v and "all_steps" in v
+            return {k: strip(x) for k, x in v.items() if not (fit_like and k in KEY_OMITS_AT_DEFAULT and x == KEY_OMITS_AT_DEFAULT[k])}
+        return v
+
+    return strip(d)
+
+
 def _config_dict(cfg: Any) -> Any:
     """A stage's config as plain data: a dataclass, or a dict of dataclasses and values."""
     if is_dataclass(cfg) and not isinstance(cfg, type):
@@ -89,7 +113,7 @@ class Stages:
         self.results: dict[str, StageResult] = {}
 
     def key(self, name: str, cfg: Any, inputs: dict[str, StageResult]) -> str:
-        return digest({"format": STAGE_FORMAT, "stage": name, "config": _config_dict(cfg), "inputs": {k: r.key for k, r in sorted(inputs.items())}})
+        return digest({"format": STAGE_FORMAT, "stage": name, "config": _key_config(cfg), "inputs": {k: r.key for k, r in sorted(inputs.items())}})
 
     def run(self, name: str, cfg: Any, inputs: dict[str, StageResult], fn: Callable[[Path], StageOutput], resumable: bool = False) -> StageResult:
         """The stage ``name``: its cached result, or ``fn(folder)`` run now and recorded.
