@@ -62,6 +62,7 @@ def main() -> None:
     ap.add_argument("--all-steps", action="store_true", help="score every frame (recurrent head only)")
     ap.add_argument("--survival-weight", type=float, default=0.0)
     ap.add_argument("--precision", default="fp32")
+    ap.add_argument("--mirror", action="store_true", help="mirror half of each batch (fits.FitConfig.mirror)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--save", default=None, help="folder to save each fitted net's state dict in")
     a = ap.parse_args()
@@ -75,7 +76,7 @@ def main() -> None:
         torch.manual_seed(1)
         net = make(name, a.trunk)
         cfg = fits.FitConfig(updates=a.updates, batch_size=a.batch_size, lr=a.lr, lr_final=a.lr_final, all_steps=a.all_steps,
-                             survival_weight=a.survival_weight, precision=a.precision, log_every=10 ** 9)
+                             survival_weight=a.survival_weight, precision=a.precision, mirror=a.mirror, log_every=10 ** 9)
         t = time.perf_counter()
         got = fits.fit(net, X[~held], Y[~held], cfg, tag=name)
         wall = time.perf_counter() - t
@@ -85,7 +86,7 @@ def main() -> None:
         if a.save:
             torch.save(net.state_dict(), f"{a.save}/{name}.pt")
         print(json.dumps({"net": name, "updates": a.updates, "lr": a.lr, "lr_final": a.lr_final, "precision": a.precision,
-                          "train_states": int((~held).sum()), "held_states": int(held.sum()),
+                          "mirror": a.mirror, "train_states": int((~held).sum()), "held_states": int(held.sum()),
                           "held_agree": round(float(hit.float().mean()), 4), "held_agree_critical": round(float(hit[critical].float().mean()), 4),
                           "critical_share": round(float(critical.float().mean()), 4), "train_agree_ema": round(got["agree_ema"], 4),
                           "parameters": got["trained_parameters"], "wall_s": round(wall, 1)}), flush=True)

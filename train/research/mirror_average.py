@@ -2,7 +2,7 @@
 
 The worlds and Table 4 are left-right symmetric: the scan window mirrored (bins reversed) is the
 window of the mirrored world, where turning left is turning right. A head's Q on the mirrored window,
-its actions swapped back (``spec.AVOID_MIRROR``-style permutation 0, 2, 1, 4, 3), is a second
+its actions swapped back (``spec.AVOID_MIRROR``: 0, 2, 1, 4, 3), is a second
 estimate of the same decision from the same weights, as the planner's mirror average is
 (``networks.MirrorAveraged``). This flies a pipeline head greedily and its mirror average on the
 same seeds (``flying.fly_batched``, quadsim's seed rule) and pairs them (McNemar exact).
@@ -21,11 +21,12 @@ import time
 
 import torch
 
+from train import spec
 from train.avoid_pipeline import flying
 from train.avoid_pipeline.compare import load_head
 from train.report import paired_outcomes
 
-MIRROR = (0, 2, 1, 4, 3)
+MIRROR = spec.AVOID_MIRROR
 """Table 4's actions under a left-right mirror: straight stays, each yaw rate swaps sign."""
 
 

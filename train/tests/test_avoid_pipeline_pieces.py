@@ -141,6 +141,53 @@ def test_fit_anneals_its_learning_rate_along_the_cosine_to_lr_final_and_bf16_sti
     assert all(cosine_rate(3e-3, None, u, 60) == 3e-3 for u in (0, 59))  # no lr_final: constant
 
 
+def test_avoid_mirror_swaps_each_yaw_rate_for_its_negative_and_keeps_straight():
+    for a, m in enumerate(spec.AVOID_MIRROR):
+        assert spec.AVOID_ACTIONS[m]["yaw_rate_rps"] == -spec.AVOID_ACTIONS[a]["yaw_rate_rps"]
+        assert spec.AVOID_ACTIONS[m]["forward_mps"] == spec.AVOID_ACTIONS[a]["forward_mps"]
+        assert spec.AVOID_MIRROR[m] == a
+    assert spec.AVOID_MIRROR[0] == 0  # straight is its own mirror
+    with pytest.raises(ValueError, match="mirror twins"):
+        spec._mirror_of(({"forward_mps": 2.0, "yaw_rate_rps": 0.0}, {"forward_mps": 2.0, "yaw_rate_rps": 0.5}))
+
+
+def _one_sided(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Windows whose left half is open and right half blocked, the best action turning left (Table 4's
+    first negative yaw rate, the one action in every label set); never the mirrored case."""
+    X = rng.uniform(0.0, 0.3, (n, scanlib.WINDOW, scanlib.BINS)).astype(np.float32)
+    X[..., : scanlib.BINS // 2] += 0.6
+    left = next(a for a, act in enumerate(spec.AVOID_ACTIONS) if act["yaw_rate_rps"] < 0)
+    Y = np.zeros((n, spec.AVOID_N_ACTIONS), np.float32)
+    Y[:, left] = 1.0
+    return X, Y
+
+
+def test_fit_with_mirror_also_learns_the_mirrored_decision_it_never_saw():
+    X, Y = _one_sided(400, np.random.default_rng(3))
+    Xm = np.ascontiguousarray(X[..., ::-1])
+    want = spec.AVOID_MIRROR[int(Y[0].argmax())]
+    picks = {}
+    for mirror in (False, True):
+        torch.manual_seed(0)
+        net = scanlib.ConvStudent()
+        fits.fit(net, X, Y, fits.FitConfig(updates=150, batch_size=32, lr=3e-3, mirror=mirror))
+        with torch.no_grad():
+            seen = (net(torch.from_numpy(X)).argmax(-1) == int(Y[0].argmax())).float().mean().item()
+            picks[mirror] = (net(torch.from_numpy(Xm)).argmax(-1) == want).float().mean().item()
+        assert seen > 0.95, (mirror, seen)  # both learn the windows they were given
+    assert picks[True] > 0.95 and picks[False] < 0.5, picks
+    # a recurrent head's per-frame label sets [B, frames, actions] are mirrored the same way
+    ok = torch.zeros(2, scanlib.WINDOW, spec.AVOID_N_ACTIONS, dtype=torch.bool)
+    ok[:, :, 1] = True
+    x = torch.arange(2 * scanlib.WINDOW * scanlib.BINS, dtype=torch.float32).view(2, scanlib.WINDOW, scanlib.BINS)
+    xm, okm, alm = fits.mirrored(x, ok, ok.clone(), torch.tensor([True, False]))
+    assert torch.equal(xm[0], x[0].flip(-1)) and torch.equal(xm[1], x[1])
+    assert okm[0, :, spec.AVOID_MIRROR[1]].all() and okm[0].sum() == scanlib.WINDOW and torch.equal(okm[1], ok[1])
+    assert torch.equal(alm, okm)
+    head = scanlib.FrameD3rqn()
+    fits.fit(head, *_labelled(60, np.random.default_rng(2)), fits.FitConfig(updates=2, batch_size=8, all_steps=True, survival_weight=1.0, mirror=True))
+
+
 def test_fit_rejects_an_unknown_precision_and_an_lr_final_above_lr():
     X, Y = _labelled(20, np.random.default_rng(1))
     with pytest.raises(ValueError, match="precision 'fp16'.*fp32, bf16"):
@@ -152,10 +199,10 @@ def test_fit_rejects_an_unknown_precision_and_an_lr_final_above_lr():
 def test_fit_fields_added_later_keep_finished_stage_keys_at_their_old_value_and_change_them_otherwise(tmp_path):
     st = Stages(tmp_path, command=["test"], log=lambda m: None)
     cfg = PipelineConfig().imitation
-    old = {k: v for k, v in dataclasses.asdict(cfg.fit).items() if k not in ("lr_final", "precision")}
+    old = {k: v for k, v in dataclasses.asdict(cfg.fit).items() if k not in ("lr_final", "precision", "mirror")}
     before = tomlconfig.digest({"format": 1, "stage": "imitation", "config": {"algo": cfg.algo, "fit": old}, "inputs": {}})
     assert st.key("imitation", cfg, {}) == before  # the key the stage had before the fields existed
-    for change in ({"lr_final": 0.0}, {"precision": "bf16"}):
+    for change in ({"lr_final": 0.0}, {"precision": "bf16"}, {"mirror": True}):
         other = dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, **change))
         assert st.key("imitation", other, {}) != before, change
     enc = PipelineConfig().encoder  # the encoder's own precision field is not a later addition: always keyed

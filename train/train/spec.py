@@ -49,6 +49,23 @@ m/s; yaw rate about body z (FRD, z down), rad/s, positive turns right. The paper
 FLU; the set is symmetric."""
 AVOID_N_ACTIONS = len(AVOID_ACTIONS)
 
+
+def _mirror_of(actions: tuple[dict[str, float], ...]) -> tuple[int, ...]:
+    """Each action's left-right mirror in ``actions``: the same forward speed, the yaw rate negated."""
+    out = []
+    for a in actions:
+        twin = [j for j, b in enumerate(actions) if b["forward_mps"] == a["forward_mps"] and b["yaw_rate_rps"] == -a["yaw_rate_rps"]]
+        if len(twin) != 1:
+            raise ValueError(f"avoidance action {a} has {len(twin)} mirror twins in Table 4; the table must be left-right symmetric")
+        out.append(twin[0])
+    return tuple(out)
+
+
+AVOID_MIRROR: tuple[int, ...] = _mirror_of(AVOID_ACTIONS)
+"""Table 4 under a left-right mirror: ``AVOID_MIRROR[a]`` is the action that flies ``a`` mirrored
+(straight stays, each yaw rate swaps sign). With the scan's bearing bins reversed, a labelled window
+maps to a window of the mirrored world (``fits.FitConfig.mirror``)."""
+
 MAP_HEIGHT: int = int(quadsim.MAP_HEIGHT)
 """Planner map rows (Table 5: 120*160)."""
 MAP_WIDTH: int = int(quadsim.MAP_WIDTH)

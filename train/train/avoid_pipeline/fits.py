@@ -13,6 +13,8 @@ along a cosine over the fit, and
 ``precision = "bf16"`` runs the forward pass under CPU bf16 autocast (weights, Adam state and the
 loss stay fp32). bf16 pays only on a CPU with native bf16 (AVX512-BF16 or AMX): on the 2-core EPYC
 an imitation step (batch 128, Table 3's D3RQN) took 0.14-0.16 s against 0.21-0.26 s in fp32.
+A third (session 51), also off by default: ``mirror`` augments each batch with left-right mirrored
+windows (:func:`mirrored`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from train import spec
 from train.avoid_imitate import survival_loss
 from train.avoid_pipeline import scan as scanlib
 from train.plan_imitate import cosine_rate, set_cross_entropy
@@ -57,6 +60,10 @@ class FitConfig:
     """None: ``lr`` throughout; else the cosine from ``lr`` at the first step to this at the last"""
     precision: Literal["fp32", "bf16"] = "fp32"
     """forward pass in fp32, or under CPU bf16 autocast (native bf16 CPUs only; see the module doc)"""
+    mirror: bool = False
+    """mirror each window of a batch with probability 1/2: bearing bins reversed, labels through
+    ``spec.AVOID_MIRROR`` (the worlds and Table 4 are left-right symmetric, so it is a window of the
+    mirrored world)"""
 
 
 PRECISIONS = ("fp32", "bf16")
@@ -68,6 +75,17 @@ def check(cfg: FitConfig) -> None:
         raise ValueError(f"fit lr_final {cfg.lr_final} must lie in [0, lr = {cfg.lr}] (or be left out for a constant rate)")
     if cfg.precision not in PRECISIONS:
         raise ValueError(f"fit precision {cfg.precision!r} is unknown; choose one of {', '.join(PRECISIONS)}")
+
+
+def mirrored(x: torch.Tensor, ok: torch.Tensor, alive: torch.Tensor, flip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Windows ``x`` [B, 5, BINS] and their label / surviving sets ``ok``, ``alive`` ([B, 5] or
+    [B, frames, 5]) with the rows where ``flip`` [B] is true mirrored: bins reversed (the scan runs left
+    to right), actions permuted by ``spec.AVOID_MIRROR``."""
+    perm = torch.tensor(spec.AVOID_MIRROR)
+    f = flip.view(-1, *([1] * (x.dim() - 1)))
+    x = torch.where(f, x.flip(-1), x)
+    g = flip.view(-1, *([1] * (ok.dim() - 1)))
+    return x, torch.where(g, ok[..., perm], ok), torch.where(g, alive[..., perm], alive)
 
 
 def fit(model: torch.nn.Module, X: np.ndarray, Y: np.ndarray, cfg: FitConfig, writer=None, tag: str = "fit",
@@ -94,16 +112,19 @@ def fit(model: torch.nn.Module, X: np.ndarray, Y: np.ndarray, cfg: FitConfig, wr
             for g in opt.param_groups:
                 g["lr"] = cosine_rate(cfg.lr, cfg.lr_final, u, cfg.updates)
         i = torch.from_numpy(rng.integers(len(Xt), size=cfg.batch_size))
+        x, lab = Xt[i], (J[i] if J is not None else i)
+        ok_b, alive_b = ok[lab], alive[lab]
+        if cfg.mirror:
+            x, ok_b, alive_b = mirrored(x, ok_b, alive_b, torch.from_numpy(rng.random(cfg.batch_size) < 0.5))
         with autocast():
             if J is not None:
-                q, _ = model.q.q_steps(model.features(Xt[i]))
-                i = J[i]
+                q, _ = model.q.q_steps(model.features(x))
             else:
-                q = model(Xt[i])
+                q = model(x)
         q = q.float()
-        loss, agree = set_cross_entropy(q, ok[i], cfg.critical_weight)
+        loss, agree = set_cross_entropy(q, ok_b, cfg.critical_weight)
         if cfg.survival_weight:
-            loss = loss + cfg.survival_weight * survival_loss(q, alive[i])
+            loss = loss + cfg.survival_weight * survival_loss(q, alive_b)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 10.0)

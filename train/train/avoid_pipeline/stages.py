@@ -66,8 +66,8 @@ class StageOutput:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
-KEY_OMITS_AT_DEFAULT: dict[str, Any] = {"lr_final": None, "precision": "fp32"}
-"""Config fields added to a stage after runs of it existed (``fits.FitConfig``'s, session 50), with
+KEY_OMITS_AT_DEFAULT: dict[str, Any] = {"lr_final": None, "precision": "fp32", "mirror": False}
+"""Config fields added to a stage after runs of it existed (``fits.FitConfig``'s, sessions 50-51), with
 the value that does what the stage did before them. At that value a field is left out of the
 stage's key, so finished stages keep their keys (and ``--reuse`` keeps working); any other value
 changes the key. The stage record still lists the field. Only ``FitConfig`` has fields of these
