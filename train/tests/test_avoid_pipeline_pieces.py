@@ -188,6 +188,23 @@ def test_fit_with_mirror_also_learns_the_mirrored_decision_it_never_saw():
     fits.fit(head, *_labelled(60, np.random.default_rng(2)), fits.FitConfig(updates=2, batch_size=8, all_steps=True, survival_weight=1.0, mirror=True))
 
 
+def test_pipeline_warns_of_each_bf16_setting_by_name_on_a_cpu_without_native_bf16(monkeypatch):
+    from train import common
+    from train.avoid_pipeline import run
+
+    cfg = PipelineConfig()
+    cfg.encoder.precision = "bf16"
+    cfg.imitation.fit.precision = "bf16"
+    monkeypatch.setattr(common, "native_bf16_cpu", lambda: False)
+    got = run.bf16_warnings(cfg)
+    assert len(got) == 2, got
+    assert got[0].startswith("encoder.precision = bf16:") and "set encoder.precision=fp32" in got[0]
+    assert got[1].startswith("imitation.fit.precision = bf16:") and "set imitation.fit.precision=fp32" in got[1]
+    assert run.bf16_warnings(PipelineConfig()) == []  # fp32 everywhere: nothing to say
+    monkeypatch.setattr(common, "native_bf16_cpu", lambda: True)
+    assert run.bf16_warnings(cfg) == []
+
+
 def test_fit_rejects_an_unknown_precision_and_an_lr_final_above_lr():
     X, Y = _labelled(20, np.random.default_rng(1))
     with pytest.raises(ValueError, match="precision 'fp16'.*fp32, bf16"):

@@ -61,14 +61,15 @@ def native_bf16_cpu() -> bool:
     return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"))
 
 
-def bf16_cpu_warning() -> str | None:
-    """The message for ``--precision bf16`` on a CPU without native bfloat16 (None where it has
-    it): the flag still works there, but at a cost the user should choose knowingly."""
+def bf16_cpu_warning(flag: str = "--precision bf16", fix: str = "pass --precision fp32") -> str | None:
+    """The message for ``flag`` (a bf16 setting) on a CPU without native bfloat16 (None where it has
+    it): the setting still works there, but at a cost the user should choose knowingly; ``fix`` says how
+    to change it."""
     if native_bf16_cpu():
         return None
-    return (f"--precision bf16: this CPU (torch capability {torch.backends.cpu.get_cpu_capability()}) has no native bfloat16 "
+    return (f"{flag}: this CPU (torch capability {torch.backends.cpu.get_cpu_capability()}) has no native bfloat16 "
             "(AVX512-BF16 or AMX), so bf16 is emulated and slower than fp32 (encoder-refit --train-convs 3 on a 2-core AVX2 "
-            "EPYC: ~10 s a step against 0.9 s in fp32); pass --precision fp32")
+            f"EPYC: ~10 s a step against 0.9 s in fp32; an avoid-pipeline encoder step 256-367 s against ~3 s); {fix}")
 
 
 def run_dir(root: Path, name: str) -> Path:

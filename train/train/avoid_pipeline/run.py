@@ -25,6 +25,7 @@ time, and the validation result. The held-out seeds (1,000,000..) are never flow
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -440,6 +441,21 @@ def _brief(metrics: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in metrics.items() if k not in ("curve",)}
 
 
+def bf16_warnings(cfg: Any, prefix: str = "") -> list[str]:
+    """One :func:`train.common.bf16_cpu_warning` per ``precision = "bf16"`` field of the pipeline
+    config (the encoder's and the fits'), named by its dotted path; none on a CPU with native bf16."""
+    from train.common import bf16_cpu_warning
+
+    out = []
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(v):
+            out += bf16_warnings(v, f"{prefix}{f.name}.")
+        elif f.name == "precision" and v == "bf16" and (msg := bf16_cpu_warning(f"{prefix}precision = bf16", f"set {prefix}precision=fp32 (--set)")):
+            out.append(msg)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = cfglib.parse(PipelineArgs, argv, prog="python -m train avoid-pipeline")
@@ -448,6 +464,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except tomlconfig.ConfigError as exc:
         print(f"avoid-pipeline: {exc}", file=sys.stderr)
         return 2
+    for msg in bf16_warnings(cfg):
+        print(f"avoid-pipeline: warning: {msg}", file=sys.stderr)
     if args.reuse is not None and not Path(args.reuse).is_dir():
         print(f"avoid-pipeline: --reuse {args.reuse}: no such folder (give a finished run's --out)", file=sys.stderr)
         return 2
