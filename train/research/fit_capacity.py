@@ -16,6 +16,9 @@ out, so nearly every held-out state's flight is held out with it) with the same
     PYTHONPATH=train .venv/bin/python train/research/fit_capacity.py --states RUN/dagger/states.npz \\
         --nets conv frameconv --updates 10000 --lr-final 0 --threads 1
 
+``--train-share`` fits on a random share of the training blocks instead (the same held-out tenth): whether
+more labelled states would help, as a learning curve in data.
+
 Prints one JSON line per net: held-out agreement overall and on critical states (some action outside
 the label set), the fit's training EMA, and its wall time.
 """
@@ -63,13 +66,21 @@ def main() -> None:
     ap.add_argument("--survival-weight", type=float, default=0.0)
     ap.add_argument("--precision", default="fp32")
     ap.add_argument("--mirror", action="store_true", help="mirror half of each batch (fits.FitConfig.mirror)")
+    ap.add_argument("--train-share", type=float, default=1.0,
+                    help="fit on this share of the training blocks (drawn at random, seed 0): a learning curve in data")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--save", default=None, help="folder to save each fitted net's state dict in")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     d = np.load(a.states)
     X, Y = d["X"], d["Y"]
-    held = (np.arange(len(X)) // 1000) % 10 == 9
+    block = np.arange(len(X)) // 1000
+    held = block % 10 == 9
+    train = ~held
+    if a.train_share < 1.0:
+        blocks = np.unique(block[train])
+        keep = np.random.default_rng(0).choice(blocks, size=max(1, round(a.train_share * len(blocks))), replace=False)
+        train &= np.isin(block, keep)
     ok_h, _ = scanlib.label_sets(Y[held].astype(np.float32), 0.02)
     critical = ~ok_h.all(-1)
     for name in a.nets:
@@ -78,7 +89,7 @@ def main() -> None:
         cfg = fits.FitConfig(updates=a.updates, batch_size=a.batch_size, lr=a.lr, lr_final=a.lr_final, all_steps=a.all_steps,
                              survival_weight=a.survival_weight, precision=a.precision, mirror=a.mirror, log_every=10 ** 9)
         t = time.perf_counter()
-        got = fits.fit(net, X[~held], Y[~held], cfg, tag=name)
+        got = fits.fit(net, X[train], Y[train], cfg, tag=name)
         wall = time.perf_counter() - t
         with torch.no_grad():
             q = torch.cat([net(torch.from_numpy(np.ascontiguousarray(X[held][i:i + 4096], np.float32))) for i in range(0, int(held.sum()), 4096)])
@@ -86,7 +97,7 @@ def main() -> None:
         if a.save:
             torch.save(net.state_dict(), f"{a.save}/{name}.pt")
         print(json.dumps({"net": name, "updates": a.updates, "lr": a.lr, "lr_final": a.lr_final, "precision": a.precision,
-                          "mirror": a.mirror, "train_states": int((~held).sum()), "held_states": int(held.sum()),
+                          "mirror": a.mirror, "train_share": a.train_share, "train_states": int(train.sum()), "held_states": int(held.sum()),
                           "held_agree": round(float(hit.float().mean()), 4), "held_agree_critical": round(float(hit[critical].float().mean()), 4),
                           "critical_share": round(float(critical.float().mean()), 4), "train_agree_ema": round(got["agree_ema"], 4),
                           "parameters": got["trained_parameters"], "wall_s": round(wall, 1)}), flush=True)
