@@ -19,10 +19,9 @@ windows (:func:`mirrored`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Literal
-
 import contextlib
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -64,6 +63,10 @@ class FitConfig:
     """mirror each window of a batch with probability 1/2: bearing bins reversed, labels through
     ``spec.AVOID_MIRROR`` (the worlds and Table 4 are left-right symmetric, so it is a window of the
     mirrored world)"""
+
+    KEY_OMITS_AT_DEFAULT: ClassVar[dict[str, Any]] = {"lr_final": None, "precision": "fp32", "mirror": False}
+    """The fields added after runs existed (sessions 50-51), each with the value that fits as before
+    them: at that value a stage key leaves the field out (``stages._key_config``)."""
 
 
 PRECISIONS = ("fp32", "bf16")

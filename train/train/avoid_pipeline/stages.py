@@ -17,7 +17,7 @@ import json
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, field, is_dataclass
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -66,28 +66,22 @@ class StageOutput:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
-KEY_OMITS_AT_DEFAULT: dict[str, Any] = {"lr_final": None, "precision": "fp32", "mirror": False}
-"""Config fields added to a stage after runs of it existed (``fits.FitConfig``'s, sessions 50-51), with
-the value that does what the stage did before them. At that value a field is left out of the
-stage's key, so finished stages keep their keys (and ``--reuse`` keeps working); any other value
-changes the key. The stage record still lists the field. Only ``FitConfig`` has fields of these
-names: the encoder's ``precision`` is a str too but is not a default-fp32 later addition, so it is
-kept (see :func:`_key_config`)."""
-
-
 def _key_config(cfg: Any) -> Any:
-    """A stage's config as its key sees it: :func:`_config_dict` less the fields of
-    :data:`KEY_OMITS_AT_DEFAULT` at their old value, in fit configs (dicts with ``updates`` and
-    ``all_steps``) only."""
-    d = _config_dict(cfg)
-
-    def strip(v: Any) -> Any:
-        if isinstance(v, dict):
-            fit_like = "updates" in v and "all_steps" in v
-            return {k: strip(x) for k, x in v.items() if not (fit_like and k in KEY_OMITS_AT_DEFAULT and x == KEY_OMITS_AT_DEFAULT[k])}
-        return v
-
-    return strip(d)
+    """A stage's config as its key sees it: :func:`_config_dict`, less each field a config dataclass
+    lists in its ``KEY_OMITS_AT_DEFAULT`` (a ``ClassVar``: field name -> value) while the field holds
+    that value. Fields added to a stage's config after runs of it existed (``fits.FitConfig``'s) are
+    listed there with the value that does what the stage did before them, so finished stages keep their
+    keys (and ``--reuse`` keeps working); any other value changes the key. The stage record still
+    lists every field."""
+    if is_dataclass(cfg) and not isinstance(cfg, type):
+        omit = getattr(type(cfg), "KEY_OMITS_AT_DEFAULT", {})
+        return {f.name: _key_config(getattr(cfg, f.name)) for f in fields(cfg)
+                if not (f.name in omit and getattr(cfg, f.name) == omit[f.name])}
+    if isinstance(cfg, dict):
+        return {k: _key_config(v) for k, v in cfg.items()}
+    if isinstance(cfg, (list, tuple)):
+        return type(cfg)(_key_config(v) for v in cfg)
+    return cfg
 
 
 def _config_dict(cfg: Any) -> Any:
